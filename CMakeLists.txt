@@ -1,0 +1,91 @@
+cmake_minimum_required(VERSION 3.22)
+project(ile VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(BLAS REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs features2d objdetect)
+find_package(ZLIB REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Torch REQUIRED)
+find_package(GTest REQUIRED)
+
+# One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow
+# data -> vision -> descriptors -> memory -> learner -> eval -> io -> cli.
+function(ile_add_stage name)
+  cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
+  add_library(ile_${name} STATIC ${STAGE_SOURCES})
+  target_include_directories(ile_${name} PUBLIC ${PROJECT_SOURCE_DIR}/include)
+  target_compile_options(ile_${name} PRIVATE -Wall -Wextra)
+  target_link_libraries(ile_${name} PUBLIC ${STAGE_DEPS})
+endfunction()
+
+ile_add_stage(data
+  SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
+  DEPS opencv_core opencv_imgcodecs ZLIB::ZLIB)
+ile_add_stage(vision
+  SOURCES src/vision/image.cpp
+  DEPS ile_data opencv_imgproc)
+ile_add_stage(descriptors
+  SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
+          src/descriptors/bow_orb.cpp src/descriptors/factory.cpp
+  DEPS ile_vision Eigen3::Eigen opencv_features2d opencv_objdetect)
+# The cluster memory needs Eigen and BLAS only: no OpenCV, no LibTorch.
+ile_add_stage(memory
+  SOURCES src/memory/metric.cpp src/memory/cluster_memory.cpp
+  DEPS Eigen3::Eigen ${BLAS_LIBRARIES} OpenMP::OpenMP_CXX)
+target_compile_definitions(ile_memory PUBLIC EIGEN_USE_BLAS)
+ile_add_stage(learner
+  SOURCES src/learner/view_store.cpp src/learner/learner.cpp
+  DEPS ile_descriptors ile_memory)
+ile_add_stage(eval
+  SOURCES src/eval/evaluator.cpp src/eval/chart.cpp
+  DEPS ile_learner)
+ile_add_stage(io
+  SOURCES src/io/atomic_file.cpp src/io/results.cpp
+  DEPS ile_eval nlohmann_json::nlohmann_json)
+
+add_executable(ile
+  src/cli/main.cpp src/cli/runtime.cpp src/cli/run.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp)
+target_compile_options(ile PRIVATE -Wall -Wextra)
+target_compile_definitions(ile PRIVATE ILE_VERSION="${PROJECT_VERSION}")
+target_link_libraries(ile PRIVATE ile_io spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
+target_precompile_headers(ile PRIVATE <torch/torch.h>)
+
+enable_testing()
+set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+
+# Registers tests/<stage>/test-<name>.cpp as one CTest executable.
+function(ile_add_test stage name)
+  cmake_parse_arguments(TEST "" "" "LIBS" ${ARGN})
+  set(target test-${name})
+  add_executable(${target} tests/${stage}/test-${name}.cpp)
+  target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  target_link_libraries(${target} PRIVATE ${TEST_LIBS} GTest::gtest_main)
+  add_test(NAME ${target} COMMAND ${target})
+  set_tests_properties(${target} PROPERTIES ENVIRONMENT "${ILE_TEST_ENV}")
+endfunction()
+
+ile_add_test(data fashion-mnist LIBS ile_data)
+ile_add_test(data manifest LIBS ile_data)
+ile_add_test(descriptors descriptors LIBS ile_descriptors)
+ile_add_test(descriptors bow-orb LIBS ile_descriptors)
+ile_add_test(memory metric LIBS ile_memory)
+ile_add_test(memory cluster-memory LIBS ile_memory)
+ile_add_test(learner learner LIBS ile_eval)
+ile_add_test(io results LIBS ile_io)
+ile_add_test(cli run LIBS ile_io)
+add_dependencies(test-run ile)

@@ -1,0 +1,51 @@
+#pragma once
+#include <opencv2/core/mat.hpp>
+
+#include <cstdint>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+namespace ile::data {
+
+// One training or test view. `image` is decoded on demand when the stream keeps only its path.
+struct Sample {
+  cv::Mat image;          // uint8, 1 or 3 channels (BGR, as OpenCV decodes); empty until loaded
+  std::string path;       // file to decode when `image` is empty
+  std::string origin;     // where the sample was declared, e.g. "manifest.csv:12" or "t10k-images #7"
+  int label = -1;         // index into Stream::label_names
+  int group = -1;         // user or session id, -1 if unknown
+  int object = -1;        // object id, -1 if unknown
+};
+
+// Maps label names to dense ids in order of first appearance; the set of labels is unbounded.
+class LabelSet {
+ public:
+  int id(const std::string& name);  // adds the name if new
+  const std::vector<std::string>& names() const { return names_; }
+  std::size_t size() const { return names_.size(); }
+
+ private:
+  std::vector<std::string> names_;
+  std::unordered_map<std::string, int> ids_;
+};
+
+using Batch = std::vector<Sample>;
+
+// An ordered list of training batches plus one test set: the unit that every protocol produces.
+struct Stream {
+  std::vector<Batch> train_batches;
+  Batch test;
+  std::vector<std::string> label_names;
+  std::string description;  // one line for logs and results
+};
+
+// Returns the sample's image, decoding `path` when needed; throws InputError naming `origin` on failure.
+cv::Mat load_image(const Sample& sample);
+
+// Decodes every image of the batch that is not in memory yet.
+void load_images(Batch& batch);
+
+std::size_t count_train_samples(const Stream& stream);
+
+}  // namespace ile::data

@@ -1,0 +1,59 @@
+#pragma once
+#include "ile/data/stream.h"
+#include "ile/descriptors/descriptor.h"
+#include "ile/learner/view_store.h"
+#include "ile/memory/cluster_memory.h"
+
+#include <functional>
+#include <vector>
+
+namespace ile::learner {
+
+// The retraining seam of thesis Ch. 8: after each batch the learner hands it every stored view; it returns
+// true when the descriptor changed, and the learner then re-describes every stored view.
+class EncoderUpdater {
+ public:
+  virtual ~EncoderUpdater() = default;
+  virtual bool update(const std::vector<cv::Mat>& views, const std::vector<int>& labels) = 0;
+};
+
+struct StepTimings {
+  double describe = 0;  // seconds to describe the new batch
+  double insert = 0;    // memory inserts, merges and removals
+  double update = 0;    // encoder update (0 without an updater)
+  double reembed = 0;   // re-describing the stored views after an update
+};
+
+// Views described per call, so that a large batch never needs all its descriptors' inputs at once.
+inline constexpr std::size_t kDescribeChunk = 256;
+
+// Describes `images` in chunks of kDescribeChunk; `image_at(i)` yields image i (decoded on demand).
+descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
+                                 const std::function<cv::Mat(std::size_t)>& image_at);
+
+// Thesis Alg. 1 driven by batches: describe, insert (the memory policy selects what to keep), keep the views
+// the memory references, and optionally update the encoder on them.
+class Learner {
+ public:
+  Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
+          EncoderUpdater* updater = nullptr);
+
+  StepTimings learn(const data::Batch& batch);
+  std::vector<memory::Prediction> predict(const descriptors::Matrix& descriptors) const;
+
+  descriptors::Descriptor& descriptor() { return descriptor_; }
+  const memory::ClusterMemory& memory() const { return memory_; }
+  const ViewStore& views() const { return views_; }
+  // Stored data as in thesis Table 8.4: the views' pixels plus the centroids.
+  std::size_t stored_bytes() const;
+
+ private:
+  void reembed();
+
+  descriptors::Descriptor& descriptor_;
+  memory::ClusterMemory memory_;
+  ViewStore views_;
+  EncoderUpdater* updater_;
+};
+
+}  // namespace ile::learner

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Installs every Debian package ILE needs (idempotent) and builds Release into build/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+packages=(
+  build-essential cmake ninja-build pkg-config ccache
+  libtorch-dev libopencv-dev libeigen3-dev libcli11-dev libhdf5-dev
+  libgtest-dev nlohmann-json3-dev libspdlog-dev libopenblas0-openmp
+  python3-torch python3-torchvision python3-matplotlib python3-numpy
+  dataset-fashion-mnist
+)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO=sudo
+  $SUDO apt-get update
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y --no-install-recommends "${missing[@]}"
+fi
+
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
+cmake --build build -j "$(nproc)"

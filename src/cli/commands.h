@@ -1,0 +1,12 @@
+#pragma once
+#include <CLI/CLI.hpp>
+
+// Each subcommand registers its options and callback on the root app.
+namespace ile::cli {
+
+void add_run_command(CLI::App& app);
+void add_info_command(CLI::App& app);
+void add_bench_command(CLI::App& app);
+void add_vocab_command(CLI::App& app);
+
+}  // namespace ile::cli

@@ -1,0 +1,32 @@
+#include "commands.h"
+#include "runtime.h"
+
+#include <ATen/Context.h>
+#include <ATen/Parallel.h>
+#include <opencv2/core/utility.hpp>
+#include <torch/version.h>
+
+#include <iostream>
+#include <memory>
+
+namespace ile::cli {
+
+void add_info_command(CLI::App& app) {
+  auto* info = app.add_subcommand("info", "print versions, threads and the compute libraries in use");
+  auto threads = std::make_shared<int>(0);
+  add_threads_option(*info, *threads);
+  info->callback([threads] {
+    const int used = configure_threads(*threads);
+    std::cout << "ile " << ILE_VERSION << '\n'
+              << "libtorch " << TORCH_VERSION_MAJOR << '.' << TORCH_VERSION_MINOR << '.' << TORCH_VERSION_PATCH
+              << '\n'
+              << "compute threads " << used << " (LibTorch intra-op " << at::get_num_threads() << ", inter-op "
+              << at::get_num_interop_threads() << ")\n"
+              << "blas " << loaded_blas_library() << '\n'
+              << "onednn " << (at::hasMKLDNN() ? "available" : "not available") << '\n'
+              << "opencv " << CV_VERSION << ", " << cv::getNumThreads() << " thread(s)\n"
+              << "allocator " << allocator_summary() << '\n';
+  });
+}
+
+}  // namespace ile::cli

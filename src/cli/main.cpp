@@ -1,0 +1,26 @@
+#include "commands.h"
+#include "runtime.h"
+
+#include <spdlog/spdlog.h>
+
+#include <exception>
+
+int main(int argc, char** argv) {
+  ile::cli::configure_allocator();
+  CLI::App app{"ILE: incrementally learned embeddings, continual object learning on CPUs", "ile"};
+  app.set_version_flag("--version", std::string("ile ") + ILE_VERSION);
+  app.require_subcommand(1);
+  ile::cli::add_run_command(app);
+  ile::cli::add_info_command(app);
+  ile::cli::add_bench_command(app);
+  ile::cli::add_vocab_command(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,69 @@
+#include "runtime.h"
+
+#include <ATen/Parallel.h>
+#include <malloc.h>
+#include <opencv2/core/utility.hpp>
+
+#include <fstream>
+#include <thread>
+
+namespace ile::cli {
+
+namespace {
+
+// glibc refuses mmap thresholds above half its 64 MiB heap size.
+constexpr int kMmapThreshold = 32 << 20;
+constexpr int kTrimThreshold = 1 << 30;
+
+}  // namespace
+
+void configure_allocator() {
+  mallopt(M_MMAP_THRESHOLD, kMmapThreshold);
+  mallopt(M_TRIM_THRESHOLD, kTrimThreshold);
+}
+
+std::string allocator_summary() {
+  return "glibc malloc, mmap threshold " + std::to_string(kMmapThreshold >> 20) + " MiB, trim threshold " +
+         std::to_string(kTrimThreshold >> 20) + " MiB";
+}
+
+int configure_threads(int threads) {
+  if (threads < 0) throw CLI::ValidationError("--threads", "must be 0 (all cores) or positive");
+  if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  at::set_num_threads(threads);  // also sets OpenMP's count, which OpenBLAS follows
+  cv::setNumThreads(1);
+  return threads;
+}
+
+CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name) {
+  return command.add_option(name, threads, "compute threads for LibTorch, OpenMP and BLAS (0 = all cores)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+}
+
+std::string loaded_blas_library() {
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  while (std::getline(maps, line)) {
+    const auto slash = line.find('/');
+    if (slash == std::string::npos) continue;
+    const std::string path = line.substr(slash);
+    const std::string file = path.substr(path.rfind('/') + 1);
+    if (file.rfind("libblas.so", 0) == 0 || file.rfind("libopenblas", 0) == 0 || file.rfind("libmkl_rt", 0) == 0)
+      return path;
+  }
+  return "none mapped";
+}
+
+std::vector<CLI::ConfigItem> SectionedConfig::from_config(std::istream& input) const {
+  std::vector<CLI::ConfigItem> flat;
+  for (CLI::ConfigItem item : CLI::ConfigTOML::from_config(input)) {
+    if (item.name == "++" || item.name == "--") continue;  // section markers: only subcommands use them
+    item.name = item.fullname();
+    item.parents = {subcommand_};
+    flat.push_back(std::move(item));
+  }
+  return flat;
+}
+
+}  // namespace ile::cli

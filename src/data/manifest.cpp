@@ -1,0 +1,230 @@
+#include "ile/data/manifest.h"
+
+#include "ile/data/error.h"
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <charconv>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <string_view>
+
+namespace ile::data {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct CsvRecord {
+  std::size_t line;  // 1-based line where the record starts
+  std::vector<std::string> fields;
+};
+
+// Splits RFC 4180 text into records: a quoted field may hold commas, line breaks and "" for a quote; LF or
+// CRLF ends a record; blank lines are skipped. Spaces and tabs around a field are dropped, as a hand-edited
+// "path, label" header or value is meant without them; inside quotes they are kept.
+class CsvParser {
+ public:
+  CsvParser(std::string text, const fs::path& file) : text_(std::move(text)), file_(file) {
+    constexpr std::string_view kUtf8Bom = "\xEF\xBB\xBF";  // spreadsheets often write one
+    if (std::string_view(text_).substr(0, kUtf8Bom.size()) == kUtf8Bom) pos_ = kUtf8Bom.size();
+  }
+
+  std::vector<CsvRecord> records() {
+    std::vector<CsvRecord> records;
+    while (pos_ < text_.size()) {
+      CsvRecord record{line_, {}};
+      bool first_quoted = false;
+      do {
+        skip_blanks();
+        const bool quoted = pos_ < text_.size() && text_[pos_] == '"';
+        if (record.fields.empty()) first_quoted = quoted;
+        record.fields.push_back(quoted ? quoted_field(record.line) : unquoted_field());
+      } while (consume(','));
+      end_line();
+      const bool blank = record.fields.size() == 1 && !first_quoted && record.fields[0].empty();
+      if (!blank) records.push_back(std::move(record));
+    }
+    return records;
+  }
+
+ private:
+  bool at_line_end() const {
+    if (pos_ >= text_.size() || text_[pos_] == '\n') return true;
+    return text_[pos_] == '\r' && (pos_ + 1 == text_.size() || text_[pos_ + 1] == '\n');
+  }
+
+  bool consume(char c) {
+    if (pos_ >= text_.size() || text_[pos_] != c) return false;
+    ++pos_;
+    return true;
+  }
+
+  void skip_blanks() {
+    while (consume(' ') || consume('\t')) {
+    }
+  }
+
+  void end_line() {
+    consume('\r');
+    if (consume('\n')) ++line_;
+  }
+
+  std::string unquoted_field() {
+    const std::size_t start = pos_;
+    while (!at_line_end() && text_[pos_] != ',') {
+      if (text_[pos_] == '"') {
+        throw InputError(file_, line_,
+                         "quote inside an unquoted field; quote the whole field and double the inner quote");
+      }
+      ++pos_;
+    }
+    std::size_t end = pos_;
+    while (end > start && (text_[end - 1] == ' ' || text_[end - 1] == '\t')) --end;
+    return text_.substr(start, end - start);
+  }
+
+  std::string quoted_field(std::size_t record_line) {
+    ++pos_;  // opening quote
+    std::string field;
+    while (true) {
+      if (pos_ >= text_.size()) throw InputError(file_, record_line, "unterminated quoted field");
+      const char c = text_[pos_++];
+      if (c == '"' && !consume('"')) break;
+      if (c == '\n') ++line_;
+      field += c;
+    }
+    skip_blanks();
+    if (!at_line_end() && text_[pos_] != ',') {
+      throw InputError(file_, line_, "unexpected text after a closing quote");
+    }
+    return field;
+  }
+
+  std::string text_;
+  fs::path file_;
+  std::size_t pos_ = 0;
+  std::size_t line_ = 1;
+};
+
+// Positions of the columns in a row.
+struct Columns {
+  std::size_t path;
+  std::size_t label;
+  std::size_t split;
+  std::size_t batch;
+  std::optional<std::size_t> group;
+  std::size_t count;
+};
+
+Columns read_header(const CsvRecord& header, const fs::path& csv) {
+  std::map<std::string, std::size_t> index_of;
+  for (std::size_t i = 0; i < header.fields.size(); ++i) {
+    const std::string& name = header.fields[i];
+    if (name != "path" && name != "label" && name != "split" && name != "batch" && name != "group") {
+      throw InputError(
+          csv, header.line,
+          "unknown column '" + name + "'; expected path, label, split, batch and optionally group");
+    }
+    if (!index_of.emplace(name, i).second)
+      throw InputError(csv, header.line, "duplicate column '" + name + "'");
+  }
+  const auto required = [&](const std::string& name) {
+    const auto found = index_of.find(name);
+    if (found == index_of.end()) throw InputError(csv, header.line, "missing column '" + name + "'");
+    return found->second;
+  };
+  Columns columns{required("path"),  required("label"), required("split"),
+                  required("batch"), std::nullopt,      header.fields.size()};
+  if (const auto group = index_of.find("group"); group != index_of.end()) columns.group = group->second;
+  return columns;
+}
+
+std::optional<long long> parse_batch(const std::string& text) {
+  long long batch = -1;
+  const char* end = text.data() + text.size();
+  const auto [parsed_end, error] = std::from_chars(text.data(), end, batch);
+  if (text.empty() || error != std::errc() || parsed_end != end || batch < 0) return std::nullopt;
+  return batch;
+}
+
+std::string read_text(const fs::path& csv) {
+  std::error_code error;
+  if (!fs::is_regular_file(csv, error)) {
+    throw InputError(csv, 0, fs::exists(csv, error) ? "not a regular file" : "file not found");
+  }
+  std::ifstream in(csv, std::ios::binary);
+  if (!in) throw InputError(csv, 0, "cannot open file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+std::string count_of(std::size_t count, const std::string& singular, const std::string& plural) {
+  return std::to_string(count) + " " + (count == 1 ? singular : plural);
+}
+
+}  // namespace
+
+Stream manifest_stream(const fs::path& csv_file) {
+  const std::vector<CsvRecord> records = CsvParser(read_text(csv_file), csv_file).records();
+  if (records.empty()) {
+    throw InputError(csv_file, 0, "empty file; expected a header line such as path,label,split,batch");
+  }
+  const Columns columns = read_header(records.front(), csv_file);
+
+  LabelSet labels;
+  LabelSet groups;
+  std::map<long long, Batch> train_batches;  // ordered by batch number, gaps allowed
+  Stream stream;
+  for (auto record = records.begin() + 1; record != records.end(); ++record) {
+    const std::vector<std::string>& fields = record->fields;
+    const auto row_error = [&](const std::string& message) {
+      return InputError(csv_file, record->line, message);
+    };
+    if (fields.size() != columns.count) {
+      throw row_error("expected " + std::to_string(columns.count) + " fields as in the header, got " +
+                      std::to_string(fields.size()));
+    }
+    const std::string& path = fields[columns.path];
+    const std::string& label = fields[columns.label];
+    const std::string& split = fields[columns.split];
+    if (path.empty()) throw row_error("empty path");
+    if (label.empty()) throw row_error("label-free row: the label is empty");
+    const bool train = split == "train";
+    if (!train && split != "test") throw row_error("split must be train or test, got '" + split + "'");
+    std::optional<long long> batch;
+    if (train) {
+      batch = parse_batch(fields[columns.batch]);
+      if (!batch)
+        throw row_error("batch must be a non-negative integer, got '" + fields[columns.batch] + "'");
+    }
+    // Checked up front so a bad row fails now, not after hours of training on the batches before it.
+    const fs::path image_path = csv_file.parent_path() / path;
+    std::error_code error;
+    if (!fs::exists(image_path, error)) throw row_error("image not found: " + image_path.string());
+    if (!cv::haveImageReader(image_path.string())) {
+      throw row_error("unknown image format: " + image_path.string());
+    }
+
+    Sample sample;
+    sample.path = image_path.string();
+    sample.origin = csv_file.string() + ":" + std::to_string(record->line);
+    sample.label = labels.id(label);
+    if (columns.group && !fields[*columns.group].empty()) sample.group = groups.id(fields[*columns.group]);
+    (train ? train_batches[*batch] : stream.test).push_back(std::move(sample));
+  }
+  if (train_batches.empty()) throw InputError(csv_file, 0, "no train rows");
+  if (stream.test.empty()) throw InputError(csv_file, 0, "no test rows");
+
+  for (auto& [number, batch] : train_batches) stream.train_batches.push_back(std::move(batch));
+  stream.label_names = labels.names();
+  stream.description =
+      "manifest " + csv_file.string() + ": " + count_of(stream.train_batches.size(), "batch", "batches") +
+      ", " + std::to_string(count_train_samples(stream)) + " train, " + std::to_string(stream.test.size()) +
+      " test, " + count_of(labels.size(), "label", "labels");
+  return stream;
+}
+
+}  // namespace ile::data

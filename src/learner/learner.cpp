@@ -1,0 +1,85 @@
+#include "ile/learner/learner.h"
+
+#include <chrono>
+
+namespace ile::learner {
+
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+}  // namespace
+
+descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
+                                 const std::function<cv::Mat(std::size_t)>& image_at) {
+  descriptors::Matrix all;
+  std::vector<cv::Mat> chunk;
+  for (std::size_t start = 0; start < count; start += kDescribeChunk) {
+    chunk.clear();
+    for (std::size_t i = start; i < std::min(count, start + kDescribeChunk); ++i) chunk.push_back(image_at(i));
+    const descriptors::Matrix part = descriptor.describe(chunk);
+    if (all.size() == 0) all.resize(static_cast<Eigen::Index>(count), part.cols());
+    all.middleRows(static_cast<Eigen::Index>(start), part.rows()) = part;
+  }
+  return all;
+}
+
+Learner::Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
+                 EncoderUpdater* updater)
+    : descriptor_(descriptor), memory_(memory_config), updater_(updater) {}
+
+StepTimings Learner::learn(const data::Batch& batch) {
+  StepTimings timings;
+  auto start = std::chrono::steady_clock::now();
+  std::vector<cv::Mat> images(batch.size());
+  const descriptors::Matrix described = describe_all(descriptor_, batch.size(), [&](std::size_t i) {
+    return images[i] = data::load_image(batch[i]);
+  });
+  timings.describe = seconds_since(start);
+
+  start = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < batch.size(); ++i) {
+    const std::uint64_t view = views_.add(images[i], batch[i].label);
+    for (std::uint64_t dropped : memory_.insert(described.row(static_cast<Eigen::Index>(i)), batch[i].label, view))
+      views_.erase(dropped);
+  }
+  timings.insert = seconds_since(start);
+
+  if (updater_ != nullptr) {
+    start = std::chrono::steady_clock::now();
+    std::vector<cv::Mat> stored;
+    std::vector<int> labels;
+    for (const memory::Cluster& cluster : memory_.clusters()) {
+      const ViewStore::View& view = views_.at(cluster.view_id);
+      stored.push_back(view.image);
+      labels.push_back(view.label);
+    }
+    const bool changed = updater_->update(stored, labels);
+    timings.update = seconds_since(start);
+    if (changed) {
+      start = std::chrono::steady_clock::now();
+      reembed();
+      timings.reembed = seconds_since(start);
+    }
+  }
+  return timings;
+}
+
+void Learner::reembed() {
+  const auto& clusters = memory_.clusters();
+  memory_.set_centroids(describe_all(descriptor_, clusters.size(), [&](std::size_t i) {
+    return views_.at(clusters[i].view_id).image;
+  }));
+}
+
+std::vector<memory::Prediction> Learner::predict(const descriptors::Matrix& descriptors) const {
+  return memory_.predict(descriptors);
+}
+
+std::size_t Learner::stored_bytes() const {
+  return views_.bytes() + memory_.size() * memory_.dimension() * sizeof(float);
+}
+
+}  // namespace ile::learner

@@ -1,0 +1,166 @@
+// End to end: the `ile` binary on a small generated manifest dataset.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <random>
+
+namespace {
+
+struct Command {
+  int status;
+  std::string output;
+};
+
+Command run_ile(const std::string& arguments) {
+  const char* binary = std::getenv("ILE_BINARY");
+  if (binary == nullptr) throw std::runtime_error("ILE_BINARY is not set: run through ctest");
+  const std::string command = std::string(binary) + " " + arguments + " 2>&1";
+  FILE* pipe = popen(command.c_str(), "r");
+  std::string output;
+  std::array<char, 4096> buffer{};
+  while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) output += buffer.data();
+  const int status = pclose(pipe);
+  return {WEXITSTATUS(status), output};
+}
+
+nlohmann::json read_json(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+class RunCommand : public ::testing::Test {
+ protected:
+  // Three colour classes of noisy 24x24 patches; batch 0 brings red and green, batch 1 blue.
+  void SetUp() override {
+    dir = std::filesystem::temp_directory_path() /
+          ("ile-test-run-" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir / "images");
+    std::mt19937 random(1);
+    std::normal_distribution<double> noise(0, 20);
+    const std::vector<std::pair<std::string, cv::Scalar>> classes = {
+        {"red", {40, 40, 200}}, {"green", {40, 200, 40}}, {"blue", {200, 40, 40}}};
+    std::ofstream csv(dir / "manifest.csv");
+    csv << "path,label,split,batch\n";
+    for (std::size_t c = 0; c < classes.size(); ++c)
+      for (int i = 0; i < 8; ++i) {
+        cv::Mat image(24, 24, CV_8UC3, classes[c].second);
+        cv::Mat jitter(image.size(), CV_16SC3);
+        cv::randn(jitter, 0, 25);
+        image.convertTo(image, CV_16SC3);
+        image += jitter;
+        image.convertTo(image, CV_8UC3);
+        const std::string name = "images/" + classes[c].first + std::to_string(i) + ".png";
+        cv::imwrite((dir / name).string(), image);
+        const bool test = i >= 6;
+        csv << name << ',' << classes[c].first << ',' << (test ? "test" : "train") << ',' << (c == 2 ? 1 : 0)
+            << '\n';
+      }
+  }
+  void TearDown() override { std::filesystem::remove_all(dir); }
+  std::filesystem::path dir;
+};
+
+}  // namespace
+
+TEST_F(RunCommand, LearnsAManifestStreamAndWritesResults) {
+  const auto out = dir / "out";
+  const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                                  " --descriptor.kind hc_rgb --memory.metric bhattacharyya --memory.cap 3"
+                                  " --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json results = read_json(out / "results.json");
+  EXPECT_EQ(results["config"]["memory"]["cap"], 3);
+  EXPECT_EQ(results["config"]["descriptor"]["kind"], "hc_rgb");
+  ASSERT_EQ(results["steps"].size(), 2u);
+  EXPECT_EQ(results["steps"][0]["seen_labels"], 2);
+  EXPECT_EQ(results["steps"][0]["seen_samples"], 12);
+  EXPECT_EQ(results["steps"][0]["clusters"], 6);
+  EXPECT_EQ(results["steps"][1]["clusters"], 9);
+  EXPECT_EQ(results["steps"][1]["tested"], 6);
+  // Colour histograms separate pure colours: two of three test classes known after batch 0, all after batch 1.
+  EXPECT_NEAR(results["steps"][0]["accuracy"].get<double>(), 4.0 / 6.0, 1e-9);
+  EXPECT_DOUBLE_EQ(results["final"]["accuracy"].get<double>(), 1.0);
+  // 9 views of 24x24x3 bytes plus 9 centroids of 24 floats.
+  EXPECT_EQ(results["final"]["stored_bytes"], 9 * 24 * 24 * 3 + 9 * 24 * 4);
+  EXPECT_TRUE(std::filesystem::exists(out / "steps.csv"));
+  EXPECT_TRUE(std::filesystem::exists(out / "accuracy.png"));
+}
+
+TEST_F(RunCommand, ReadsATomlConfigAndTheCommandLineOverridesIt) {
+  const auto out = dir / "out";
+  std::ofstream(dir / "run.toml") << "[data]\nsource = \"manifest\"\nmanifest = \"" << (dir / "manifest.csv").string()
+                                  << "\"\n[descriptor]\nkind = \"hc_rgb\"\n[memory]\ncap = 2\nk = 1\n"
+                                  << "[output]\ndir = \"" << out.string() << "\"\n";
+  const Command command = run_ile("run --config " + (dir / "run.toml").string() + " --memory.cap 4");
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json results = read_json(out / "results.json");
+  EXPECT_EQ(results["config"]["memory"]["cap"], 4);
+  EXPECT_EQ(results["config"]["memory"]["k"], 1);
+  EXPECT_EQ(results["final"]["clusters"], 12);
+}
+
+TEST_F(RunCommand, AnUnknownConfigKeyIsRejected) {
+  std::ofstream(dir / "bad.toml") << "[memory]\ncapp = 2\n";
+  const Command command = run_ile("run --config " + (dir / "bad.toml").string());
+  EXPECT_NE(command.status, 0);
+  EXPECT_NE(command.output.find("memory.capp"), std::string::npos) << command.output;
+}
+
+TEST_F(RunCommand, AFailedRunNamesTheLineAndLeavesNoResults) {
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out);
+  std::ofstream(out / "results.json") << "{}";  // from an earlier run
+  std::ofstream(dir / "manifest.csv", std::ios::app) << "images/nowhere.png,red,train,0\n";
+  const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                                  " --output.dir " + out.string());
+  EXPECT_NE(command.status, 0);
+  EXPECT_NE(command.output.find("manifest.csv:26"), std::string::npos) << command.output;
+  EXPECT_FALSE(std::filesystem::exists(out / "results.json"));
+}
+
+TEST(InfoCommand, ReportsThreadsAndTheLoadedBlas) {
+  const Command command = run_ile("info --threads 2");
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("compute threads 2"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("blas /"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("libtorch 1."), std::string::npos) << command.output;
+}
+
+TEST(BenchKnnCommand, PrintsTheRatioToGemm) {
+  const Command command = run_ile("bench knn --queries 64 --centroids 200 --dim 32 --repeats 1");
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("knn / gemm = "), std::string::npos) << command.output;
+}
+
+TEST_F(RunCommand, BuildsAnOrbVocabularyAndLearnsWithBowOrb) {
+  // The vocabulary comes from other images than the stream's, as in the thesis.
+  const auto vocabulary_images = dir / "vocabulary-images";
+  std::filesystem::create_directories(vocabulary_images);
+  cv::RNG random(5);
+  for (int i = 0; i < 6; ++i) {
+    cv::Mat image(128, 128, CV_8UC3, cv::Scalar::all(128));
+    for (int r = 0; r < 30; ++r)
+      cv::rectangle(image, cv::Rect(random.uniform(0, 110), random.uniform(0, 110), 16, 16),
+                    cv::Scalar::all(random.uniform(0, 255)), cv::FILLED);
+    cv::imwrite((vocabulary_images / ("v" + std::to_string(i) + ".png")).string(), image);
+  }
+  const auto vocabulary = dir / "orb.yml";
+  const Command build = run_ile("vocab build --images " + vocabulary_images.string() + " --words 16 --out " +
+                                vocabulary.string());
+  ASSERT_EQ(build.status, 0) << build.output;
+  const auto out = dir / "out";
+  const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                                  " --descriptor.kind bow_orb --descriptor.size 64 --descriptor.vocabulary " +
+                                  vocabulary.string() + " --memory.metric bhattacharyya --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json results = read_json(out / "results.json");
+  EXPECT_EQ(results["final"]["clusters"], 18);
+  EXPECT_EQ(results["config"]["descriptor"]["kind"], "bow_orb");
+}
