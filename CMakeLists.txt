@@ -24,7 +24,7 @@ find_package(Torch REQUIRED)
 find_package(GTest REQUIRED)
 
 # One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow
-# data -> vision -> descriptors -> memory -> learner -> eval -> io -> cli.
+# data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> cli.
 function(ile_add_stage name)
   cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
   add_library(ile_${name} STATIC ${STAGE_SOURCES})
@@ -39,10 +39,19 @@ ile_add_stage(data
 ile_add_stage(vision
   SOURCES src/vision/image.cpp
   DEPS ile_data opencv_imgproc)
+ile_add_stage(encoders
+  SOURCES src/encoders/encoder.cpp src/encoders/mobilenet_v2.cpp src/encoders/resnet.cpp src/encoders/vgg.cpp
+          src/encoders/weights.cpp src/encoders/preprocess.cpp
+  DEPS ile_vision ${TORCH_LIBRARIES})
+target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
-          src/descriptors/bow_orb.cpp src/descriptors/factory.cpp
-  DEPS ile_vision Eigen3::Eigen opencv_features2d opencv_objdetect)
+          src/descriptors/bow_orb.cpp src/descriptors/encoder_descriptor.cpp src/descriptors/factory.cpp
+  DEPS ile_encoders Eigen3::Eigen opencv_features2d opencv_objdetect)
+ile_add_stage(train
+  SOURCES src/train/finetuner.cpp
+  DEPS ile_descriptors)
+target_precompile_headers(ile_train REUSE_FROM ile_encoders)
 # The cluster memory needs Eigen and BLAS only: no OpenCV, no LibTorch.
 ile_add_stage(memory
   SOURCES src/memory/metric.cpp src/memory/cluster_memory.cpp
@@ -55,18 +64,21 @@ ile_add_stage(eval
   SOURCES src/eval/evaluator.cpp src/eval/chart.cpp
   DEPS ile_learner)
 ile_add_stage(io
-  SOURCES src/io/atomic_file.cpp src/io/results.cpp
+  SOURCES src/io/atomic_file.cpp src/io/results.cpp src/io/report.cpp
   DEPS ile_eval nlohmann_json::nlohmann_json)
 
 add_executable(ile
-  src/cli/main.cpp src/cli/runtime.cpp src/cli/run.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp)
+  src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
+  src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
+  src/cli/weights.cpp src/cli/embed.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_compile_definitions(ile PRIVATE ILE_VERSION="${PROJECT_VERSION}")
-target_link_libraries(ile PRIVATE ile_io spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
+target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)
 
 enable_testing()
-set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+find_program(ILE_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)  # Debian's, which has torch
+set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR};ILE_PYTHON=${ILE_PYTHON}")
 
 # Registers tests/<stage>/test-<name>.cpp as one CTest executable.
 function(ile_add_test stage name)
@@ -83,8 +95,13 @@ ile_add_test(data fashion-mnist LIBS ile_data)
 ile_add_test(data manifest LIBS ile_data)
 ile_add_test(descriptors descriptors LIBS ile_descriptors)
 ile_add_test(descriptors bow-orb LIBS ile_descriptors)
+ile_add_test(encoders networks LIBS ile_encoders)
+ile_add_test(encoders weights LIBS ile_encoders)
+ile_add_test(encoders parity LIBS ile_encoders)
+ile_add_test(encoders preprocess LIBS ile_encoders)
 ile_add_test(memory metric LIBS ile_memory)
 ile_add_test(memory cluster-memory LIBS ile_memory)
+ile_add_test(train finetuner LIBS ile_train ile_eval)
 ile_add_test(learner learner LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
 ile_add_test(cli run LIBS ile_io)

@@ -1,7 +1,12 @@
 #include "commands.h"
 #include "runtime.h"
 
+#include "ile/encoders/encoder.h"
+#include "ile/encoders/preprocess.h"
 #include "ile/memory/cluster_memory.h"
+
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
 
 #include <spdlog/spdlog.h>
 
@@ -9,6 +14,7 @@
 #include <chrono>
 #include <cstdio>
 #include <functional>
+#include <map>
 #include <memory>
 #include <random>
 
@@ -69,6 +75,89 @@ void bench_knn(const KnnBench& b) {
   std::printf("knn / gemm = %.2f (target <= 1.5)\n", knn / gemm);
 }
 
+struct EncoderBench {
+  std::string arch = "mobilenet_v2";
+  int size = 128;
+  int batch = 32;
+  int iterations = 5;
+  bool python = true;
+  int threads = 0;
+};
+
+// Images per second of `step` over `iterations` calls after one warm-up call.
+double images_per_second(int batch, int iterations, const std::function<void()>& step) {
+  step();
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; i < iterations; ++i) step();
+  return batch * iterations / std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// torchvision's figures from scripts/bench_encoder.py, run with the same threads and allocator settings.
+nlohmann::json python_figures(const EncoderBench& b, int threads) {
+  const char* source_dir = std::getenv("ILE_SOURCE_DIR");
+  const std::string script = std::string(source_dir ? source_dir : ".") + "/scripts/bench_encoder.py";
+  const std::string command = malloc_environment() + " /usr/bin/python3 " + script + " --arch " + b.arch +
+                              " --size " + std::to_string(b.size) + " --batch " + std::to_string(b.batch) +
+                              " --iterations " + std::to_string(b.iterations) + " --threads " +
+                              std::to_string(threads);
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) return nullptr;
+  std::string output;
+  char buffer[4096];
+  while (std::fgets(buffer, sizeof buffer, pipe) != nullptr) output += buffer;
+  if (pclose(pipe) != 0) {
+    spdlog::warn("the PyTorch side failed ({}); run it by hand to see why", command);
+    return nullptr;
+  }
+  return nlohmann::json::parse(output, nullptr, false);
+}
+
+void bench_encoder(const EncoderBench& b) {
+  const int threads = configure_threads(b.threads);
+  torch::manual_seed(0);
+  const encoders::Encoder encoder = encoders::make_encoder(b.arch);
+  const torch::Tensor inputs = torch::rand({b.batch, 3, b.size, b.size});
+  const torch::Tensor labels = torch::randint(0, 1000, {b.batch});
+  std::map<std::string, double> ile;
+  for (const bool channels_last : {false, true}) {
+    const auto layout = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
+    const std::string suffix = channels_last ? "_channels_last" : "";
+    encoders::set_weight_layout(*encoder, layout);
+    const torch::Tensor x = inputs.contiguous(layout);
+    encoder->eval();
+    ile["inference" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+      c10::InferenceMode inference;
+      encoder->forward(x);
+    });
+    encoder->train();
+    torch::optim::SGD optimizer(encoder->parameters(), torch::optim::SGDOptions(1e-3).momentum(0.9));
+    ile["train" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+      optimizer.zero_grad();
+      torch::nn::functional::cross_entropy(encoder->forward(x), labels).backward();
+      optimizer.step();
+    });
+  }
+  std::printf("%s at %d px, batch %d, %d thread(s), %s\n", b.arch.c_str(), b.size, b.batch, threads,
+              allocator_summary().c_str());
+  std::printf("%-44s %10s\n", "images/s", "");
+  for (const auto& [name, value] : ile) std::printf("ile %-40s %10.1f\n", name.c_str(), value);
+  if (!b.python) return;
+  const nlohmann::json torch_figures = python_figures(b, threads);
+  if (!torch_figures.is_object()) {
+    std::printf("PyTorch figures unavailable\n");
+    return;
+  }
+  for (const auto& [name, value] : torch_figures.items())
+    std::printf("pytorch %-36s %10.1f\n", name.c_str(), value.get<double>());
+  const double best_inference = std::max({torch_figures["eager_inference"].get<double>(),
+                                          torch_figures["eager_channels_last_inference"].get<double>(),
+                                          torch_figures["torchscript_optimized_inference"].get<double>()});
+  const double ile_inference = std::max(ile["inference"], ile["inference_channels_last"]);
+  std::printf("inference: ile best / pytorch best = %.2f (target >= 1.0)\n", ile_inference / best_inference);
+  std::printf("training: ile channels_last / pytorch eager channels_last = %.2f (target >= 1.0)\n",
+              ile["train_channels_last"] / torch_figures["eager_channels_last_train"].get<double>());
+}
+
 }  // namespace
 
 void add_bench_command(CLI::App& app) {
@@ -86,6 +175,19 @@ void add_bench_command(CLI::App& app) {
       ->capture_default_str();
   add_threads_option(*knn, b->threads);
   knn->callback([b] { bench_knn(*b); });
+
+  auto* encoder = bench->add_subcommand("encoder", "CNN inference and training-step images/s, against PyTorch");
+  auto e = std::make_shared<EncoderBench>();
+  encoder->add_option("--arch", e->arch, "mobilenet_v2, resnet50 or vgg16")
+      ->check(CLI::IsMember(encoders::encoder_archs()))
+      ->capture_default_str();
+  encoder->add_option("--size", e->size, "input side in pixels")->check(CLI::Range(32, 1024))->capture_default_str();
+  encoder->add_option("--batch", e->batch, "images per step")->check(CLI::PositiveNumber)->capture_default_str();
+  encoder->add_option("--iterations", e->iterations, "timed steps per measure")->check(CLI::PositiveNumber)->capture_default_str();
+  encoder->add_option("--python", e->python, "also time torchvision in /usr/bin/python3 (scripts/bench_encoder.py)")
+      ->capture_default_str();
+  add_threads_option(*encoder, e->threads);
+  encoder->callback([e] { bench_encoder(*e); });
 }
 
 }  // namespace ile::cli

@@ -5,8 +5,12 @@
 namespace ile::cli {
 
 void add_run_command(CLI::App& app);
+void add_ablate_command(CLI::App& app);
+void add_forgetting_command(CLI::App& app);
 void add_info_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
 void add_vocab_command(CLI::App& app);
+void add_weights_command(CLI::App& app);
+void add_embed_command(CLI::App& app);
 
 }  // namespace ile::cli

@@ -10,10 +10,15 @@ int main(int argc, char** argv) {
   CLI::App app{"ILE: incrementally learned embeddings, continual object learning on CPUs", "ile"};
   app.set_version_flag("--version", std::string("ile ") + ILE_VERSION);
   app.require_subcommand(1);
+  ile::cli::add_config_option(app);
   ile::cli::add_run_command(app);
+  ile::cli::add_ablate_command(app);
+  ile::cli::add_forgetting_command(app);
   ile::cli::add_info_command(app);
   ile::cli::add_bench_command(app);
   ile::cli::add_vocab_command(app);
+  ile::cli::add_weights_command(app);
+  ile::cli::add_embed_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -15,16 +15,29 @@ namespace {
 constexpr int kMmapThreshold = 32 << 20;
 constexpr int kTrimThreshold = 1 << 30;
 
+bool allocator_tuned() {
+  const char* setting = std::getenv("ILE_MALLOC");
+  return setting == nullptr || std::string(setting) != "default";
+}
+
 }  // namespace
 
 void configure_allocator() {
+  if (!allocator_tuned()) return;
   mallopt(M_MMAP_THRESHOLD, kMmapThreshold);
   mallopt(M_TRIM_THRESHOLD, kTrimThreshold);
 }
 
 std::string allocator_summary() {
+  if (!allocator_tuned()) return "glibc malloc defaults (ILE_MALLOC=default)";
   return "glibc malloc, mmap threshold " + std::to_string(kMmapThreshold >> 20) + " MiB, trim threshold " +
          std::to_string(kTrimThreshold >> 20) + " MiB";
+}
+
+std::string malloc_environment() {
+  if (!allocator_tuned()) return "";
+  return "MALLOC_MMAP_THRESHOLD_=" + std::to_string(kMmapThreshold) +
+         " MALLOC_TRIM_THRESHOLD_=" + std::to_string(kTrimThreshold);
 }
 
 int configure_threads(int threads) {
@@ -56,14 +69,22 @@ std::string loaded_blas_library() {
 }
 
 std::vector<CLI::ConfigItem> SectionedConfig::from_config(std::istream& input) const {
+  const std::vector<CLI::App*> given = root_.get_subcommands();
+  if (given.empty()) throw CLI::ConfigError("--config needs a subcommand that takes it, e.g. `ile run --config F`");
   std::vector<CLI::ConfigItem> flat;
   for (CLI::ConfigItem item : CLI::ConfigTOML::from_config(input)) {
     if (item.name == "++" || item.name == "--") continue;  // section markers: only subcommands use them
     item.name = item.fullname();
-    item.parents = {subcommand_};
+    item.parents = {given.front()->get_name()};
     flat.push_back(std::move(item));
   }
   return flat;
+}
+
+void add_config_option(CLI::App& root) {
+  root.set_config("--config", "", "run, ablate, forgetting: TOML file whose [section] keys set --section.key");
+  root.config_formatter(std::make_shared<SectionedConfig>(root));
+  root.allow_config_extras(CLI::config_extras_mode::error);
 }
 
 }  // namespace ile::cli

@@ -7,9 +7,12 @@
 namespace ile::cli {
 
 // Keeps freed blocks in the heap: glibc otherwise returns large blocks to the OS on every free and each
-// training step page-faults its tensors in again, which is very slow on these VMs.
+// training step page-faults its tensors in again, which is very slow on these VMs. ILE_MALLOC=default in the
+// environment leaves glibc's defaults, to measure the difference.
 void configure_allocator();
 std::string allocator_summary();
+// The same settings as environment assignments for a child process ("MALLOC_...=N ..."), or "" when off.
+std::string malloc_environment();
 
 // LibTorch starts with one thread here and OpenCV runs its own pool: give LibTorch (and OpenMP, which
 // OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = all cores.
@@ -21,14 +24,22 @@ CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::stri
 // The BLAS shared library actually mapped into this process, read from /proc/self/maps.
 std::string loaded_blas_library();
 
-// TOML config files whose [section] tables map onto the options --section.key of one subcommand.
+// TOML config files whose [section] tables map onto the --section.key options of the subcommand given on
+// the command line (CLI11 reads config files for the root app only, so the root routes each key).
 class SectionedConfig : public CLI::ConfigTOML {
  public:
-  explicit SectionedConfig(std::string subcommand) : subcommand_(std::move(subcommand)) {}
+  explicit SectionedConfig(const CLI::App& root) : root_(root) {}
   std::vector<CLI::ConfigItem> from_config(std::istream& input) const override;
 
  private:
-  std::string subcommand_;
+  const CLI::App& root_;
 };
+
+// Installs --config on the root app; subcommands that take it must `fallthrough()`.
+void add_config_option(CLI::App& root);
+
+inline constexpr const char* kConfigFooter =
+    "Config: --config FILE.toml reads [section] key = value pairs for the --section.key options above;\n"
+    "options given on the command line win. Unknown keys are errors.";
 
 }  // namespace ile::cli

@@ -1,6 +1,7 @@
 #include "ile/descriptors/factory.h"
 
 #include "ile/descriptors/bow_orb.h"
+#include "ile/descriptors/encoder_descriptor.h"
 #include "ile/descriptors/hc_rgb.h"
 #include "ile/descriptors/hog.h"
 #include "ile/descriptors/raw.h"
@@ -19,7 +20,7 @@ std::string joined_kinds() {
 }  // namespace
 
 const std::vector<std::string>& descriptor_kinds() {
-  static const std::vector<std::string> kinds = {"raw", "hc_rgb", "hog", "bow_orb"};
+  static const std::vector<std::string> kinds = {"raw", "hc_rgb", "hog", "bow_orb", "mobilenet_v2", "resnet50", "vgg16"};
   return kinds;
 }
 
@@ -43,6 +44,7 @@ std::unique_ptr<Descriptor> make_descriptor(const DescriptorConfig& config) {
     const int side = config.size > 0 ? config.size : BowOrbDescriptor::kDefaultSide;
     return std::make_unique<BowOrbDescriptor>(OrbVocabulary::load(config.vocabulary), side);
   }
+  if (encoders::is_encoder_arch(config.kind)) return std::make_unique<EncoderDescriptor>(config.kind, config.encoder);
   throw std::invalid_argument("unknown descriptor kind '" + config.kind +
                               "'; valid kinds: " + joined_kinds());
 }

@@ -41,8 +41,7 @@ nlohmann::json step_json(const eval::StepRecord& step) {
 
 }  // namespace
 
-nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json& config,
-                            const std::string& stream_description) {
+nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json& context) {
   nlohmann::json steps = nlohmann::json::array();
   double train = 0, test = 0;
   for (const eval::StepRecord& step : record.steps) {
@@ -60,7 +59,10 @@ nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json&
                          {"clusters", last.clusters},
                          {"stored_bytes", last.stored_bytes}});
   }
-  return {{"config", config}, {"stream", stream_description}, {"steps", steps}, {"final", final_result}};
+  nlohmann::json results = context;
+  results["steps"] = steps;
+  results["final"] = final_result;
+  return results;
 }
 
 std::string steps_csv(const eval::RunRecord& record) {
@@ -91,15 +93,15 @@ cv::Mat accuracy_chart(const eval::RunRecord& record, const std::string& title) 
   return chart;
 }
 
-void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record,
-                       const nlohmann::json& config, const std::string& stream_description) {
+void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record, const nlohmann::json& context,
+                       const std::string& chart_title) {
   std::filesystem::create_directories(dir);
   write_file_atomically(dir / "steps.csv", steps_csv(record));
   std::vector<unsigned char> png;
-  if (!cv::imencode(".png", accuracy_chart(record, stream_description), png))
+  if (!cv::imencode(".png", accuracy_chart(record, chart_title), png))
     throw std::runtime_error((dir / "accuracy.png").string() + ": cannot encode the chart");
   write_file_atomically(dir / "accuracy.png", std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
-  write_file_atomically(dir / "results.json", results_json(record, config, stream_description).dump(2) + "\n");
+  write_file_atomically(dir / "results.json", results_json(record, context).dump(2) + "\n");
 }
 
 }  // namespace ile::io

@@ -27,8 +27,8 @@ descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_
 }
 
 Learner::Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-                 EncoderUpdater* updater)
-    : descriptor_(descriptor), memory_(memory_config), updater_(updater) {}
+                 train::EncoderUpdater* updater, RetrainData retrain_data)
+    : descriptor_(descriptor), memory_(memory_config), updater_(updater), retrain_data_(retrain_data) {}
 
 StepTimings Learner::learn(const data::Batch& batch) {
   StepTimings timings;
@@ -49,14 +49,19 @@ StepTimings Learner::learn(const data::Batch& batch) {
 
   if (updater_ != nullptr) {
     start = std::chrono::steady_clock::now();
-    std::vector<cv::Mat> stored;
+    std::vector<cv::Mat> training_views;
     std::vector<int> labels;
-    for (const memory::Cluster& cluster : memory_.clusters()) {
-      const ViewStore::View& view = views_.at(cluster.view_id);
-      stored.push_back(view.image);
-      labels.push_back(view.label);
+    if (retrain_data_ == RetrainData::batch) {
+      training_views = images;
+      for (const data::Sample& sample : batch) labels.push_back(sample.label);
+    } else {
+      for (const memory::Cluster& cluster : memory_.clusters()) {
+        const ViewStore::View& view = views_.at(cluster.view_id);
+        training_views.push_back(view.image);
+        labels.push_back(view.label);
+      }
     }
-    const bool changed = updater_->update(stored, labels);
+    const bool changed = updater_->update(training_views, labels);
     timings.update = seconds_since(start);
     if (changed) {
       start = std::chrono::steady_clock::now();

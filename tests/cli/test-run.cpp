@@ -164,3 +164,73 @@ TEST_F(RunCommand, BuildsAnOrbVocabularyAndLearnsWithBowOrb) {
   EXPECT_EQ(results["final"]["clusters"], 18);
   EXPECT_EQ(results["config"]["descriptor"]["kind"], "bow_orb");
 }
+
+TEST_F(RunCommand, VariantsDecideMemoryCapAndOfflineLearning) {
+  const std::string manifest = " --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                               " --descriptor.kind hc_rgb --memory.cap 2 --output.dir ";
+  Command command = run_ile("run --learner.variant inc" + manifest + (dir / "inc").string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_EQ(read_json(dir / "inc" / "results.json")["final"]["clusters"], 18);  // inc ignores the cap
+
+  command = run_ile("run --learner.variant inc+d" + manifest + (dir / "incd").string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_EQ(read_json(dir / "incd" / "results.json")["final"]["clusters"], 6);
+
+  command = run_ile("run --learner.variant off" + manifest + (dir / "off").string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json off = read_json(dir / "off" / "results.json");
+  EXPECT_EQ(off["steps"].size(), 1u);
+  EXPECT_EQ(off["final"]["clusters"], 18);
+  EXPECT_EQ(off["final"]["seen_labels"], 3);
+
+  command = run_ile("run --learner.variant inc+r" + manifest + (dir / "incr").string());
+  EXPECT_NE(command.status, 0);
+  EXPECT_NE(command.output.find("descriptor.kind must be a CNN"), std::string::npos) << command.output;
+}
+
+namespace {
+
+// A tiny MobileNetV2 setting: 32 px, one epoch per phase.
+std::string tiny_cnn(const std::filesystem::path& manifest) {
+  return " --data.source manifest --data.manifest " + manifest.string() +
+         " --descriptor.kind mobilenet_v2 --encoder.input_size 32 --memory.cap 4 --memory.metric cosine"
+         " --train.head_epochs 1 --train.all_epochs 1 --train.offline_epochs 1 --train.batch_size 4";
+}
+
+}  // namespace
+
+TEST_F(RunCommand, AblateWritesTheThesisTablesAndPictures) {
+  const auto out = dir / "ablation";
+  const Command command =
+      run_ile("ablate --variants off,inc,inc+d,inc+r,inc+d+r,off+r" + tiny_cnn(dir / "manifest.csv") +
+              " --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  for (const char* file : {"ablation.md", "ablation.csv", "accuracy.png", "time.png"})
+    EXPECT_TRUE(std::filesystem::exists(out / file)) << file;
+  std::ifstream csv(out / "ablation.csv");
+  std::string header, line;
+  std::getline(csv, header);
+  EXPECT_EQ(header, "variant,accuracy,std,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb");
+  std::vector<std::string> variants;
+  while (std::getline(csv, line)) variants.push_back(line.substr(0, line.find(',')));
+  EXPECT_EQ(variants, (std::vector<std::string>{"off", "inc", "inc+d", "inc+r", "inc+d+r", "off+r"}));
+  const nlohmann::json incdr = read_json(out / "inc+d+r" / "results.json");
+  EXPECT_EQ(incdr["config"]["learner"]["variant"], "inc+d+r");
+  EXPECT_EQ(incdr["final"]["clusters"], 12);
+  EXPECT_GT(incdr["steps"][0]["seconds"]["update"].get<double>(), 0.0);
+  EXPECT_NEAR(incdr["memory"]["network_mb"].get<double>(), (3504872 - 1000 * 1281 + 3 * 1281) * 4 / 1e6, 1e-3);
+  EXPECT_GT(incdr["memory"]["peak_rss_mb"].get<double>(), 10.0);
+  const nlohmann::json inc = read_json(out / "inc" / "results.json");
+  EXPECT_DOUBLE_EQ(inc["steps"][0]["seconds"]["update"].get<double>(), 0.0);
+}
+
+TEST_F(RunCommand, ForgettingComparesThreeRetrainingSources) {
+  const auto out = dir / "forgetting";
+  const Command command = run_ile("forgetting" + tiny_cnn(dir / "manifest.csv") + " --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_TRUE(std::filesystem::exists(out / "forgetting.png"));
+  std::ifstream md(out / "forgetting.md");
+  const std::string table{std::istreambuf_iterator<char>(md), {}};
+  for (const char* row : {"| new data only |", "| selection (inc+d+r) |", "| all data (inc+r) |"})
+    EXPECT_NE(table.find(row), std::string::npos) << table;
+}

@@ -173,7 +173,8 @@ TEST(Hog, RejectsInvalidSides) {
 }
 
 TEST(Factory, BuildsEveryKindWithDefaults) {
-  EXPECT_EQ(descriptor_kinds(), (std::vector<std::string>{"raw", "hc_rgb", "hog", "bow_orb"}));
+  EXPECT_EQ(descriptor_kinds(), (std::vector<std::string>{"raw", "hc_rgb", "hog", "bow_orb", "mobilenet_v2",
+                                                           "resnet50", "vgg16"}));
   EXPECT_EQ(make_descriptor({"raw", 0, {}})->name(), "raw");
   EXPECT_EQ(make_descriptor({"hc_rgb", 32, {}})->name(), "hc_rgb");
   const auto hog = make_descriptor({"hog", 0, {}});

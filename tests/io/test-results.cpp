@@ -70,7 +70,7 @@ TEST_F(AtomicFile, AFailureNamesThePath) {
 }
 
 TEST_F(Results, JsonHoldsConfigStepsAndFinal) {
-  const nlohmann::json json = io::results_json(two_steps(), {{"memory", {{"cap", 3}}}}, "tiny stream");
+  const nlohmann::json json = io::results_json(two_steps(), {{"config", {{"memory", {{"cap", 3}}}}}, {"stream", "tiny stream"}});
   EXPECT_EQ(json["config"]["memory"]["cap"], 3);
   EXPECT_EQ(json["stream"], "tiny stream");
   ASSERT_EQ(json["steps"].size(), 2u);

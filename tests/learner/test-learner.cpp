@@ -33,7 +33,7 @@ class MeanDescriptor : public descriptors::Descriptor {
   int version_ = 0;
 };
 
-class RecordingUpdater : public learner::EncoderUpdater {
+class RecordingUpdater : public train::EncoderUpdater {
  public:
   explicit RecordingUpdater(MeanDescriptor& descriptor) : descriptor_(descriptor) {}
   bool update(const std::vector<cv::Mat>& views, const std::vector<int>& labels) override {

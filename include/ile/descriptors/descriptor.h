@@ -16,6 +16,8 @@ class Descriptor {
  public:
   virtual ~Descriptor() = default;
   virtual std::string name() const = 0;
+  // One line for logs and results: the kind and what it was built from.
+  virtual std::string summary() const { return name(); }
   // Describes a batch of uint8 images (1 or 3 channels, BGR); one row per image.
   virtual Matrix describe(const std::vector<cv::Mat>& images) = 0;
   // Changes whenever the same image would get a different descriptor.

@@ -1,5 +1,6 @@
 #pragma once
 #include "ile/descriptors/descriptor.h"
+#include "ile/descriptors/encoder_descriptor.h"
 
 #include <filesystem>
 #include <memory>
@@ -8,9 +9,10 @@
 namespace ile::descriptors {
 
 struct DescriptorConfig {
-  std::string kind = "hog";          // raw | hc_rgb | hog | bow_orb
-  int size = 0;                      // resize side; 0 = the kind's default (raw: as stored)
+  std::string kind = "hog";          // raw | hc_rgb | hog | bow_orb | mobilenet_v2 | resnet50 | vgg16
+  int size = 0;                      // static kinds: resize side; 0 = the kind's default (raw: as stored)
   std::filesystem::path vocabulary;  // bow_orb only: file written by `ile vocab build`
+  EncoderConfig encoder;             // the CNN kinds
 };
 
 const std::vector<std::string>& descriptor_kinds();

@@ -9,16 +9,16 @@
 
 namespace ile::io {
 
-// results.json: {"config": ..., "stream": ..., "steps": [...], "final": {...}}.
-nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json& config,
-                            const std::string& stream_description);
+// results.json: the `context` object (e.g. "config", "stream", "descriptor") plus "steps": [...] and
+// "final": {...}.
+nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json& context);
 std::string steps_csv(const eval::RunRecord& record);
 // Accuracy per step above the number of labels seen per step.
 cv::Mat accuracy_chart(const eval::RunRecord& record, const std::string& title);
 
 // Writes steps.csv, accuracy.png and, last, results.json into `dir`, each atomically: results.json exists only
 // for a run that finished.
-void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record,
-                       const nlohmann::json& config, const std::string& stream_description);
+void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record, const nlohmann::json& context,
+                       const std::string& chart_title);
 
 }  // namespace ile::io

@@ -3,19 +3,12 @@
 #include "ile/descriptors/descriptor.h"
 #include "ile/learner/view_store.h"
 #include "ile/memory/cluster_memory.h"
+#include "ile/train/encoder_updater.h"
 
 #include <functional>
 #include <vector>
 
 namespace ile::learner {
-
-// The retraining seam of thesis Ch. 8: after each batch the learner hands it every stored view; it returns
-// true when the descriptor changed, and the learner then re-describes every stored view.
-class EncoderUpdater {
- public:
-  virtual ~EncoderUpdater() = default;
-  virtual bool update(const std::vector<cv::Mat>& views, const std::vector<int>& labels) = 0;
-};
 
 struct StepTimings {
   double describe = 0;  // seconds to describe the new batch
@@ -31,12 +24,16 @@ inline constexpr std::size_t kDescribeChunk = 256;
 descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
                                  const std::function<cv::Mat(std::size_t)>& image_at);
 
+// What an encoder update trains on: the views the memory keeps (ILE, thesis Ch. 8) or only the batch just
+// learned (the catastrophic-forgetting probe of Fig. 8.4).
+enum class RetrainData { stored_views, batch };
+
 // Thesis Alg. 1 driven by batches: describe, insert (the memory policy selects what to keep), keep the views
 // the memory references, and optionally update the encoder on them.
 class Learner {
  public:
   Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-          EncoderUpdater* updater = nullptr);
+          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views);
 
   StepTimings learn(const data::Batch& batch);
   std::vector<memory::Prediction> predict(const descriptors::Matrix& descriptors) const;
@@ -53,7 +50,8 @@ class Learner {
   descriptors::Descriptor& descriptor_;
   memory::ClusterMemory memory_;
   ViewStore views_;
-  EncoderUpdater* updater_;
+  train::EncoderUpdater* updater_;
+  RetrainData retrain_data_;
 };
 
 }  // namespace ile::learner

@@ -1,0 +1,63 @@
+#pragma once
+#include <torch/nn/module.h>
+#include <torch/nn/modules/linear.h>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace ile::encoders {
+
+// A torchvision classification network split as thesis Ch. 8 uses it: a backbone whose last global pooling
+// output is the embedding, and a replaceable linear head. Parameter and buffer names equal torchvision's, so
+// converted torchvision weights load one to one.
+class EncoderImpl : public torch::nn::Module {
+ public:
+  // What the head consumes, for images N x 3 x H x W (ImageNet-normalised): N x in_features of the head.
+  virtual torch::Tensor head_input(const torch::Tensor& images) = 0;
+  // The embedding, N x embedding_dim(), not L2-normalised: head_input, except vgg16 with gap512.
+  virtual torch::Tensor embed(const torch::Tensor& images) { return head_input(images); }
+  // Logits: head(dropout(head_input)), dropout as torchvision places it before the last Linear.
+  torch::Tensor forward(const torch::Tensor& images);
+  virtual double head_dropout() const { return 0.0; }
+
+  virtual std::string arch() const = 0;
+  virtual int64_t embedding_dim() const = 0;
+  int64_t num_classes() const;
+
+  // Resizes the head to n classes: rows of existing classes are kept, new rows initialised as torchvision
+  // initialises that head. The head is then a new module: optimisers must be given its parameters again.
+  void set_num_classes(int64_t n);
+  torch::nn::Linear& head() { return head_; }
+  // Parameters of the backbone only (everything but the head).
+  std::vector<torch::Tensor> backbone_parameters();
+
+ protected:
+  // Registers `head` under `name` inside `owner` (the module holding it in torchvision, e.g. `classifier`).
+  void set_head(torch::nn::Module& owner, const std::string& name, torch::nn::Linear head);
+  // How torchvision initialises new head rows for this network.
+  virtual void init_head_rows(torch::Tensor weight, torch::Tensor bias) = 0;
+  // Throws std::invalid_argument unless `images` is a float32 N x 3 x H x W batch.
+  static void check_images(const torch::Tensor& images);
+
+ private:
+  torch::nn::Linear head_{nullptr};
+  torch::nn::Module* head_owner_ = nullptr;
+  std::string head_name_;
+};
+
+using Encoder = std::shared_ptr<EncoderImpl>;
+
+const std::vector<std::string>& encoder_archs();  // mobilenet_v2, resnet50, vgg16
+bool is_encoder_arch(const std::string& name);
+
+struct EncoderOptions {
+  int64_t num_classes = 1000;
+  bool vgg_gap512 = false;  // vgg16: embed the pooled conv features (512) instead of fc7 (4096)
+};
+
+// Builds an architecture with torchvision's random initialisation from the global torch seed. Throws
+// std::invalid_argument for an unknown name.
+Encoder make_encoder(const std::string& arch, const EncoderOptions& options = {});
+
+}  // namespace ile::encoders

@@ -1,0 +1,61 @@
+#pragma once
+#include "ile/descriptors/encoder_descriptor.h"
+#include "ile/train/encoder_updater.h"
+
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+
+namespace ile::train {
+
+// Thesis Ch. 8: "all layers are frozen except the last one for 5 epochs with an SGD and a learning rate of
+// 0.001. In the second step, all the network layers are finetuned for 25 epochs with an SGD and a learning
+// rate of 0.0001." The thesis says only "SGD": momentum and weight decay are ILE's documented choices.
+struct FinetuneConfig {
+  int head_epochs = 5;
+  double head_lr = 1e-3;
+  int all_epochs = 25;
+  double all_lr = 1e-4;
+  int batch_size = 32;
+  double momentum = 0.9;
+  double weight_decay = 0.0;
+  std::uint64_t seed = 0;  // minibatch order (and flips with augment)
+  bool augment = false;    // random horizontal flips in phase 2
+};
+
+struct FinetuneTimings {
+  double preprocess = 0;  // stored views to one input tensor, once per update
+  double features = 0;    // phase 1: the frozen backbone's features, once
+  double head = 0;        // phase 1 epochs
+  double all = 0;         // phase 2 epochs
+};
+
+// Two-phase finetuning of an encoder descriptor on the stored views only.
+class TwoPhaseFinetuner : public EncoderUpdater {
+ public:
+  TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config);
+
+  // Resizes the head to max(label) + 1 classes, runs both phases, marks the descriptor changed.
+  bool update(const std::vector<cv::Mat>& views, const std::vector<int>& labels) override;
+
+  // Phase 1: the backbone stays frozen in eval mode, so its features are computed once and only the head is
+  // trained on them (dropout as torchvision places it before the head).
+  void train_head(const at::Tensor& inputs, const at::Tensor& targets);
+  // Phase 2: every layer in train mode.
+  void train_all(const at::Tensor& inputs, const at::Tensor& targets);
+
+  // The minibatches of the next epoch: a seeded permutation cut into batch_size pieces; a last piece of a
+  // single view joins the one before, since BatchNorm cannot train on one sample.
+  std::vector<at::Tensor> epoch_batches(int64_t count);
+
+  const FinetuneTimings& last_timings() const { return timings_; }
+  const FinetuneConfig& config() const { return config_; }
+
+ private:
+  descriptors::EncoderDescriptor& descriptor_;
+  FinetuneConfig config_;
+  std::uint64_t epochs_run_ = 0;  // seeds each epoch's order, so that every epoch differs yet reruns agree
+  FinetuneTimings timings_;
+};
+
+}  // namespace ile::train

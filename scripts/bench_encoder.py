@@ -1,0 +1,67 @@
+#!/usr/bin/python3
+"""The PyTorch side of `ile bench encoder`: torchvision's network timed the way ILE times its own.
+
+Usage: /usr/bin/python3 scripts/bench_encoder.py --arch mobilenet_v2 --size 128 --batch 32 --iterations 5 --threads 2
+Prints one JSON object of images per second: eager inference (contiguous and channels_last), TorchScript
+optimize_for_inference, and eager SGD training steps (contiguous and channels_last).
+"""
+import argparse
+import json
+import time
+
+import torch
+import torchvision
+
+
+def images_per_second(step, batch, iterations):
+    step()  # warm-up: allocations, oneDNN primitive creation
+    start = time.perf_counter()
+    for _ in range(iterations):
+        step()
+    return batch * iterations / (time.perf_counter() - start)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--arch", required=True, choices=["mobilenet_v2", "resnet50", "vgg16"])
+    parser.add_argument("--size", type=int, default=128)
+    parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--iterations", type=int, default=5)
+    parser.add_argument("--threads", type=int, required=True)
+    args = parser.parse_args()
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    model = getattr(torchvision.models, args.arch)()
+    inputs = torch.rand(args.batch, 3, args.size, args.size)
+    labels = torch.randint(0, 1000, (args.batch,))
+    results = {}
+
+    model.eval()
+    for layout, name in ((torch.contiguous_format, "eager"), (torch.channels_last, "eager_channels_last")):
+        net = model.to(memory_format=layout)
+        x = inputs.contiguous(memory_format=layout)
+        with torch.inference_mode():
+            results[name + "_inference"] = images_per_second(lambda: net(x), args.batch, args.iterations)
+    model = model.to(memory_format=torch.contiguous_format)
+    with torch.no_grad():
+        scripted = torch.jit.optimize_for_inference(torch.jit.script(model.eval()))
+        results["torchscript_optimized_inference"] = images_per_second(
+            lambda: scripted(inputs), args.batch, args.iterations)
+
+    for layout, name in ((torch.contiguous_format, "eager"), (torch.channels_last, "eager_channels_last")):
+        net = model.to(memory_format=layout).train()
+        x = inputs.contiguous(memory_format=layout)
+        optimizer = torch.optim.SGD(net.parameters(), lr=1e-3, momentum=0.9)
+
+        def train_step():
+            optimizer.zero_grad()
+            torch.nn.functional.cross_entropy(net(x), labels).backward()
+            optimizer.step()
+
+        results[name + "_train"] = images_per_second(train_step, args.batch, args.iterations)
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()

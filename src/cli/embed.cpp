@@ -1,0 +1,88 @@
+#include "commands.h"
+#include "runtime.h"
+
+#include "ile/data/manifest.h"
+#include "ile/descriptors/encoder_descriptor.h"
+#include "ile/io/atomic_file.h"
+#include "ile/learner/learner.h"
+
+#include <spdlog/spdlog.h>
+
+#include <memory>
+#include <sstream>
+
+namespace ile::cli {
+
+namespace {
+
+struct EmbedOptions {
+  std::string arch = "mobilenet_v2";
+  descriptors::EncoderConfig encoder;
+  std::vector<std::string> images;
+  std::filesystem::path manifest;
+  std::filesystem::path out;
+  int threads = 0;
+};
+
+void embed(const EmbedOptions& o) {
+  configure_threads(o.threads);
+  data::Batch samples;
+  if (!o.manifest.empty()) {
+    const data::Stream stream = data::manifest_stream(o.manifest);
+    for (const data::Batch& batch : stream.train_batches) samples.insert(samples.end(), batch.begin(), batch.end());
+    samples.insert(samples.end(), stream.test.begin(), stream.test.end());
+  }
+  for (const std::string& path : o.images) {
+    data::Sample sample;
+    sample.path = path;
+    sample.origin = path;
+    samples.push_back(sample);
+  }
+  if (samples.empty()) throw CLI::ValidationError("ile embed", "give images or --manifest");
+
+  descriptors::EncoderDescriptor descriptor(o.arch, o.encoder);
+  spdlog::info("embedding {} images with {}", samples.size(), descriptor.summary());
+  std::ostringstream csv;
+  csv.precision(9);
+  std::size_t done = 0;
+  // Chunks bound memory and give progress; describe_all decodes each chunk's images on demand.
+  constexpr std::size_t kChunk = 1024;
+  for (std::size_t start = 0; start < samples.size(); start += kChunk) {
+    const std::size_t count = std::min(kChunk, samples.size() - start);
+    const descriptors::Matrix rows = learner::describe_all(
+        descriptor, count, [&](std::size_t i) { return data::load_image(samples[start + i]); });
+    for (std::size_t i = 0; i < count; ++i) {
+      csv << (samples[start + i].path.empty() ? samples[start + i].origin : samples[start + i].path);
+      for (Eigen::Index j = 0; j < rows.cols(); ++j) csv << ',' << rows(static_cast<Eigen::Index>(i), j);
+      csv << '\n';
+    }
+    done += count;
+    spdlog::info("{}/{} images embedded", done, samples.size());
+  }
+  io::write_file_atomically(o.out, csv.str());
+  spdlog::info("wrote {}", o.out.string());
+}
+
+}  // namespace
+
+void add_embed_command(CLI::App& app) {
+  auto* command = app.add_subcommand(
+      "embed", "write one CSV row per image: its path, then its embedding (the same preprocessing as `ile run`)");
+  auto o = std::make_shared<EmbedOptions>();
+  command->add_option("--arch", o->arch, "mobilenet_v2, resnet50 or vgg16")
+      ->check(CLI::IsMember(encoders::encoder_archs()))
+      ->capture_default_str();
+  command->add_option("--weights", o->encoder.weights, "ILE weight file (empty = seeded random init)");
+  command->add_option("--size", o->encoder.input_size, "input side in pixels")->check(CLI::Range(32, 1024))->capture_default_str();
+  command->add_option("--normalize", o->encoder.normalize, "L2-normalise embeddings")->capture_default_str();
+  command->add_option("--gap512", o->encoder.gap512, "vgg16: pooled conv features instead of fc7")->capture_default_str();
+  command->add_option("--batch", o->encoder.batch_size, "images per forward pass")->check(CLI::PositiveNumber)->capture_default_str();
+  command->add_option("--seed", o->encoder.seed, "seed of the random init when no weights are given")->capture_default_str();
+  command->add_option("--manifest", o->manifest, "embed every row of a manifest CSV (train rows, then test rows)");
+  command->add_option("--out", o->out, "CSV file to write")->required();
+  command->add_option("images", o->images, "image files")->check(CLI::ExistingFile);
+  add_threads_option(*command, o->threads);
+  command->callback([o] { embed(*o); });
+}
+
+}  // namespace ile::cli

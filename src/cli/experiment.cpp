@@ -1,0 +1,226 @@
+#include "experiment.h"
+
+#include "runtime.h"
+
+#include "ile/data/manifest.h"
+#include "ile/descriptors/encoder_descriptor.h"
+
+#include <spdlog/spdlog.h>
+
+#include <fstream>
+#include <memory>
+
+namespace ile::cli {
+
+const std::vector<std::string>& variant_names() {
+  static const std::vector<std::string> names = {"off", "off+r", "inc", "inc+d", "inc+r", "inc+d+r"};
+  return names;
+}
+
+void add_experiment_options(CLI::App& run, ExperimentConfig& c) {
+  run.add_option("--data.source", c.source, "fashion_mnist or manifest")
+      ->check(CLI::IsMember({"fashion_mnist", "manifest"}))
+      ->capture_default_str();
+  run.add_option("--data.manifest", c.manifest, "manifest CSV (path,label,split,batch[,group]) for data.source = manifest");
+  run.add_option("--data.dir", c.fashion.dir, "folder of the Fashion-MNIST IDX .gz files")->capture_default_str();
+  run.add_option("--data.classes_per_batch", c.fashion.classes_per_batch, "fashion_mnist: new classes per batch")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  run.add_option("--data.train_per_class", c.fashion.train_per_class, "fashion_mnist: training images per class (0 = all)")
+      ->capture_default_str();
+  run.add_option("--data.test_per_class", c.fashion.test_per_class, "fashion_mnist: test images per class (0 = all)")
+      ->capture_default_str();
+  run.add_option("--data.seed", c.fashion.seed, "fashion_mnist: seed of the in-batch shuffle")->capture_default_str();
+  run.add_option("--descriptor.kind", c.descriptor.kind, "raw, hc_rgb, hog, bow_orb, mobilenet_v2, resnet50 or vgg16")
+      ->check(CLI::IsMember(descriptors::descriptor_kinds()))
+      ->capture_default_str();
+  run.add_option("--descriptor.size", c.descriptor.size,
+                 "resize side before describing (0 = the kind's default: raw as stored, hog 64, bow_orb 128)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  run.add_option("--descriptor.vocabulary", c.descriptor.vocabulary, "bow_orb: vocabulary from `ile vocab build`");
+  run.add_option("--encoder.weights", c.descriptor.encoder.weights,
+                 "CNN kinds: ILE weight file from scripts/convert_torchvision.py (empty = seeded random init)");
+  run.add_option("--encoder.input_size", c.descriptor.encoder.input_size, "CNN kinds: input side in pixels")
+      ->check(CLI::Range(32, 1024))
+      ->capture_default_str();
+  run.add_option("--encoder.normalize", c.descriptor.encoder.normalize, "CNN kinds: L2-normalise embeddings")
+      ->capture_default_str();
+  run.add_option("--encoder.gap512", c.descriptor.encoder.gap512,
+                 "vgg16: embed the pooled conv features (512) instead of fc7 (4096)")
+      ->capture_default_str();
+  run.add_option("--encoder.channels_last", c.descriptor.encoder.channels_last,
+                 "CNN kinds: channels_last memory layout (faster on CPU, same results)")
+      ->capture_default_str();
+  run.add_option("--encoder.batch_size", c.descriptor.encoder.batch_size, "CNN kinds: images per forward pass")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  run.add_option("--learner.variant", c.variant,
+                 "off, off+r, inc, inc+d (memory.cap applies) or inc+r, inc+d+r (finetune a CNN after each batch)")
+      ->check(CLI::IsMember(variant_names()))
+      ->capture_default_str();
+  run.add_option("--train.head_epochs", c.finetune.head_epochs, "+r phase 1: epochs on the head, backbone frozen")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  run.add_option("--train.head_lr", c.finetune.head_lr, "+r phase 1: SGD learning rate")->capture_default_str();
+  run.add_option("--train.all_epochs", c.finetune.all_epochs, "+r phase 2: epochs on all layers")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  run.add_option("--train.all_lr", c.finetune.all_lr, "+r phase 2: SGD learning rate")->capture_default_str();
+  run.add_option("--train.offline_epochs", c.offline_epochs, "off+r: epochs on all layers over all training data")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  run.add_option("--train.offline_lr", c.offline_lr, "off+r: SGD learning rate")->capture_default_str();
+  run.add_option("--train.batch_size", c.finetune.batch_size, "views per SGD step (changes results)")
+      ->check(CLI::Range(2, 4096))
+      ->capture_default_str();
+  run.add_option("--train.momentum", c.finetune.momentum, "SGD momentum (the thesis says only SGD)")
+      ->capture_default_str();
+  run.add_option("--train.weight_decay", c.finetune.weight_decay, "SGD weight decay")->capture_default_str();
+  run.add_option("--train.seed", c.finetune.seed, "seed of the minibatch order and of augmentation")
+      ->capture_default_str();
+  run.add_option("--train.augment", c.finetune.augment, "random horizontal flips in phase 2")->capture_default_str();
+  run.add_option("--memory.cap", c.cap, "clusters kept per label, S, for the +d variants")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  run.add_option("--memory.policy", c.policy, "closest, combination or random: how a full label is shrunk")
+      ->check(CLI::IsMember(memory::policy_names()))
+      ->capture_default_str();
+  run.add_option("--memory.metric", c.metric, "euclidean, cosine or bhattacharyya")
+      ->check(CLI::IsMember(memory::metric_names()))
+      ->capture_default_str();
+  run.add_option("--memory.k", c.k, "neighbours voting in k-NN")->check(CLI::PositiveNumber)->capture_default_str();
+  run.add_option("--memory.n_updates", c.n_updates, "combination: every n-th full insert removes the worst cluster")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  run.add_option("--memory.unknown_distance", c.unknown_distance,
+                 "predict `unknown` when the nearest centroid is farther than this (0 = off)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  run.add_option("--run.seed", c.seed, "seed of the random memory policy and of a CNN's random init")->capture_default_str();
+  add_threads_option(run, c.threads, "--run.threads");
+  run.add_option("--output.dir", c.output_dir, "folder for results.json, steps.csv and accuracy.png")
+      ->capture_default_str();
+}
+
+namespace {
+
+// A config value as JSON: numbers and booleans typed, everything else a string.
+nlohmann::json typed(const std::string& text) {
+  if (text == "true" || text == "false") return text == "true";
+  try {
+    std::size_t used = 0;
+    const long long integer = std::stoll(text, &used);
+    if (used == text.size()) return integer;
+    const double real = std::stod(text, &used);
+    if (used == text.size()) return real;
+  } catch (const std::exception&) {
+  }
+  return text;
+}
+
+bool has(const std::string& variant, const std::string& part) { return variant.find(part) != std::string::npos; }
+
+// Linux resets a process's peak RSS when "5" is written to clear_refs, so each variant gets its own peak.
+void reset_peak_rss() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+double peak_rss_mb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;  // in kB
+  return 0;
+}
+
+// The offline variants see every training sample as one batch.
+data::Stream all_at_once(const data::Stream& stream) {
+  data::Stream offline = stream;
+  offline.train_batches.assign(1, {});
+  for (const data::Batch& batch : stream.train_batches)
+    offline.train_batches[0].insert(offline.train_batches[0].end(), batch.begin(), batch.end());
+  return offline;
+}
+
+}  // namespace
+
+nlohmann::json effective_config(const CLI::App& command) {
+  nlohmann::json config = nlohmann::json::object();
+  for (const CLI::Option* option : command.get_options()) {
+    const std::string name = option->get_single_name();
+    const auto dot = name.find('.');
+    if (dot == std::string::npos) continue;
+    const std::string value = option->count() > 0 ? option->as<std::string>() : option->get_default_str();
+    config[name.substr(0, dot)][name.substr(dot + 1)] = typed(value);
+  }
+  return config;
+}
+
+data::Stream load_stream(const ExperimentConfig& c) {
+  if (c.source == "manifest") {
+    if (c.manifest.empty()) throw CLI::ValidationError("--data.manifest", "is required when data.source = manifest");
+    return data::manifest_stream(c.manifest);
+  }
+  return data::fashion_mnist_stream(c.fashion);
+}
+
+VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, const std::string& variant,
+                       learner::RetrainData retrain_data) {
+  reset_peak_rss();
+  const bool offline = variant.rfind("off", 0) == 0;
+  const bool retrain = has(variant, "+r");
+  descriptors::DescriptorConfig descriptor_config = c.descriptor;
+  descriptor_config.encoder.seed = c.seed;
+  const std::unique_ptr<descriptors::Descriptor> descriptor = descriptors::make_descriptor(descriptor_config);
+  auto* encoder = dynamic_cast<descriptors::EncoderDescriptor*>(descriptor.get());
+  if (retrain && encoder == nullptr)
+    throw CLI::ValidationError("--learner.variant", variant + " retrains the encoder: descriptor.kind must be a CNN");
+
+  train::FinetuneConfig finetune = c.finetune;
+  if (offline) {  // thesis: "the re-training is done for 50 epochs with SGD and learning rate 0.001"
+    finetune.head_epochs = 0;
+    finetune.all_epochs = c.offline_epochs;
+    finetune.all_lr = c.offline_lr;
+  }
+  std::unique_ptr<train::TwoPhaseFinetuner> finetuner;
+  if (retrain) finetuner = std::make_unique<train::TwoPhaseFinetuner>(*encoder, finetune);
+
+  memory::MemoryConfig memory_config;
+  memory_config.cap = has(variant, "+d") ? c.cap : 0;
+  memory_config.policy = memory::parse_policy(c.policy);
+  memory_config.metric = memory::parse_metric(c.metric);
+  memory_config.k = c.k;
+  memory_config.n_updates = c.n_updates;
+  if (c.unknown_distance > 0) memory_config.unknown_distance = c.unknown_distance;
+  memory_config.seed = c.seed;
+  learner::Learner learner(*descriptor, memory_config, finetuner.get(), retrain_data);
+
+  const data::Stream& learned = offline ? all_at_once(stream) : stream;
+  spdlog::info("{}: {}, descriptor {}", variant, learned.description, descriptor->summary());
+  const std::size_t steps = learned.train_batches.size();
+  VariantRun run{variant, {}, descriptor->summary(), 0, 0};
+  run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s) {
+    std::string training = fmt::format("describe {:.2f} s, insert {:.2f} s", s.train.describe, s.train.insert);
+    if (finetuner) {
+      const train::FinetuneTimings& t = finetuner->last_timings();
+      training += fmt::format(", finetune {:.1f} s (features {:.1f}, head {:.1f}, all layers {:.1f}), re-embed {:.1f} s",
+                              s.train.update, t.features, t.head, t.all, s.train.reembed);
+    }
+    spdlog::info("{} step {}/{}: {} samples, {} labels seen, accuracy {:.2f}%, {} clusters, {:.1f} MB stored ({}, test {:.2f} s)",
+                 variant, s.step, steps, s.seen_samples, s.seen_labels, 100 * s.evaluation.accuracy, s.clusters,
+                 s.stored_bytes / 1e6, training, s.evaluation.describe_seconds + s.evaluation.predict_seconds);
+  });
+  if (encoder != nullptr) {
+    int64_t parameters = 0;
+    for (const at::Tensor& p : encoder->encoder().parameters()) parameters += p.numel();
+    run.network_mb = static_cast<double>(parameters) * sizeof(float) / 1e6;
+  }
+  run.peak_rss_mb = peak_rss_mb();
+  return run;
+}
+
+nlohmann::json memory_table(const VariantRun& run) {
+  const double stored = run.record.steps.empty() ? 0.0 : run.record.steps.back().stored_bytes / 1e6;
+  return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
+}
+
+}  // namespace ile::cli

@@ -1,0 +1,65 @@
+#pragma once
+#include "ile/data/fashion_mnist.h"
+#include "ile/descriptors/factory.h"
+#include "ile/eval/evaluator.h"
+#include "ile/learner/learner.h"
+#include "ile/train/finetuner.h"
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+// What `ile run`, `ile ablate` and `ile forgetting` share: the configuration keys and one learning run of a
+// variant of thesis Ch. 8 on a stream.
+namespace ile::cli {
+
+struct ExperimentConfig {
+  std::string source = "fashion_mnist";
+  std::filesystem::path manifest;
+  data::FashionMnistConfig fashion;
+  descriptors::DescriptorConfig descriptor;
+  std::string variant = "inc+d";
+  train::FinetuneConfig finetune;
+  int offline_epochs = 50;
+  double offline_lr = 1e-3;
+  std::size_t cap = 20;
+  std::string policy = "closest";
+  std::string metric = "euclidean";
+  int k = 5;
+  int n_updates = 5;
+  float unknown_distance = 0;
+  std::uint64_t seed = 0;
+  int threads = 0;
+  std::filesystem::path output_dir = "runs/default";
+};
+
+// off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
+// inc: batch by batch, unlimited memory; +d: memory.cap clusters per label; +r: finetune after every batch.
+const std::vector<std::string>& variant_names();
+
+void add_experiment_options(CLI::App& command, ExperimentConfig& config);
+// Every --section.key option of `command` with its effective value, nested as {"section": {"key": value}}.
+nlohmann::json effective_config(const CLI::App& command);
+
+data::Stream load_stream(const ExperimentConfig& config);
+
+struct VariantRun {
+  std::string variant;
+  eval::RunRecord record;
+  std::string descriptor;  // the descriptor's summary
+  double network_mb = 0;   // parameters of a CNN descriptor (thesis Table 8.4), 0 for static ones
+  double peak_rss_mb = 0;  // of this variant's run
+};
+
+// Learns `stream` as `variant` prescribes; `retrain_data` chooses what +r finetunes on (the forgetting probe
+// retrains on each batch alone). Logs one line per step.
+VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& config, const std::string& variant,
+                       learner::RetrainData retrain_data = learner::RetrainData::stored_views);
+
+nlohmann::json memory_table(const VariantRun& run);
+
+}  // namespace ile::cli

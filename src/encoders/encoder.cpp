@@ -1,0 +1,104 @@
+#include "ile/encoders/encoder.h"
+
+#include "ile/encoders/mobilenet_v2.h"
+#include "ile/encoders/resnet.h"
+#include "ile/encoders/vgg.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace ile::encoders {
+namespace {
+
+void check_num_classes(const std::string& arch, int64_t n) {
+  if (n < 1) {
+    throw std::invalid_argument(arch + ": number of classes must be positive, got " + std::to_string(n));
+  }
+}
+
+std::string joined_archs() {
+  std::string joined;
+  for (const std::string& arch : encoder_archs()) joined += (joined.empty() ? "" : ", ") + arch;
+  return joined;
+}
+
+}  // namespace
+
+torch::Tensor EncoderImpl::forward(const torch::Tensor& images) {
+  return head_->forward(torch::dropout(head_input(images), head_dropout(), is_training()));
+}
+
+int64_t EncoderImpl::num_classes() const { return head_->weight.size(0); }
+
+void EncoderImpl::set_num_classes(int64_t n) {
+  check_num_classes(arch(), n);
+  const torch::nn::Linear old_head = head_;
+  torch::nn::Linear new_head(old_head->weight.size(1), n);
+  new_head->to(old_head->weight.device(), old_head->weight.scalar_type());
+  new_head->train(is_training());
+  {
+    torch::NoGradGuard no_grad;
+    const int64_t kept = std::min(old_head->weight.size(0), n);
+    new_head->weight.narrow(0, 0, kept).copy_(old_head->weight.narrow(0, 0, kept));
+    new_head->bias.narrow(0, 0, kept).copy_(old_head->bias.narrow(0, 0, kept));
+    if (n > kept) {
+      init_head_rows(new_head->weight.narrow(0, kept, n - kept), new_head->bias.narrow(0, kept, n - kept));
+    }
+  }
+  set_head(*head_owner_, head_name_, new_head);
+}
+
+std::vector<torch::Tensor> EncoderImpl::backbone_parameters() {
+  std::vector<torch::Tensor> backbone;
+  for (const torch::Tensor& parameter : parameters()) {
+    if (!parameter.is_same(head_->weight) && !parameter.is_same(head_->bias)) backbone.push_back(parameter);
+  }
+  return backbone;
+}
+
+void EncoderImpl::set_head(torch::nn::Module& owner, const std::string& name, torch::nn::Linear head) {
+  // Replacing keeps the child's place among its siblings, so parameter order stays torchvision's.
+  if (owner.named_children().contains(name)) {
+    owner.replace_module(name, head);
+  } else {
+    owner.register_module(name, head);
+  }
+  head_ = std::move(head);
+  head_owner_ = &owner;
+  head_name_ = name;
+}
+
+void EncoderImpl::check_images(const torch::Tensor& images) {
+  if (images.dim() != 4 || images.size(1) != 3 || images.scalar_type() != torch::kFloat) {
+    std::ostringstream message;
+    message << "encoder expects float32 images of shape N x 3 x H x W, got " << images.scalar_type()
+            << " of shape " << images.sizes();
+    throw std::invalid_argument(message.str());
+  }
+}
+
+const std::vector<std::string>& encoder_archs() {
+  static const std::vector<std::string> archs = {"mobilenet_v2", "resnet50", "vgg16"};
+  return archs;
+}
+
+bool is_encoder_arch(const std::string& name) {
+  const std::vector<std::string>& archs = encoder_archs();
+  return std::find(archs.begin(), archs.end(), name) != archs.end();
+}
+
+Encoder make_encoder(const std::string& arch, const EncoderOptions& options) {
+  if (is_encoder_arch(arch)) check_num_classes(arch, options.num_classes);
+  if (arch == "mobilenet_v2") return std::make_shared<MobileNetV2Impl>(options.num_classes);
+  if (arch == "resnet50") return std::make_shared<ResNet50Impl>(options.num_classes);
+  if (arch == "vgg16") return std::make_shared<Vgg16Impl>(options.num_classes, options.vgg_gap512);
+  throw std::invalid_argument("unknown encoder arch '" + arch + "'; valid archs: " + joined_archs());
+}
+
+}  // namespace ile::encoders

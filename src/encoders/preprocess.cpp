@@ -1,0 +1,44 @@
+#include "ile/encoders/preprocess.h"
+
+#include "ile/vision/image.h"
+
+#include <opencv2/imgproc.hpp>
+#include <torch/torch.h>
+
+#include <stdexcept>
+#include <string>
+
+namespace ile::encoders {
+
+at::Tensor to_input_batch(const std::vector<cv::Mat>& images, int side, bool channels_last) {
+  if (side <= 0) throw std::invalid_argument("input size must be positive, got " + std::to_string(side));
+  // N x H x W x C contiguous is exactly the channels_last layout of the N x C x H x W view below.
+  at::Tensor batch = torch::empty({static_cast<int64_t>(images.size()), side, side, 3}, torch::kFloat32);
+  for (std::size_t i = 0; i < images.size(); ++i) {
+    const cv::Mat& image = images[i];
+    if (image.empty() || image.depth() != CV_8U)
+      throw std::invalid_argument("image " + std::to_string(i) + " is empty or not 8-bit");
+    cv::Mat rgb;
+    switch (image.channels()) {
+      case 1: cv::cvtColor(image, rgb, cv::COLOR_GRAY2RGB); break;
+      case 3: cv::cvtColor(image, rgb, cv::COLOR_BGR2RGB); break;
+      case 4: cv::cvtColor(image, rgb, cv::COLOR_BGRA2RGB); break;
+      default: throw std::invalid_argument("image " + std::to_string(i) + " has an unsupported channel count");
+    }
+    const cv::Mat resized = vision::resize_square(rgb, side);
+    cv::Mat normalized(side, side, CV_32FC3, batch[static_cast<int64_t>(i)].data_ptr<float>());
+    resized.convertTo(normalized, CV_32FC3, 1.0 / 255.0);
+    cv::subtract(normalized, cv::Scalar(kImageNetMean[0], kImageNetMean[1], kImageNetMean[2]), normalized);
+    cv::divide(normalized, cv::Scalar(kImageNetStd[0], kImageNetStd[1], kImageNetStd[2]), normalized);
+  }
+  at::Tensor nchw = batch.permute({0, 3, 1, 2});
+  return channels_last ? nchw : nchw.contiguous();
+}
+
+void set_weight_layout(torch::nn::Module& module, at::MemoryFormat format) {
+  torch::NoGradGuard no_grad;
+  for (at::Tensor& parameter : module.parameters())
+    if (parameter.dim() == 4) parameter.set_data(parameter.data().contiguous(format));
+}
+
+}  // namespace ile::encoders

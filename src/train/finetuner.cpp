@@ -1,0 +1,113 @@
+#include "ile/train/finetuner.h"
+
+#include "ile/encoders/preprocess.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <stdexcept>
+
+namespace ile::train {
+
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+torch::optim::SGD make_sgd(std::vector<at::Tensor> parameters, double lr, const FinetuneConfig& config) {
+  return torch::optim::SGD(std::move(parameters),
+                           torch::optim::SGDOptions(lr).momentum(config.momentum).weight_decay(config.weight_decay));
+}
+
+}  // namespace
+
+TwoPhaseFinetuner::TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config)
+    : descriptor_(descriptor), config_(config) {
+  if (config_.batch_size < 2) throw std::invalid_argument("train.batch_size must be at least 2 (BatchNorm)");
+  if (config_.head_epochs < 0 || config_.all_epochs < 0) throw std::invalid_argument("epochs must be >= 0");
+}
+
+std::vector<at::Tensor> TwoPhaseFinetuner::epoch_batches(int64_t count) {
+  at::Generator generator = at::detail::createCPUGenerator(config_.seed * 1000003 + epochs_run_++);
+  const at::Tensor order = torch::randperm(count, generator, torch::kLong);
+  std::vector<at::Tensor> batches;
+  for (int64_t start = 0; start < count; start += config_.batch_size) {
+    const int64_t end = std::min<int64_t>(count, start + config_.batch_size);
+    if (end - start == 1 && !batches.empty())
+      batches.back() = order.slice(0, start - batches.back().size(0), end);
+    else
+      batches.push_back(order.slice(0, start, end));
+  }
+  return batches;
+}
+
+void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& targets) {
+  encoders::EncoderImpl& encoder = descriptor_.encoder();
+  auto start = std::chrono::steady_clock::now();
+  encoder.eval();
+  at::Tensor features;
+  {
+    torch::NoGradGuard no_grad;
+    std::vector<at::Tensor> parts;
+    for (int64_t first = 0; first < inputs.size(0); first += config_.batch_size)
+      parts.push_back(encoder.head_input(inputs.slice(0, first, first + config_.batch_size)));
+    features = torch::cat(parts);
+  }
+  timings_.features += seconds_since(start);
+
+  start = std::chrono::steady_clock::now();
+  torch::nn::Linear& head = encoder.head();
+  head->train();
+  torch::optim::SGD optimizer = make_sgd(head->parameters(), config_.head_lr, config_);
+  for (int epoch = 0; epoch < config_.head_epochs; ++epoch)
+    for (const at::Tensor& batch : epoch_batches(inputs.size(0))) {
+      optimizer.zero_grad();
+      const at::Tensor input = torch::dropout(features.index_select(0, batch), encoder.head_dropout(), true);
+      torch::nn::functional::cross_entropy(head(input), targets.index_select(0, batch)).backward();
+      optimizer.step();
+    }
+  encoder.eval();
+  timings_.head += seconds_since(start);
+}
+
+void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& targets) {
+  encoders::EncoderImpl& encoder = descriptor_.encoder();
+  const auto start = std::chrono::steady_clock::now();
+  encoder.train();
+  torch::optim::SGD optimizer = make_sgd(encoder.parameters(), config_.all_lr, config_);
+  for (int epoch = 0; epoch < config_.all_epochs; ++epoch) {
+    for (const at::Tensor& batch : epoch_batches(inputs.size(0))) {
+      at::Tensor input = inputs.index_select(0, batch);
+      if (config_.augment) {
+        const at::Tensor flip = torch::rand({input.size(0)}) < 0.5;
+        input = torch::where(flip.view({-1, 1, 1, 1}), input.flip({3}), input);
+      }
+      if (descriptor_.config().channels_last) input = input.contiguous(at::MemoryFormat::ChannelsLast);
+      optimizer.zero_grad();
+      torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch)).backward();
+      optimizer.step();
+    }
+  }
+  encoder.eval();
+  timings_.all += seconds_since(start);
+}
+
+bool TwoPhaseFinetuner::update(const std::vector<cv::Mat>& views, const std::vector<int>& labels) {
+  if (views.size() != labels.size()) throw std::invalid_argument("finetune: views and labels differ in count");
+  if (views.size() < 2) return false;  // BatchNorm needs two views; nothing to learn from one
+  timings_ = {};
+  auto start = std::chrono::steady_clock::now();
+  const at::Tensor inputs =
+      encoders::to_input_batch(views, descriptor_.config().input_size, descriptor_.config().channels_last);
+  const at::Tensor targets = torch::tensor(std::vector<int64_t>(labels.begin(), labels.end()), torch::kLong);
+  timings_.preprocess = seconds_since(start);
+  descriptor_.encoder().set_num_classes(*std::max_element(labels.begin(), labels.end()) + 1);
+  train_head(inputs, targets);
+  train_all(inputs, targets);
+  descriptor_.mark_changed();
+  return true;
+}
+
+}  // namespace ile::train

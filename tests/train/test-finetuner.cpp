@@ -1,0 +1,167 @@
+#include "ile/encoders/preprocess.h"
+#include "ile/eval/evaluator.h"
+#include "ile/train/finetuner.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <torch/torch.h>
+
+#include <map>
+
+using namespace ile;
+
+namespace {
+
+descriptors::EncoderConfig small_encoder() {
+  descriptors::EncoderConfig config;
+  config.input_size = 32;
+  config.seed = 3;
+  return config;
+}
+
+std::vector<cv::Mat> views(int count) {
+  cv::RNG random(11);
+  std::vector<cv::Mat> images;
+  for (int i = 0; i < count; ++i) {
+    cv::Mat image(32, 32, CV_8UC3);
+    random.fill(image, cv::RNG::UNIFORM, 0, 255);
+    images.push_back(image);
+  }
+  return images;
+}
+
+std::map<std::string, at::Tensor> snapshot(torch::nn::Module& module) {
+  std::map<std::string, at::Tensor> tensors;
+  for (const auto& item : module.named_parameters()) tensors[item.key()] = item.value().detach().clone();
+  for (const auto& item : module.named_buffers()) tensors[item.key()] = item.value().detach().clone();
+  return tensors;
+}
+
+// A fresh network's BatchNorm statistics are (0, 1), under which its eval-mode features nearly vanish and the
+// head would get no gradient worth the name: forward passes in train mode give them the data's statistics.
+void calibrate(encoders::EncoderImpl& encoder, const at::Tensor& inputs) {
+  torch::NoGradGuard no_grad;
+  encoder.train();
+  for (int i = 0; i < 30; ++i) encoder.forward(inputs);
+  encoder.eval();
+}
+
+bool is_head(const std::string& name) { return name.rfind("classifier.1.", 0) == 0; }
+
+class Finetuner : public ::testing::Test {
+ protected:
+  void SetUp() override { torch::manual_seed(0); }
+  std::vector<cv::Mat> images = views(10);
+  std::vector<int> labels = {0, 1, 2, 0, 1, 2, 0, 1, 2, 0};
+  at::Tensor targets = torch::tensor(std::vector<int64_t>(labels.begin(), labels.end()));
+};
+
+}  // namespace
+
+TEST_F(Finetuner, PhaseOneOnCachedFeaturesEqualsTheNaiveLoop) {
+  train::FinetuneConfig config;
+  config.head_epochs = 5;
+  config.batch_size = 4;
+  descriptors::EncoderDescriptor cached(
+      "mobilenet_v2", small_encoder()), naive("mobilenet_v2", small_encoder());
+  cached.encoder().set_num_classes(3);
+  naive.encoder().set_num_classes(3);
+  const at::Tensor inputs = encoders::to_input_batch(images, 32);
+  calibrate(cached.encoder(), inputs);
+  calibrate(naive.encoder(), inputs);
+
+  torch::manual_seed(7);
+  train::TwoPhaseFinetuner(cached, config).train_head(inputs, targets);
+
+  // The naive loop: every minibatch goes through the frozen backbone again, 5 times over the data.
+  torch::manual_seed(7);
+  train::TwoPhaseFinetuner schedule(naive, config);
+  encoders::EncoderImpl& encoder = naive.encoder();
+  encoder.eval();
+  torch::optim::SGD optimizer(encoder.head()->parameters(), torch::optim::SGDOptions(config.head_lr).momentum(config.momentum));
+  for (int epoch = 0; epoch < config.head_epochs; ++epoch)
+    for (const at::Tensor& batch : schedule.epoch_batches(inputs.size(0))) {
+      at::Tensor features;
+      {
+        torch::NoGradGuard no_grad;
+        features = encoder.head_input(inputs.index_select(0, batch));
+      }
+      optimizer.zero_grad();
+      const at::Tensor logits = encoder.head()(torch::dropout(features, encoder.head_dropout(), true));
+      torch::nn::functional::cross_entropy(logits, targets.index_select(0, batch)).backward();
+      optimizer.step();
+    }
+
+  const at::Tensor difference = (cached.encoder().head()->weight - naive.encoder().head()->weight).abs().max();
+  EXPECT_LE(difference.item<float>(), 1e-5);
+  EXPECT_LE((cached.encoder().head()->bias - naive.encoder().head()->bias).abs().max().item<float>(), 1e-5);
+}
+
+TEST_F(Finetuner, PhaseOneChangesOnlyTheHead) {
+  train::FinetuneConfig config;
+  descriptors::EncoderDescriptor descriptor("mobilenet_v2", small_encoder());
+  descriptor.encoder().set_num_classes(3);
+  const at::Tensor inputs = encoders::to_input_batch(images, 32);
+  calibrate(descriptor.encoder(), inputs);
+  const auto before = snapshot(descriptor.encoder());
+  train::TwoPhaseFinetuner(descriptor, config).train_head(inputs, targets);
+  for (const auto& [name, tensor] : snapshot(descriptor.encoder())) {
+    if (is_head(name))
+      EXPECT_FALSE(torch::equal(tensor, before.at(name))) << name;
+    else
+      EXPECT_TRUE(torch::equal(tensor, before.at(name))) << name;
+  }
+}
+
+TEST_F(Finetuner, PhaseTwoChangesEveryLayer) {
+  train::FinetuneConfig config;
+  config.all_epochs = 2;
+  descriptors::EncoderDescriptor descriptor("mobilenet_v2", small_encoder());
+  descriptor.encoder().set_num_classes(3);
+  const auto before = snapshot(descriptor.encoder());
+  train::TwoPhaseFinetuner(descriptor, config).train_all(encoders::to_input_batch(images, 32), targets);
+  for (const auto& item : descriptor.encoder().named_parameters())
+    EXPECT_FALSE(torch::equal(item.value(), before.at(item.key()))) << item.key();
+}
+
+TEST_F(Finetuner, UpdateGrowsTheHeadKeepingOldClassesRows) {
+  train::FinetuneConfig config;
+  config.head_epochs = 0;
+  config.all_epochs = 0;
+  descriptors::EncoderDescriptor descriptor("mobilenet_v2", small_encoder());
+  descriptor.encoder().set_num_classes(2);
+  const at::Tensor old_weight = descriptor.encoder().head()->weight.detach().clone();
+  const int version = descriptor.version();
+  train::TwoPhaseFinetuner finetuner(descriptor, config);
+  EXPECT_TRUE(finetuner.update(images, labels));
+  EXPECT_EQ(descriptor.encoder().num_classes(), 3);
+  EXPECT_TRUE(torch::equal(descriptor.encoder().head()->weight.slice(0, 0, 2), old_weight));
+  EXPECT_NE(descriptor.version(), version);
+}
+
+TEST_F(Finetuner, TheLearnerReembedsEveryCentroidAfterAnUpdate) {
+  train::FinetuneConfig config;
+  config.head_epochs = 1;
+  config.all_epochs = 1;
+  descriptors::EncoderDescriptor descriptor("mobilenet_v2", small_encoder());
+  train::TwoPhaseFinetuner finetuner(descriptor, config);
+  learner::Learner learner(descriptor, memory::MemoryConfig{}, &finetuner);
+  data::Batch batch;
+  for (std::size_t i = 0; i < images.size(); ++i) {
+    data::Sample sample;
+    sample.image = images[i];
+    sample.label = labels[i];
+    batch.push_back(sample);
+  }
+  const descriptors::Matrix before = descriptor.describe(images);
+  learner.learn(batch);
+  const descriptors::Matrix after = descriptor.describe(images);
+  ASSERT_EQ(learner.memory().size(), images.size());
+  for (std::size_t i = 0; i < learner.memory().size(); ++i) {
+    const std::uint64_t view = learner.memory().clusters()[i].view_id;
+    // views are stored in batch order, so view id i is image i
+    const Eigen::RowVectorXf centroid = learner.memory().centroids().row(i);
+    EXPECT_LE((centroid - after.row(view)).cwiseAbs().maxCoeff(), 1e-5) << "centroid " << i;
+    EXPECT_GT((centroid - before.row(view)).cwiseAbs().maxCoeff(), 1e-6) << "centroid " << i << " was not re-embedded";
+  }
+}
