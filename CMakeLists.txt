@@ -49,17 +49,19 @@ ile_add_stage(descriptors
           src/descriptors/bow_orb.cpp src/descriptors/encoder_descriptor.cpp src/descriptors/factory.cpp
   DEPS ile_encoders Eigen3::Eigen opencv_features2d opencv_objdetect)
 ile_add_stage(train
-  SOURCES src/train/finetuner.cpp
-  DEPS ile_descriptors)
+  SOURCES src/train/finetuner.cpp src/train/softmax_regression.cpp
+  DEPS ile_descriptors ile_memory)
 target_precompile_headers(ile_train REUSE_FROM ile_encoders)
 # The cluster memory needs Eigen and BLAS only: no OpenCV, no LibTorch.
 ile_add_stage(memory
   SOURCES src/memory/metric.cpp src/memory/cluster_memory.cpp
-  DEPS Eigen3::Eigen ${BLAS_LIBRARIES} OpenMP::OpenMP_CXX)
+  DEPS Eigen3::Eigen ${BLAS_LIBRARIES})
 target_compile_definitions(ile_memory PUBLIC EIGEN_USE_BLAS)
+# Private: OpenMP's flags would otherwise reach every dependent and invalidate their precompiled headers.
+target_link_libraries(ile_memory PRIVATE OpenMP::OpenMP_CXX)
 ile_add_stage(learner
   SOURCES src/learner/view_store.cpp src/learner/learner.cpp
-  DEPS ile_descriptors ile_memory)
+  DEPS ile_train)
 ile_add_stage(eval
   SOURCES src/eval/evaluator.cpp src/eval/chart.cpp
   DEPS ile_learner)

@@ -13,7 +13,7 @@
 namespace ile::cli {
 
 const std::vector<std::string>& variant_names() {
-  static const std::vector<std::string> names = {"off", "off+r", "inc", "inc+d", "inc+r", "inc+d+r"};
+  static const std::vector<std::string> names = {"off", "off+r", "inc", "inc+d", "inc+r", "inc+d+r", "softmax"};
   return names;
 }
 
@@ -56,7 +56,8 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   run.add_option("--learner.variant", c.variant,
-                 "off, off+r, inc, inc+d (memory.cap applies) or inc+r, inc+d+r (finetune a CNN after each batch)")
+                 "off, off+r, inc, inc+d (memory.cap applies), inc+r, inc+d+r (finetune a CNN after each batch) "
+                 "or softmax (incremental softmax regression on fixed descriptors)")
       ->check(CLI::IsMember(variant_names()))
       ->capture_default_str();
   run.add_option("--train.head_epochs", c.finetune.head_epochs, "+r phase 1: epochs on the head, backbone frozen")
@@ -192,7 +193,9 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   memory_config.n_updates = c.n_updates;
   if (c.unknown_distance > 0) memory_config.unknown_distance = c.unknown_distance;
   memory_config.seed = c.seed;
-  learner::Learner learner(*descriptor, memory_config, finetuner.get(), retrain_data);
+  std::unique_ptr<train::SoftmaxRegression> softmax;
+  if (variant == "softmax") softmax = std::make_unique<train::SoftmaxRegression>(c.finetune);
+  learner::Learner learner(*descriptor, memory_config, finetuner.get(), retrain_data, softmax.get());
 
   const data::Stream& learned = offline ? all_at_once(stream) : stream;
   spdlog::info("{}: {}, descriptor {}", variant, learned.description, descriptor->summary());
@@ -214,6 +217,7 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
     for (const at::Tensor& p : encoder->encoder().parameters()) parameters += p.numel();
     run.network_mb = static_cast<double>(parameters) * sizeof(float) / 1e6;
   }
+  if (softmax) run.network_mb += static_cast<double>(softmax->parameter_count()) * sizeof(float) / 1e6;
   run.peak_rss_mb = peak_rss_mb();
   return run;
 }

@@ -38,7 +38,8 @@ struct ExperimentConfig {
 };
 
 // off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
-// inc: batch by batch, unlimited memory; +d: memory.cap clusters per label; +r: finetune after every batch.
+// inc: batch by batch, unlimited memory; +d: memory.cap clusters per label; +r: finetune after every batch;
+// softmax: the incremental softmax-regression baseline on fixed descriptors.
 const std::vector<std::string>& variant_names();
 
 void add_experiment_options(CLI::App& command, ExperimentConfig& config);

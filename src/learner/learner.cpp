@@ -27,8 +27,12 @@ descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_
 }
 
 Learner::Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-                 train::EncoderUpdater* updater, RetrainData retrain_data)
-    : descriptor_(descriptor), memory_(memory_config), updater_(updater), retrain_data_(retrain_data) {}
+                 train::EncoderUpdater* updater, RetrainData retrain_data, train::SoftmaxRegression* softmax)
+    : descriptor_(descriptor),
+      memory_(memory_config),
+      updater_(updater),
+      retrain_data_(retrain_data),
+      softmax_(softmax) {}
 
 StepTimings Learner::learn(const data::Batch& batch) {
   StepTimings timings;
@@ -40,6 +44,13 @@ StepTimings Learner::learn(const data::Batch& batch) {
   timings.describe = seconds_since(start);
 
   start = std::chrono::steady_clock::now();
+  if (softmax_ != nullptr) {
+    std::vector<int> labels;
+    for (const data::Sample& sample : batch) labels.push_back(sample.label);
+    softmax_->learn(described, labels);
+    timings.update = seconds_since(start);
+    return timings;
+  }
   for (std::size_t i = 0; i < batch.size(); ++i) {
     const std::uint64_t view = views_.add(images[i], batch[i].label);
     for (std::uint64_t dropped : memory_.insert(described.row(static_cast<Eigen::Index>(i)), batch[i].label, view))
@@ -80,7 +91,7 @@ void Learner::reembed() {
 }
 
 std::vector<memory::Prediction> Learner::predict(const descriptors::Matrix& descriptors) const {
-  return memory_.predict(descriptors);
+  return softmax_ != nullptr ? softmax_->predict(descriptors) : memory_.predict(descriptors);
 }
 
 std::size_t Learner::stored_bytes() const {

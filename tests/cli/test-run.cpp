@@ -234,3 +234,18 @@ TEST_F(RunCommand, ForgettingComparesThreeRetrainingSources) {
   for (const char* row : {"| new data only |", "| selection (inc+d+r) |", "| all data (inc+r) |"})
     EXPECT_NE(table.find(row), std::string::npos) << table;
 }
+
+TEST_F(RunCommand, TheSoftmaxBaselineKeepsNoViews) {
+  const auto out = dir / "softmax";
+  const Command command = run_ile("run --learner.variant softmax --data.source manifest --data.manifest " +
+                                  (dir / "manifest.csv").string() +
+                                  " --descriptor.kind hc_rgb --train.head_epochs 50 --train.head_lr 0.5 --output.dir " +
+                                  out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json results = read_json(out / "results.json");
+  EXPECT_EQ(results["final"]["clusters"], 0);
+  EXPECT_EQ(results["final"]["stored_bytes"], 0);
+  // Pure colours are linearly separable: batch 0 teaches red and green (4 of 6 test views), batch 1 blue.
+  EXPECT_NEAR(results["steps"][0]["accuracy"].get<double>(), 4.0 / 6.0, 1e-9);
+  EXPECT_GE(results["final"]["accuracy"].get<double>(), 2.0 / 6.0);
+}

@@ -2,6 +2,8 @@
 // logits and embeddings. tests/encoders/make_reference.py computes torchvision's side, so this test needs
 // Debian's python3-torch and python3-torchvision and fails, never skips, without them.
 #include <gtest/gtest.h>
+
+#include "encoders/python_runner.h"
 #include <torch/csrc/jit/serialization/pickle.h>
 #include <torch/torch.h>
 #include <unistd.h>
@@ -26,26 +28,9 @@ const std::vector<int> kSizes = {64, 224};
 // channels_last is checked at the small size only: the layout, not the size, changes the kernels.
 constexpr int kChannelsLastSize = 64;
 
-std::string environment(const char* name) {
-  const char* value = std::getenv(name);
-  if (value == nullptr)
-    throw std::runtime_error(std::string(name) + " is not set: run the test through ctest");
-  return value;
-}
-
-std::string quoted(const std::string& text) { return "'" + text + "'"; }
-
-// Runs $ILE_PYTHON with `arguments`; returns "" on success, else the command and its output.
-std::string run_python(const std::string& arguments, const fs::path& log) {
-  const std::string command =
-      quoted(environment("ILE_PYTHON")) + " " + arguments + " > " + quoted(log.string()) + " 2>&1";
-  if (std::system(command.c_str()) == 0) return "";
-  std::ifstream in(log);
-  std::ostringstream output;
-  output << in.rdbuf();
-  return command + " failed; scripts/setup.sh installs python3-torch and python3-torchvision:\n" +
-         output.str();
-}
+using ile::testing::environment;
+using ile::testing::quoted;
+using ile::testing::run_python;
 
 // torchvision's outputs for one image size, by the names make_reference.py gives them.
 c10::impl::GenericDict read_reference(const fs::path& file) {

@@ -1,5 +1,7 @@
 // ILE weight files: scripts/convert_torchvision.py's output read back, and every way a file can be wrong.
 #include <gtest/gtest.h>
+
+#include "encoders/python_runner.h"
 #include <torch/torch.h>
 #include <unistd.h>
 
@@ -24,26 +26,9 @@ using ile::encoders::load_weights;
 using ile::encoders::make_encoder;
 using ile::encoders::WeightsFile;
 
-std::string environment(const char* name) {
-  const char* value = std::getenv(name);
-  if (value == nullptr)
-    throw std::runtime_error(std::string(name) + " is not set: run the test through ctest");
-  return value;
-}
-
-std::string quoted(const std::string& text) { return "'" + text + "'"; }
-
-// Runs $ILE_PYTHON with `arguments`; returns "" on success, else the command and its output.
-std::string run_python(const std::string& arguments, const fs::path& log) {
-  const std::string command =
-      quoted(environment("ILE_PYTHON")) + " " + arguments + " > " + quoted(log.string()) + " 2>&1";
-  if (std::system(command.c_str()) == 0) return "";
-  std::ifstream in(log);
-  std::ostringstream output;
-  output << in.rdbuf();
-  return command + " failed; scripts/setup.sh installs python3-torch and python3-torchvision:\n" +
-         output.str();
-}
+using ile::testing::environment;
+using ile::testing::quoted;
+using ile::testing::run_python;
 
 // Writes the files the tests read from `converted`, a random mobilenet_v2 written by the converter:
 // sums.txt with every tensor's sum as Python computes it, foreign files, and ILE files with a tensor

@@ -4,6 +4,7 @@
 #include "ile/learner/view_store.h"
 #include "ile/memory/cluster_memory.h"
 #include "ile/train/encoder_updater.h"
+#include "ile/train/softmax_regression.h"
 
 #include <functional>
 #include <vector>
@@ -29,11 +30,13 @@ descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_
 enum class RetrainData { stored_views, batch };
 
 // Thesis Alg. 1 driven by batches: describe, insert (the memory policy selects what to keep), keep the views
-// the memory references, and optionally update the encoder on them.
+// the memory references, and optionally update the encoder on them. With a softmax baseline the learner
+// trains that classifier on each batch's descriptors instead and keeps nothing.
 class Learner {
  public:
   Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views);
+          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views,
+          train::SoftmaxRegression* softmax = nullptr);
 
   StepTimings learn(const data::Batch& batch);
   std::vector<memory::Prediction> predict(const descriptors::Matrix& descriptors) const;
@@ -52,6 +55,7 @@ class Learner {
   ViewStore views_;
   train::EncoderUpdater* updater_;
   RetrainData retrain_data_;
+  train::SoftmaxRegression* softmax_;
 };
 
 }  // namespace ile::learner
