@@ -17,7 +17,7 @@ EncoderDescriptor::EncoderDescriptor(const std::string& arch, EncoderConfig conf
   if (config_.weights.empty()) {
     torch::manual_seed(config_.seed);
     encoder_ = encoders::make_encoder(arch, options);
-    origin_ = "random init, seed " + std::to_string(config_.seed) + " (no weights given)";
+    origin_ = "random init with seed " + std::to_string(config_.seed) + ", no weights given";
   } else {
     encoder_ = encoders::load_encoder(config_.weights, options);
     if (encoder_->arch() != arch)

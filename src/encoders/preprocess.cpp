@@ -38,7 +38,9 @@ at::Tensor to_input_batch(const std::vector<cv::Mat>& images, int side, bool cha
 void set_weight_layout(torch::nn::Module& module, at::MemoryFormat format) {
   torch::NoGradGuard no_grad;
   for (at::Tensor& parameter : module.parameters())
-    if (parameter.dim() == 4) parameter.set_data(parameter.data().contiguous(format));
+    // The RGB stem convolution is left alone: autograd returns its gradient contiguous, and a weight of another
+    // layout would make every backward pass copy it (LibTorch warns "gradient layout contract").
+    if (parameter.dim() == 4 && parameter.size(1) != 3) parameter.set_data(parameter.data().contiguous(format));
 }
 
 }  // namespace ile::encoders

@@ -9,6 +9,8 @@
 #include <cstdio>
 #include <fstream>
 #include <random>
+#include <sstream>
+#include <algorithm>
 
 namespace {
 
@@ -248,4 +250,32 @@ TEST_F(RunCommand, TheSoftmaxBaselineKeepsNoViews) {
   // Pure colours are linearly separable: batch 0 teaches red and green (4 of 6 test views), batch 1 blue.
   EXPECT_NEAR(results["steps"][0]["accuracy"].get<double>(), 4.0 / 6.0, 1e-9);
   EXPECT_GE(results["final"]["accuracy"].get<double>(), 2.0 / 6.0);
+}
+
+TEST_F(RunCommand, EmbedWritesOneRowPerImageLikeTheRunDescribesIt) {
+  const auto csv = dir / "embeddings.csv";
+  const std::string images = (dir / "images" / "red0.png").string() + " " + (dir / "images" / "blue1.png").string();
+  const Command command = run_ile("embed --arch mobilenet_v2 --size 32 --out " + csv.string() + " " + images);
+  ASSERT_EQ(command.status, 0) << command.output;
+  std::ifstream in(csv);
+  std::vector<std::vector<std::string>> rows;
+  for (std::string line; std::getline(in, line);) {
+    std::vector<std::string> fields;
+    std::stringstream stream(line);
+    for (std::string field; std::getline(stream, field, ',');) fields.push_back(field);
+    rows.push_back(fields);
+  }
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[0][0], (dir / "images" / "red0.png").string());
+  ASSERT_EQ(rows[1].size(), 1u + 1280u);
+  double norm = 0;
+  for (std::size_t i = 1; i < rows[1].size(); ++i) norm += std::stod(rows[1][i]) * std::stod(rows[1][i]);
+  EXPECT_NEAR(norm, 1.0, 1e-4) << "embeddings are L2-normalised by default";
+
+  const auto manifest_csv = dir / "manifest-embeddings.csv";
+  const Command manifest = run_ile("embed --arch mobilenet_v2 --size 32 --manifest " + (dir / "manifest.csv").string() +
+                                   " --out " + manifest_csv.string());
+  ASSERT_EQ(manifest.status, 0) << manifest.output;
+  std::ifstream all(manifest_csv);
+  EXPECT_EQ(std::count(std::istreambuf_iterator<char>(all), {}, '\n'), 24);
 }

@@ -16,8 +16,8 @@ inline constexpr std::array<float, 3> kImageNetStd = {0.229f, 0.224f, 0.225f};
 // channels_last (the faster layout for these CNNs on CPU) unless `channels_last` is false.
 at::Tensor to_input_batch(const std::vector<cv::Mat>& images, int side, bool channels_last = true);
 
-// Stores every 4-d parameter (convolution weights) of `module` in `format`, so convolutions on channels_last
-// input do not convert their weights on every call.
+// Stores the convolution weights of `module` (4-d parameters, but for the 3-channel stem) in `format`, so
+// convolutions on channels_last input do not convert their weights on every call.
 void set_weight_layout(torch::nn::Module& module, at::MemoryFormat format);
 
 }  // namespace ile::encoders
