@@ -2,8 +2,7 @@
 
 #include "ile/eval/chart.h"
 #include "ile/io/atomic_file.h"
-
-#include <opencv2/imgcodecs.hpp>
+#include "ile/io/results.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -37,12 +36,6 @@ std::string fixed(double value, int decimals) {
   char text[64];
   std::snprintf(text, sizeof text, "%.*f", decimals, value);
   return text;
-}
-
-void write_png(const std::filesystem::path& path, const cv::Mat& image) {
-  std::vector<unsigned char> png;
-  if (!cv::imencode(".png", image, png)) throw std::runtime_error(path.string() + ": cannot encode the chart");
-  write_file_atomically(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
 }
 
 std::size_t longest(const std::vector<ComparedRun>& runs) {
@@ -120,8 +113,8 @@ cv::Mat time_comparison_chart(const std::vector<ComparedRun>& runs, const std::s
 void write_comparison(const std::filesystem::path& dir, const std::string& stem, const std::vector<ComparedRun>& runs,
                       const std::string& title, const std::string& accuracy_png, const std::string& time_png) {
   std::filesystem::create_directories(dir);
-  write_png(dir / accuracy_png, accuracy_comparison_chart(runs, title));
-  if (!time_png.empty()) write_png(dir / time_png, time_comparison_chart(runs, title));
+  write_png_atomically(dir / accuracy_png, accuracy_comparison_chart(runs, title));
+  if (!time_png.empty()) write_png_atomically(dir / time_png, time_comparison_chart(runs, title));
   write_file_atomically(dir / (stem + ".csv"), comparison_csv(runs));
   write_file_atomically(dir / (stem + ".md"), comparison_markdown(runs, title));
 }

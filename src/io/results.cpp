@@ -93,14 +93,17 @@ cv::Mat accuracy_chart(const eval::RunRecord& record, const std::string& title) 
   return chart;
 }
 
+void write_png_atomically(const std::filesystem::path& path, const cv::Mat& image) {
+  std::vector<unsigned char> png;
+  if (!cv::imencode(".png", image, png)) throw std::runtime_error(path.string() + ": cannot encode the image");
+  write_file_atomically(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+}
+
 void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record, const nlohmann::json& context,
                        const std::string& chart_title) {
   std::filesystem::create_directories(dir);
   write_file_atomically(dir / "steps.csv", steps_csv(record));
-  std::vector<unsigned char> png;
-  if (!cv::imencode(".png", accuracy_chart(record, chart_title), png))
-    throw std::runtime_error((dir / "accuracy.png").string() + ": cannot encode the chart");
-  write_file_atomically(dir / "accuracy.png", std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  write_png_atomically(dir / "accuracy.png", accuracy_chart(record, chart_title));
   write_file_atomically(dir / "results.json", results_json(record, context).dump(2) + "\n");
 }
 

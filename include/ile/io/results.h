@@ -16,6 +16,9 @@ std::string steps_csv(const eval::RunRecord& record);
 // Accuracy per step above the number of labels seen per step.
 cv::Mat accuracy_chart(const eval::RunRecord& record, const std::string& title);
 
+// Encodes `image` as PNG and writes it atomically; throws naming the path.
+void write_png_atomically(const std::filesystem::path& path, const cv::Mat& image);
+
 // Writes steps.csv, accuracy.png and, last, results.json into `dir`, each atomically: results.json exists only
 // for a run that finished.
 void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record, const nlohmann::json& context,
