@@ -129,6 +129,12 @@ void bench_encoder(const EncoderBench& b) {
       c10::InferenceMode inference;
       encoder->forward(x);
     });
+    if (const auto folded = encoder->folded_embedding()) {
+      ile["inference_bn_folded" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+        c10::InferenceMode inference;
+        encoder->head()(folded(x));
+      });
+    }
     encoder->train();
     torch::optim::SGD optimizer(encoder->parameters(), torch::optim::SGDOptions(1e-3).momentum(0.9));
     ile["train" + suffix] = images_per_second(b.batch, b.iterations, [&] {
@@ -152,7 +158,9 @@ void bench_encoder(const EncoderBench& b) {
   const double best_inference = std::max({torch_figures["eager_inference"].get<double>(),
                                           torch_figures["eager_channels_last_inference"].get<double>(),
                                           torch_figures["torchscript_optimized_inference"].get<double>()});
-  const double ile_inference = std::max(ile["inference"], ile["inference_channels_last"]);
+  double ile_inference = 0;
+  for (const auto& [name, value] : ile)
+    if (name.rfind("inference", 0) == 0) ile_inference = std::max(ile_inference, value);
   std::printf("inference: ile best / pytorch best = %.2f (target >= 1.0)\n", ile_inference / best_inference);
   std::printf("training: ile channels_last / pytorch eager channels_last = %.2f (target >= 1.0)\n",
               ile["train_channels_last"] / torch_figures["eager_channels_last_train"].get<double>());

@@ -30,6 +30,7 @@ EncoderDescriptor::EncoderDescriptor(const std::string& arch, EncoderConfig conf
 
 std::string EncoderDescriptor::summary() const {
   return encoder_->arch() + " (" + origin_ + "), " + std::to_string(config_.input_size) + " px, " +
+         (config_.fold_batchnorm && encoder_->folded_embedding() ? "BatchNorm folded, " : "") +
          std::to_string(encoder_->embedding_dim()) + "-d" + (config_.normalize ? ", L2-normalised" : "");
 }
 
@@ -37,12 +38,17 @@ Matrix EncoderDescriptor::describe(const std::vector<cv::Mat>& images) {
   Matrix described(static_cast<Eigen::Index>(images.size()), encoder_->embedding_dim());
   const bool was_training = encoder_->is_training();
   encoder_->eval();
+  if (config_.fold_batchnorm && folded_version_ != version_) {
+    folded_ = encoder_->folded_embedding();
+    folded_version_ = version_;
+  }
   {
     c10::InferenceMode inference;
     for (std::size_t start = 0; start < images.size(); start += config_.batch_size) {
       const std::size_t count = std::min<std::size_t>(config_.batch_size, images.size() - start);
       const std::vector<cv::Mat> chunk(images.begin() + start, images.begin() + start + count);
-      at::Tensor embedding = encoder_->embed(encoders::to_input_batch(chunk, config_.input_size, config_.channels_last));
+      const at::Tensor inputs = encoders::to_input_batch(chunk, config_.input_size, config_.channels_last);
+      at::Tensor embedding = folded_ ? folded_(inputs) : encoder_->embed(inputs);
       if (config_.normalize) embedding = torch::nn::functional::normalize(embedding, torch::nn::functional::NormalizeFuncOptions().dim(1));
       embedding = embedding.contiguous();
       std::memcpy(described.row(static_cast<Eigen::Index>(start)).data(), embedding.data_ptr<float>(),

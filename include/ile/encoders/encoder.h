@@ -2,6 +2,7 @@
 #include <torch/nn/module.h>
 #include <torch/nn/modules/linear.h>
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -20,6 +21,10 @@ class EncoderImpl : public torch::nn::Module {
   // Logits: head(dropout(head_input)), dropout as torchvision places it before the last Linear.
   torch::Tensor forward(const torch::Tensor& images);
   virtual double head_dropout() const { return 0.0; }
+  // The eval-mode embedding with every BatchNorm folded into the convolution before it (what TorchScript's
+  // optimize_for_inference does), from the current weights; empty for networks without it. Equal to embed()
+  // in eval mode up to float rounding; build it again after the weights change.
+  virtual std::function<torch::Tensor(const torch::Tensor&)> folded_embedding() const { return {}; }
 
   virtual std::string arch() const = 0;
   virtual int64_t embedding_dim() const = 0;
