@@ -9,6 +9,7 @@
 
 #include <fstream>
 #include <memory>
+#include <optional>
 
 namespace ile::cli {
 
@@ -201,7 +202,10 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   if (variant == "softmax") softmax = std::make_unique<train::SoftmaxRegression>(c.finetune);
   learner::Learner learner(*descriptor, memory_config, finetuner.get(), retrain_data, softmax.get());
 
-  const data::Stream& learned = offline ? all_at_once(stream) : stream;
+  // Only the offline variants need a re-batched stream; the others learn `stream` itself, uncopied.
+  const std::optional<data::Stream> offline_stream =
+      offline ? std::optional<data::Stream>(all_at_once(stream)) : std::nullopt;
+  const data::Stream& learned = offline ? *offline_stream : stream;
   spdlog::info("{}: {}, descriptor {}", variant, learned.description, descriptor->summary());
   const std::size_t steps = learned.train_batches.size();
   VariantRun run{variant, {}, descriptor->summary(), 0, 0};

@@ -26,11 +26,15 @@ EncoderDescriptor::EncoderDescriptor(const std::string& arch, EncoderConfig conf
   }
   if (config_.channels_last) encoders::set_weight_layout(*encoder_, at::MemoryFormat::ChannelsLast);
   encoder_->eval();
+  if (config_.fold_batchnorm) {
+    folded_ = encoder_->folded_embedding();
+    folded_version_ = version_;
+  }
 }
 
 std::string EncoderDescriptor::summary() const {
   return encoder_->arch() + " (" + origin_ + "), " + std::to_string(config_.input_size) + " px, " +
-         (config_.fold_batchnorm && encoder_->folded_embedding() ? "BatchNorm folded, " : "") +
+         (folded_ ? "BatchNorm folded, " : "") +
          std::to_string(encoder_->embedding_dim()) + "-d" + (config_.normalize ? ", L2-normalised" : "");
 }
 

@@ -23,6 +23,11 @@ torch::optim::SGD make_sgd(std::vector<at::Tensor> parameters, double lr, const 
 
 }  // namespace
 
+at::Tensor epoch_order(std::uint64_t seed, std::uint64_t epoch, int64_t count) {
+  at::Generator generator = at::detail::createCPUGenerator(seed * 1000003 + epoch);
+  return torch::randperm(count, generator, torch::kLong);
+}
+
 TwoPhaseFinetuner::TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config)
     : descriptor_(descriptor), config_(config) {
   if (config_.batch_size < 2) throw std::invalid_argument("train.batch_size must be at least 2 (BatchNorm)");
@@ -30,8 +35,7 @@ TwoPhaseFinetuner::TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor,
 }
 
 std::vector<at::Tensor> TwoPhaseFinetuner::epoch_batches(int64_t count) {
-  at::Generator generator = at::detail::createCPUGenerator(config_.seed * 1000003 + epochs_run_++);
-  const at::Tensor order = torch::randperm(count, generator, torch::kLong);
+  const at::Tensor order = epoch_order(config_.seed, epochs_run_++, count);
   std::vector<at::Tensor> batches;
   for (int64_t start = 0; start < count; start += config_.batch_size) {
     const int64_t end = std::min<int64_t>(count, start + config_.batch_size);

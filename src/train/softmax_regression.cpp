@@ -41,8 +41,7 @@ void SoftmaxRegression::learn(const descriptors::Matrix& descriptors, const std:
                                                              .momentum(config_.momentum)
                                                              .weight_decay(config_.weight_decay));
   for (int epoch = 0; epoch < config_.head_epochs; ++epoch) {
-    at::Generator generator = at::detail::createCPUGenerator(config_.seed * 1000003 + epochs_run_++);
-    const at::Tensor order = torch::randperm(inputs.size(0), generator, torch::kLong);
+    const at::Tensor order = epoch_order(config_.seed, epochs_run_++, inputs.size(0));
     for (int64_t start = 0; start < inputs.size(0); start += config_.batch_size) {
       const at::Tensor batch = order.slice(0, start, start + config_.batch_size);
       optimizer.zero_grad();

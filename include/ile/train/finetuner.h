@@ -23,6 +23,10 @@ struct FinetuneConfig {
   bool augment = false;    // random horizontal flips in phase 2
 };
 
+// A seeded permutation of `count` views for one epoch: the seed and the epoch's index fix it, so every epoch
+// differs and reruns agree.
+at::Tensor epoch_order(std::uint64_t seed, std::uint64_t epoch, int64_t count);
+
 struct FinetuneTimings {
   double preprocess = 0;  // stored views to one input tensor, once per update
   double features = 0;    // phase 1: the frozen backbone's features, once
