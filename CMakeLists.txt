@@ -17,6 +17,7 @@ find_package(BLAS REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs features2d objdetect)
 find_package(ZLIB REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS CXX)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
@@ -35,7 +36,8 @@ endfunction()
 
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
-  DEPS opencv_core opencv_imgcodecs ZLIB::ZLIB)
+          src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/synth_core50.cpp
+  DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5)
 ile_add_stage(vision
   SOURCES src/vision/image.cpp
   DEPS ile_data opencv_imgproc)
@@ -72,7 +74,7 @@ ile_add_stage(io
 add_executable(ile
   src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
   src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
-  src/cli/weights.cpp src/cli/embed.cpp)
+  src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_compile_definitions(ile PRIVATE ILE_VERSION="${PROJECT_VERSION}")
 target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
@@ -80,7 +82,11 @@ target_precompile_headers(ile PRIVATE <torch/torch.h>)
 
 enable_testing()
 find_program(ILE_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)  # Debian's, which has torch
-set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR};ILE_PYTHON=${ILE_PYTHON}")
+# The official CORe50 metadata (filelists, no images) that the CORe50 tests parse.
+find_path(ILE_CORE50_METADATA NIC_v2_79/run0/train_batch_00_filelist.txt
+          PATHS ${PROJECT_SOURCE_DIR}/../shared/data/core50 /work/shared/data/core50 NO_DEFAULT_PATH
+          DOC "folder of the official CORe50 filelists used by the tests")
+set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR};ILE_PYTHON=${ILE_PYTHON};ILE_CORE50_METADATA=${ILE_CORE50_METADATA}")
 
 # Registers tests/<stage>/test-<name>.cpp as one CTest executable.
 function(ile_add_test stage name)
@@ -95,6 +101,10 @@ endfunction()
 
 ile_add_test(data fashion-mnist LIBS ile_data)
 ile_add_test(data manifest LIBS ile_data)
+ile_add_test(data image-pack LIBS ile_data)
+ile_add_test(data synth-core50 LIBS ile_data)
+ile_add_test(data core50 LIBS ile_data)
+ile_add_test(data mhri LIBS ile_data)
 ile_add_test(descriptors descriptors LIBS ile_descriptors)
 ile_add_test(descriptors bow-orb LIBS ile_descriptors)
 ile_add_test(encoders networks LIBS ile_encoders)
@@ -107,4 +117,6 @@ ile_add_test(train finetuner LIBS ile_train ile_eval)
 ile_add_test(learner learner LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
 ile_add_test(cli run LIBS ile_io)
+ile_add_test(cli benchmarks LIBS ile_io)
 add_dependencies(test-run ile)
+add_dependencies(test-benchmarks ile)

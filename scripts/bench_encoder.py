@@ -7,6 +7,7 @@ optimize_for_inference, and eager SGD training steps (contiguous and channels_la
 """
 import argparse
 import json
+import os
 import time
 
 import torch
@@ -31,6 +32,8 @@ def main():
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
+    # ile flushes denormals to zero unless ILE_DENORMALS=keep; the comparison uses the same setting.
+    torch.set_flush_denormal(os.environ.get("ILE_DENORMALS") != "keep")
     torch.manual_seed(0)
     model = getattr(torchvision.models, args.arch)()
     inputs = torch.rand(args.batch, 3, args.size, args.size)

@@ -29,7 +29,7 @@ double best_seconds(int repeats, const std::function<void()>& work) {
   for (int r = 0; r < repeats; ++r) {
     const auto start = std::chrono::steady_clock::now();
     work();
-    best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    best = std::min(best, seconds_since(start));
   }
   return best;
 }
@@ -89,7 +89,7 @@ double images_per_second(int batch, int iterations, const std::function<void()>&
   step();
   const auto start = std::chrono::steady_clock::now();
   for (int i = 0; i < iterations; ++i) step();
-  return batch * iterations / std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return batch * iterations / seconds_since(start);
 }
 
 // torchvision's figures from scripts/bench_encoder.py, run with the same threads and allocator settings.
@@ -196,6 +196,8 @@ void add_bench_command(CLI::App& app) {
       ->capture_default_str();
   add_threads_option(*encoder, e->threads);
   encoder->callback([e] { bench_encoder(*e); });
+
+  add_dataset_benchmarks(*bench);
 }
 
 }  // namespace ile::cli

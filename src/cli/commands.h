@@ -9,6 +9,9 @@ void add_ablate_command(CLI::App& app);
 void add_forgetting_command(CLI::App& app);
 void add_info_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
+// bench core50, bench mhri and bench data, under `bench`.
+void add_dataset_benchmarks(CLI::App& bench);
+void add_data_command(CLI::App& app);
 void add_vocab_command(CLI::App& app);
 void add_weights_command(CLI::App& app);
 void add_embed_command(CLI::App& app);

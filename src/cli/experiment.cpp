@@ -2,8 +2,11 @@
 
 #include "runtime.h"
 
+#include "ile/data/image_pack.h"
 #include "ile/data/manifest.h"
+#include "ile/data/mhri.h"
 #include "ile/descriptors/encoder_descriptor.h"
+#include "ile/io/results.h"
 
 #include <spdlog/spdlog.h>
 
@@ -18,11 +21,53 @@ const std::vector<std::string>& variant_names() {
   return names;
 }
 
-void add_experiment_options(CLI::App& run, ExperimentConfig& c) {
-  run.add_option("--data.source", c.source, "fashion_mnist or manifest")
-      ->check(CLI::IsMember({"fashion_mnist", "manifest"}))
+void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases aliases) {
+  const bool core50 = aliases == DataAliases::core50;
+  const auto name = [](const std::string& option, bool alias) {
+    return "--data." + option + (alias ? ",--" + option : "");
+  };
+  run.add_option("--data.source", c.source, "fashion_mnist, manifest, core50 or mhri (ile bench mhri)")
+      ->check(CLI::IsMember({"fashion_mnist", "manifest", "core50", "mhri"}))
       ->capture_default_str();
-  run.add_option("--data.manifest", c.manifest, "manifest CSV (path,label,split,batch[,group]) for data.source = manifest");
+  run.add_option("--data.manifest", c.manifest,
+                 "manifest CSV (path,label,split,batch[,group]) for data.source = manifest");
+  run.add_option(name("root", aliases != DataAliases::none), c.core50.root,
+                 "core50: folder that contains core50_128x128/ (or is it); mhri: folder of <user>/<label>/<image>");
+  run.add_option(name("filelists", core50), c.core50.filelists,
+                 "core50: the official batches_filelists folder (or one holding the scenario folders)");
+  run.add_option(name("scenario", core50), c.core50.scenario,
+                 "core50: ni, nc, nic, nicv2_79, nicv2_196, nicv2_391 (or nicv2_<N>)")
+      ->check([](const std::string& scenario) {
+        try {
+          data::core50_scenario(scenario);
+          return std::string();
+        } catch (const std::invalid_argument& e) {
+          return std::string(e.what());
+        }
+      })
+      ->capture_default_str();
+  run.add_option(name("run", core50), c.core50.run, "core50: run<N> of the scenario")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  run.add_option("--data.label_level", c.core50.label_level,
+                 "core50: object (50 labels, as listed) or category (10, from the path's object)")
+      ->check(CLI::IsMember({"object", "category"}))
+      ->capture_default_str();
+  run.add_option("--data.allow_missing", c.core50.allow_missing,
+                 "core50: skip listed images that are missing, with a counted warning, instead of failing")
+      ->capture_default_str();
+  run.add_option("--data.class_names", c.core50.class_names,
+                 "core50: names file, one per label (empty = core50_class_names.txt beside the lists or images)");
+  run.add_option("--data.pack", c.pack,
+                 "HDF5 pack from `ile data pack` of the image folder (core50_128x128/, the mhri root or the "
+                 "manifest's folder): read images from it instead of files, same results");
+  run.add_option("--data.test_subsample", c.test_subsample,
+                 "score intermediate steps on every n-th test sample (20 = CORe50's reduced test set)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  run.add_option("--data.full_test_at_end", c.full_test_at_end,
+                 "score the last step on the whole test set (and on the subsample, for comparison)")
+      ->capture_default_str();
   run.add_option("--data.dir", c.fashion.dir, "folder of the Fashion-MNIST IDX .gz files")->capture_default_str();
   run.add_option("--data.classes_per_batch", c.fashion.classes_per_batch, "fashion_mnist: new classes per batch")
       ->check(CLI::PositiveNumber)
@@ -161,13 +206,63 @@ nlohmann::json effective_config(const CLI::App& command) {
   return config;
 }
 
+namespace {
+
+std::shared_ptr<const data::ImagePack> open_pack(const ExperimentConfig& c) {
+  if (c.pack.empty()) return nullptr;
+  auto pack = std::make_shared<const data::ImagePack>(c.pack);
+  spdlog::info("reading images from pack {} ({} images)", c.pack.string(), pack->size());
+  return pack;
+}
+
+data::Stream manifest_source(const ExperimentConfig& c) {
+  if (c.manifest.empty()) throw CLI::ValidationError("--data.manifest", "is required when data.source = manifest");
+  return data::manifest_stream(c.manifest, open_pack(c));
+}
+
+void require_root(const ExperimentConfig& c) {
+  if (c.core50.root.empty() && c.pack.empty())
+    throw CLI::ValidationError("--data.root", "is required when data.source = " + c.source + " (or data.pack)");
+}
+
+}  // namespace
+
 data::Stream load_stream(const ExperimentConfig& c) {
-  if (c.source == "manifest") {
-    if (c.manifest.empty()) throw CLI::ValidationError("--data.manifest", "is required when data.source = manifest");
-    return data::manifest_stream(c.manifest);
+  if (c.source == "manifest") return manifest_source(c);
+  if (c.source == "core50") {
+    require_root(c);
+    if (c.core50.filelists.empty())
+      throw CLI::ValidationError("--data.filelists", "is required when data.source = core50");
+    data::Core50Config core50 = c.core50;
+    core50.pack = open_pack(c);
+    std::size_t skipped = 0;
+    data::Stream stream = data::core50_stream(core50, &skipped);
+    if (skipped > 0) spdlog::warn("data.allow_missing: skipped {} listed images that do not exist", skipped);
+    return stream;
+  }
+  if (c.source == "mhri") {
+    throw CLI::ValidationError("--data.source", "mhri is the leave-one-user-out protocol: run it with `ile bench mhri`");
   }
   return data::fashion_mnist_stream(c.fashion);
 }
+
+std::vector<data::Stream> load_folds(const ExperimentConfig& c) {
+  if (c.source == "mhri") {
+    require_root(c);
+    return data::leave_one_group_out(data::mhri_tree(c.core50.root, open_pack(c)));
+  }
+  if (c.source == "manifest") return data::leave_one_group_out(data::pool_by_group(manifest_source(c)));
+  throw CLI::ValidationError("--data.source", "leave-one-user-out needs mhri or a manifest with a group column, not " +
+                                                  c.source);
+}
+
+nlohmann::json runtime_json(int threads) {
+  return {{"threads", threads},
+          {"allocator", allocator_summary()},
+          {"denormals", flush_denormals() ? "flushed to zero" : "kept"}};
+}
+
+eval::TestSchedule test_schedule(const ExperimentConfig& c) { return {c.test_subsample, c.full_test_at_end}; }
 
 VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, const std::string& variant,
                        learner::RetrainData retrain_data) {
@@ -216,10 +311,16 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
       training += fmt::format(", finetune {:.1f} s (features {:.1f}, head {:.1f}, all layers {:.1f}), re-embed {:.1f} s",
                               s.train.update, t.features, t.head, t.all, s.train.reembed);
     }
-    spdlog::info("{} step {}/{}: {} samples, {} labels seen, accuracy {:.2f}%, {} clusters, {:.1f} MB stored ({}, test {:.2f} s)",
-                 variant, s.step, steps, s.seen_samples, s.seen_labels, 100 * s.evaluation.accuracy, s.clusters,
-                 s.stored_bytes / 1e6, training, s.evaluation.describe_seconds + s.evaluation.predict_seconds);
-  });
+    const std::string tested =
+        s.test_subsample > 1 ? fmt::format(" (every {}th test sample)", s.test_subsample) : std::string();
+    spdlog::info("{} step {}/{}: {} samples, {} labels seen, accuracy {:.2f}%{}, {} clusters, {:.1f} MB stored ({}, test {:.2f} s)",
+                 variant, s.step, steps, s.seen_samples, s.seen_labels, 100 * s.evaluation.accuracy, tested,
+                 s.clusters, s.stored_bytes / 1e6, training,
+                 s.evaluation.describe_seconds + s.evaluation.predict_seconds);
+    if (s.subsampled)
+      spdlog::info("{} step {}/{}: on every {}th test sample {:.2f}%", variant, s.step, steps, c.test_subsample,
+                   100 * s.subsampled->accuracy);
+  }, test_schedule(c));
   if (encoder != nullptr) {
     int64_t parameters = 0;
     for (const at::Tensor& p : encoder->encoder().parameters()) parameters += p.numel();
@@ -233,6 +334,28 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
 nlohmann::json memory_table(const VariantRun& run) {
   const double stored = run.record.steps.empty() ? 0.0 : run.record.steps.back().stored_bytes / 1e6;
   return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
+}
+
+void run_experiment(const CLI::App& command, const ExperimentConfig& c) {
+  const int threads = configure_threads(c.threads);
+  // A failed run must leave no results.json behind, including one from an earlier run.
+  std::filesystem::remove(c.output_dir / "results.json");
+  std::string name = command.get_name();  // "run", or "bench core50"
+  for (const CLI::App* parent = command.get_parent(); parent != nullptr && parent->get_parent() != nullptr;
+       parent = parent->get_parent())
+    name = parent->get_name() + " " + name;
+  spdlog::info("ile {}: {} thread(s), output in {}", name, threads, c.output_dir.string());
+  const data::Stream stream = load_stream(c);
+  const VariantRun run = run_variant(stream, c, c.variant);
+  const nlohmann::json context = {{"config", effective_config(command)},
+                                  {"stream", stream.description},
+                                  {"descriptor", run.descriptor},
+                                  {"memory", memory_table(run)},
+                                  {"runtime", runtime_json(threads)}};
+  io::write_run_outputs(c.output_dir, run.record, context, c.variant + " - " + stream.description);
+  spdlog::info("final accuracy {:.2f}% after {} steps in {:.1f} s; wrote {}",
+               run.record.steps.empty() ? 0.0 : 100 * run.record.steps.back().evaluation.accuracy,
+               run.record.steps.size(), run.record.seconds, (c.output_dir / "results.json").string());
 }
 
 }  // namespace ile::cli

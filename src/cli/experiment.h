@@ -1,4 +1,5 @@
 #pragma once
+#include "ile/data/core50.h"
 #include "ile/data/fashion_mnist.h"
 #include "ile/descriptors/factory.h"
 #include "ile/eval/evaluator.h"
@@ -21,6 +22,10 @@ struct ExperimentConfig {
   std::string source = "fashion_mnist";
   std::filesystem::path manifest;
   data::FashionMnistConfig fashion;
+  data::Core50Config core50;        // its `root` is also the MHRI root; its pack comes from `pack`
+  std::filesystem::path pack;       // images from `ile data pack` instead of files
+  std::size_t test_subsample = 1;   // intermediate steps score every n-th test sample
+  bool full_test_at_end = true;
   descriptors::DescriptorConfig descriptor;
   std::string variant = "inc+d";
   train::FinetuneConfig finetune;
@@ -42,11 +47,20 @@ struct ExperimentConfig {
 // softmax: the incremental softmax-regression baseline on fixed descriptors.
 const std::vector<std::string>& variant_names();
 
-void add_experiment_options(CLI::App& command, ExperimentConfig& config);
+// Benchmark commands also accept their data options by short names (--root for --data.root, ...).
+enum class DataAliases { none, core50, mhri };
+
+void add_experiment_options(CLI::App& command, ExperimentConfig& config, DataAliases aliases = DataAliases::none);
 // Every --section.key option of `command` with its effective value, nested as {"section": {"key": value}}.
 nlohmann::json effective_config(const CLI::App& command);
 
+// The stream of data.source; mhri is a set of folds, see load_folds.
 data::Stream load_stream(const ExperimentConfig& config);
+// Leave-one-user-out folds of data.source = mhri (a <user>/<label>/ tree) or manifest (by its group column).
+std::vector<data::Stream> load_folds(const ExperimentConfig& config);
+eval::TestSchedule test_schedule(const ExperimentConfig& config);
+// Process settings that can change timings (and, for denormals, the last bits of results).
+nlohmann::json runtime_json(int threads);
 
 struct VariantRun {
   std::string variant;
@@ -62,5 +76,8 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& confi
                        learner::RetrainData retrain_data = learner::RetrainData::stored_views);
 
 nlohmann::json memory_table(const VariantRun& run);
+
+// `ile run` and `ile bench core50`: learn data.source's stream as learner.variant and write results.
+void run_experiment(const CLI::App& command, const ExperimentConfig& config);
 
 }  // namespace ile::cli

@@ -25,7 +25,8 @@ void add_info_command(CLI::App& app) {
               << "blas " << loaded_blas_library() << '\n'
               << "onednn " << (at::hasMKLDNN() ? "available" : "not available") << '\n'
               << "opencv " << CV_VERSION << ", " << cv::getNumThreads() << " thread(s)\n"
-              << "allocator " << allocator_summary() << '\n';
+              << "allocator " << allocator_summary() << '\n'
+              << "denormals " << (flush_denormals() ? "flushed to zero" : "kept (ILE_DENORMALS=keep)") << '\n';
   });
 }
 

@@ -7,6 +7,7 @@
 
 int main(int argc, char** argv) {
   ile::cli::configure_allocator();
+  ile::cli::configure_numerics();
   CLI::App app{"ILE: incrementally learned embeddings, continual object learning on CPUs", "ile"};
   app.set_version_flag("--version", std::string("ile ") + ILE_VERSION);
   app.require_subcommand(1);
@@ -16,6 +17,7 @@ int main(int argc, char** argv) {
   ile::cli::add_forgetting_command(app);
   ile::cli::add_info_command(app);
   ile::cli::add_bench_command(app);
+  ile::cli::add_data_command(app);
   ile::cli::add_vocab_command(app);
   ile::cli::add_weights_command(app);
   ile::cli::add_embed_command(app);

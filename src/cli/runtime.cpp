@@ -1,5 +1,6 @@
 #include "runtime.h"
 
+#include <ATen/Context.h>
 #include <ATen/Parallel.h>
 #include <malloc.h>
 #include <opencv2/core/utility.hpp>
@@ -26,18 +27,30 @@ void configure_allocator() {
   if (!allocator_tuned()) return;
   mallopt(M_MMAP_THRESHOLD, kMmapThreshold);
   mallopt(M_TRIM_THRESHOLD, kTrimThreshold);
+  // Blocks above the threshold's 32 MiB cap (a batch of 64 at 128 px has such activations) would still be
+  // mmapped, and faulted in, on every use: no mmap at all keeps them in the heap too.
+  mallopt(M_MMAP_MAX, 0);
 }
 
 std::string allocator_summary() {
   if (!allocator_tuned()) return "glibc malloc defaults (ILE_MALLOC=default)";
   return "glibc malloc, mmap threshold " + std::to_string(kMmapThreshold >> 20) + " MiB, trim threshold " +
-         std::to_string(kTrimThreshold >> 20) + " MiB";
+         std::to_string(kTrimThreshold >> 20) + " MiB, no mmap";
 }
 
 std::string malloc_environment() {
   if (!allocator_tuned()) return "";
   return "MALLOC_MMAP_THRESHOLD_=" + std::to_string(kMmapThreshold) +
-         " MALLOC_TRIM_THRESHOLD_=" + std::to_string(kTrimThreshold);
+         " MALLOC_TRIM_THRESHOLD_=" + std::to_string(kTrimThreshold) + " MALLOC_MMAP_MAX_=0";
+}
+
+void configure_numerics() {
+  if (flush_denormals()) at::globalContext().setFlushDenormal(true);
+}
+
+bool flush_denormals() {
+  const char* setting = std::getenv("ILE_DENORMALS");
+  return setting == nullptr || std::string(setting) != "keep";
 }
 
 int configure_threads(int threads) {

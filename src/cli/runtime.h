@@ -1,6 +1,7 @@
 #pragma once
 #include <CLI/CLI.hpp>
 
+#include <chrono>
 #include <string>
 
 // Process-wide settings every subcommand applies before doing work.
@@ -14,9 +15,20 @@ std::string allocator_summary();
 // The same settings as environment assignments for a child process ("MALLOC_...=N ..."), or "" when off.
 std::string malloc_environment();
 
+// Flushes denormal floats to zero (CPU FTZ/DAZ, as torch.set_flush_denormal(True)): a randomly initialised
+// CNN on real images produces denormal activations that make inference about 7x slower here. Values below
+// 1.2e-38 become 0, so embeddings can differ in the last bits. ILE_DENORMALS=keep in the environment keeps
+// them, to measure the difference. Before any compute thread starts, so that threads inherit the mode.
+void configure_numerics();
+bool flush_denormals();
+
 // LibTorch starts with one thread here and OpenCV runs its own pool: give LibTorch (and OpenMP, which
 // OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = all cores.
 int configure_threads(int threads);
+
+inline double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
 
 // Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores.
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name = "--threads");

@@ -1,6 +1,7 @@
 #include "ile/data/manifest.h"
 
 #include "ile/data/error.h"
+#include "ile/data/image_pack.h"
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -167,7 +168,7 @@ std::string count_of(std::size_t count, const std::string& singular, const std::
 
 }  // namespace
 
-Stream manifest_stream(const fs::path& csv_file) {
+Stream manifest_stream(const fs::path& csv_file, const std::shared_ptr<const ImagePack>& pack) {
   const std::vector<CsvRecord> records = CsvParser(read_text(csv_file), csv_file).records();
   if (records.empty()) {
     throw InputError(csv_file, 0, "empty file; expected a header line such as path,label,split,batch");
@@ -201,15 +202,20 @@ Stream manifest_stream(const fs::path& csv_file) {
         throw row_error("batch must be a non-negative integer, got '" + fields[columns.batch] + "'");
     }
     // Checked up front so a bad row fails now, not after hours of training on the batches before it.
-    const fs::path image_path = csv_file.parent_path() / path;
-    std::error_code error;
-    if (!fs::exists(image_path, error)) throw row_error("image not found: " + image_path.string());
-    if (!cv::haveImageReader(image_path.string())) {
-      throw row_error("unknown image format: " + image_path.string());
-    }
-
     Sample sample;
-    sample.path = image_path.string();
+    if (pack) {
+      if (!pack->contains(path)) throw row_error("image " + path + " is not in pack " + pack->file().string());
+      sample.path = path;
+      sample.pack = pack;
+    } else {
+      const fs::path image_path = csv_file.parent_path() / path;
+      std::error_code error;
+      if (!fs::exists(image_path, error)) throw row_error("image not found: " + image_path.string());
+      if (!cv::haveImageReader(image_path.string())) {
+        throw row_error("unknown image format: " + image_path.string());
+      }
+      sample.path = image_path.string();
+    }
     sample.origin = csv_file.string() + ":" + std::to_string(record->line);
     sample.label = labels.id(label);
     if (columns.group && !fields[*columns.group].empty()) sample.group = groups.id(fields[*columns.group]);
@@ -220,6 +226,7 @@ Stream manifest_stream(const fs::path& csv_file) {
 
   for (auto& [number, batch] : train_batches) stream.train_batches.push_back(std::move(batch));
   stream.label_names = labels.names();
+  stream.group_names = groups.names();
   stream.description =
       "manifest " + csv_file.string() + ": " + count_of(stream.train_batches.size(), "batch", "batches") +
       ", " + std::to_string(count_train_samples(stream)) + " train, " + std::to_string(stream.test.size()) +

@@ -1,6 +1,7 @@
 #include "ile/data/stream.h"
 
 #include "ile/data/error.h"
+#include "ile/data/image_pack.h"
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -34,6 +35,7 @@ int LabelSet::id(const std::string& name) {
 
 cv::Mat load_image(const Sample& sample) {
   if (!sample.image.empty()) return sample.image;
+  if (sample.pack) return sample.pack->read(sample.path);
   // IMREAD_UNCHANGED keeps gray images single-channel; IMREAD_COLOR would triple them.
   cv::Mat image = cv::imread(sample.path, cv::IMREAD_UNCHANGED);
   if (image.empty()) throw origin_error(sample, "cannot decode image " + sample.path);

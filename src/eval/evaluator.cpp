@@ -1,5 +1,6 @@
 #include "ile/eval/evaluator.h"
 
+#include <algorithm>
 #include <chrono>
 #include <set>
 
@@ -35,10 +36,14 @@ Evaluation Evaluator::evaluate(learner::Learner& learner) {
 }
 
 RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
-                     const std::function<void(const StepRecord&)>& on_step) {
+                     const std::function<void(const StepRecord&)>& on_step, TestSchedule schedule) {
   const auto start = std::chrono::steady_clock::now();
   RunRecord record;
+  const std::size_t subsample = std::max<std::size_t>(1, schedule.subsample);
+  data::Batch reduced_test;
+  for (std::size_t i = 0; i < stream.test.size(); i += subsample) reduced_test.push_back(stream.test[i]);
   Evaluator evaluator(stream.test);
+  Evaluator reduced_evaluator(reduced_test);
   std::set<int> seen_labels;
   std::size_t seen_samples = 0;
   for (std::size_t b = 0; b < stream.train_batches.size(); ++b) {
@@ -52,7 +57,16 @@ RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
     step.seen_labels = seen_labels.size();
     step.clusters = learner.memory().size();
     step.stored_bytes = learner.stored_bytes();
-    step.evaluation = evaluator.evaluate(learner);
+    const bool last = b + 1 == stream.train_batches.size();
+    if (subsample == 1) {
+      step.evaluation = evaluator.evaluate(learner);
+    } else if (last && schedule.full_at_end) {
+      step.evaluation = evaluator.evaluate(learner);
+      step.subsampled = reduced_evaluator.evaluate(learner);
+    } else {
+      step.evaluation = reduced_evaluator.evaluate(learner);
+      step.test_subsample = subsample;
+    }
     record.steps.push_back(step);
     if (on_step) on_step(step);
   }

@@ -5,6 +5,7 @@
 #include "ile/io/results.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <sstream>
 
@@ -36,6 +37,22 @@ std::string fixed(double value, int decimals) {
   char text[64];
   std::snprintf(text, sizeof text, "%.*f", decimals, value);
   return text;
+}
+
+double train_seconds(const eval::RunRecord& record) { return totals(record).train_seconds; }
+
+std::size_t most_steps(const std::vector<FoldRun>& folds) {
+  std::size_t steps = 0;
+  for (const FoldRun& fold : folds) steps = std::max(steps, fold.record.steps.size());
+  return steps;
+}
+
+// Accuracy at `step` (from 0) of every fold that has it.
+std::vector<double> accuracies_at(const std::vector<FoldRun>& folds, std::size_t step) {
+  std::vector<double> values;
+  for (const FoldRun& fold : folds)
+    if (step < fold.record.steps.size()) values.push_back(fold.record.steps[step].evaluation.accuracy);
+  return values;
 }
 
 std::size_t longest(const std::vector<ComparedRun>& runs) {
@@ -117,6 +134,90 @@ void write_comparison(const std::filesystem::path& dir, const std::string& stem,
   if (!time_png.empty()) write_png_atomically(dir / time_png, time_comparison_chart(runs, title));
   write_file_atomically(dir / (stem + ".csv"), comparison_csv(runs));
   write_file_atomically(dir / (stem + ".md"), comparison_markdown(runs, title));
+}
+
+MeanStd mean_std(const std::vector<double>& values) {
+  MeanStd result;
+  if (values.empty()) return result;
+  for (double v : values) result.mean += v;
+  result.mean /= static_cast<double>(values.size());
+  if (values.size() < 2) return result;
+  double squares = 0;
+  for (double v : values) squares += (v - result.mean) * (v - result.mean);
+  result.std = std::sqrt(squares / static_cast<double>(values.size() - 1));
+  return result;
+}
+
+std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string& title) {
+  const std::size_t steps = most_steps(folds);
+  std::ostringstream md;
+  md << "# " << title << "\n\nAccuracy (%) per fold (held-out user) after each number of training users.\n\n| fold |";
+  for (std::size_t s = 1; s <= steps; ++s) md << ' ' << s << " |";
+  md << "\n|---|";
+  for (std::size_t s = 0; s < steps; ++s) md << "---:|";
+  md << '\n';
+  for (const FoldRun& fold : folds) {
+    md << "| " << fold.name << " |";
+    for (std::size_t s = 0; s < steps; ++s)
+      md << ' ' << (s < fold.record.steps.size() ? fixed(100 * fold.record.steps[s].evaluation.accuracy, 1) : "") << " |";
+    md << '\n';
+  }
+  for (const bool average : {true, false}) {
+    md << (average ? "| Avg |" : "| Std |");
+    for (std::size_t s = 0; s < steps; ++s) {
+      const MeanStd m = mean_std(accuracies_at(folds, s));
+      md << ' ' << fixed(100 * (average ? m.mean : m.std), 1) << " |";
+    }
+    md << '\n';
+  }
+  std::vector<double> finals, seconds;
+  for (const FoldRun& fold : folds) {
+    if (!fold.record.steps.empty()) finals.push_back(fold.record.steps.back().evaluation.accuracy);
+    seconds.push_back(train_seconds(fold.record));
+  }
+  const MeanStd final_accuracy = mean_std(finals);
+  md << "\n| acc (%) | std | T train (s) |\n|---:|---:|---:|\n| " << fixed(100 * final_accuracy.mean, 1) << " | "
+     << fixed(100 * final_accuracy.std, 1) << " | " << fixed(mean_std(seconds).mean, 1) << " |\n\n"
+     << folds.size() << " folds. acc: mean final accuracy over folds; std: their sample standard deviation; "
+        "T train: mean training seconds per fold (describing, memory updates, finetuning, re-embedding).\n";
+  return md.str();
+}
+
+std::string folds_csv(const std::vector<FoldRun>& folds) {
+  std::ostringstream csv;
+  csv << "fold,step,accuracy,train_seconds\n";
+  for (const FoldRun& fold : folds)
+    for (const eval::StepRecord& s : fold.record.steps)
+      csv << fold.name << ',' << s.step << ',' << s.evaluation.accuracy << ','
+          << s.train.describe + s.train.insert + s.train.update + s.train.reembed << '\n';
+  return csv.str();
+}
+
+cv::Mat folds_chart(const std::vector<FoldRun>& folds, const std::string& title) {
+  std::vector<eval::Series> series;
+  for (const FoldRun& fold : folds) {
+    eval::Series s{fold.name, {}, {}};
+    for (const eval::StepRecord& step : fold.record.steps) {
+      s.x.push_back(step.step);
+      s.y.push_back(100 * step.evaluation.accuracy);
+    }
+    series.push_back(s);
+  }
+  eval::Series average{"average", {}, {}};
+  for (std::size_t s = 0; s < most_steps(folds); ++s) {
+    average.x.push_back(static_cast<double>(s + 1));
+    average.y.push_back(100 * mean_std(accuracies_at(folds, s)).mean);
+  }
+  series.push_back(average);
+  return eval::render_line_chart({title, "training users learned", "accuracy (%)", 0, 100}, series);
+}
+
+void write_folds(const std::filesystem::path& dir, const std::string& stem, const std::vector<FoldRun>& folds,
+                 const std::string& title) {
+  std::filesystem::create_directories(dir);
+  write_png_atomically(dir / (stem + ".png"), folds_chart(folds, title));
+  write_file_atomically(dir / (stem + ".csv"), folds_csv(folds));
+  write_file_atomically(dir / (stem + ".md"), folds_markdown(folds, title));
 }
 
 }  // namespace ile::io

@@ -21,7 +21,7 @@ double test_seconds(const eval::StepRecord& step) {
 }
 
 nlohmann::json step_json(const eval::StepRecord& step) {
-  return {{"step", step.step},
+  nlohmann::json json = {{"step", step.step},
           {"seen_samples", step.seen_samples},
           {"seen_labels", step.seen_labels},
           {"accuracy", step.evaluation.accuracy},
@@ -36,7 +36,10 @@ nlohmann::json step_json(const eval::StepRecord& step) {
             {"update", step.train.update},
             {"reembed", step.train.reembed},
             {"test_describe", step.evaluation.describe_seconds},
-            {"test_predict", step.evaluation.predict_seconds}}}};
+            {"test_predict", step.evaluation.predict_seconds}}},
+          {"test_subsample", step.test_subsample}};
+  if (step.subsampled) json["accuracy_subsampled"] = step.subsampled->accuracy;
+  return json;
 }
 
 }  // namespace
@@ -57,7 +60,9 @@ nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json&
                          {"seen_samples", last.seen_samples},
                          {"seen_labels", last.seen_labels},
                          {"clusters", last.clusters},
-                         {"stored_bytes", last.stored_bytes}});
+                         {"stored_bytes", last.stored_bytes},
+                         {"test_subsample", last.test_subsample}});
+    if (last.subsampled) final_result["accuracy_subsampled"] = last.subsampled->accuracy;
   }
   nlohmann::json results = context;
   results["steps"] = steps;
@@ -68,12 +73,15 @@ nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json&
 std::string steps_csv(const eval::RunRecord& record) {
   std::ostringstream csv;
   csv << "step,seen_samples,seen_labels,accuracy,clusters,stored_bytes,describe_s,insert_s,update_s,reembed_s,"
-         "test_describe_s,test_predict_s\n";
-  for (const eval::StepRecord& s : record.steps)
+         "test_describe_s,test_predict_s,tested,test_subsample,accuracy_subsampled\n";
+  for (const eval::StepRecord& s : record.steps) {
     csv << s.step << ',' << s.seen_samples << ',' << s.seen_labels << ',' << s.evaluation.accuracy << ','
         << s.clusters << ',' << s.stored_bytes << ',' << s.train.describe << ',' << s.train.insert << ','
         << s.train.update << ',' << s.train.reembed << ',' << s.evaluation.describe_seconds << ','
-        << s.evaluation.predict_seconds << '\n';
+        << s.evaluation.predict_seconds << ',' << s.evaluation.total << ',' << s.test_subsample << ',';
+    if (s.subsampled) csv << s.subsampled->accuracy;
+    csv << '\n';
+  }
   return csv.str();
 }
 

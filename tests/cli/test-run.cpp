@@ -1,4 +1,6 @@
 // End to end: the `ile` binary on a small generated manifest dataset.
+#include "cli/ile_command.h"
+
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
@@ -14,27 +16,9 @@
 
 namespace {
 
-struct Command {
-  int status;
-  std::string output;
-};
-
-Command run_ile(const std::string& arguments) {
-  const char* binary = std::getenv("ILE_BINARY");
-  if (binary == nullptr) throw std::runtime_error("ILE_BINARY is not set: run through ctest");
-  const std::string command = std::string(binary) + " " + arguments + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  std::string output;
-  std::array<char, 4096> buffer{};
-  while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) output += buffer.data();
-  const int status = pclose(pipe);
-  return {WEXITSTATUS(status), output};
-}
-
-nlohmann::json read_json(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  return nlohmann::json::parse(in);
-}
+using ile::testing::Command;
+using ile::testing::read_json;
+using ile::testing::run_ile;
 
 class RunCommand : public ::testing::Test {
  protected:

@@ -1,6 +1,8 @@
 #include "ile/data/error.h"
 #include "ile/data/fashion_mnist.h"
 
+#include "temp_dir.h"
+
 #include <gtest/gtest.h>
 #include <zlib.h>
 
@@ -21,21 +23,7 @@ namespace fs = std::filesystem;
 constexpr std::uint32_t kImagesMagic = 0x00000803;
 constexpr std::uint32_t kLabelsMagic = 0x00000801;
 
-// A fresh folder under the system temp dir, removed with everything in it.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device random;
-    do {
-      path_ = fs::temp_directory_path() / ("ile-test-fashion-mnist-" + std::to_string(random()));
-    } while (!fs::create_directory(path_));
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
+using ile::testing::TempDir;
 
 void append_uint32(std::string& bytes, std::uint32_t value) {
   for (int shift = 24; shift >= 0; shift -= 8) bytes += static_cast<char>(value >> shift & 0xFF);

@@ -1,6 +1,8 @@
 #include "ile/descriptors/bow_orb.h"
 #include "ile/descriptors/factory.h"
 
+#include "temp_dir.h"
+
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
@@ -50,21 +52,7 @@ const OrbVocabulary& shared_vocabulary() {
   return vocabulary;
 }
 
-// A fresh folder per test, named after the test and the process so parallel runs do not collide.
-class TempDir {
- public:
-  TempDir()
-      : path_(fs::temp_directory_path() /
-              ("ile-test-bow-orb-" + std::to_string(::getpid()) + "-" +
-               ::testing::UnitTest::GetInstance()->current_test_info()->name())) {
-    fs::create_directories(path_);
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
+using ile::testing::TempDir;
 
 template <typename E, typename F>
 void expect_throw_with(F&& call, const std::string& fragment) {

@@ -2,16 +2,20 @@
 #include <opencv2/core/mat.hpp>
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
 namespace ile::data {
 
+class ImagePack;
+
 // One training or test view. `image` is decoded on demand when the stream keeps only its path.
 struct Sample {
   cv::Mat image;          // uint8, 1 or 3 channels (BGR, as OpenCV decodes); empty until loaded
-  std::string path;       // file to decode when `image` is empty
+  std::string path;       // file to decode when `image` is empty; with `pack`, the image's path in the pack
+  std::shared_ptr<const ImagePack> pack;  // set when the image is read from a pack instead of a file
   std::string origin;     // where the sample was declared, e.g. "manifest.csv:12" or "t10k-images #7"
   int label = -1;         // index into Stream::label_names
   int group = -1;         // user or session id, -1 if unknown
@@ -37,10 +41,12 @@ struct Stream {
   std::vector<Batch> train_batches;
   Batch test;
   std::vector<std::string> label_names;
+  std::vector<std::string> group_names;  // indexed by Sample::group, empty when samples carry no group
   std::string description;  // one line for logs and results
 };
 
-// Returns the sample's image, decoding `path` when needed; throws InputError naming `origin` on failure.
+// Returns the sample's image, decoding `path` (or reading it from `pack`) when needed; throws InputError
+// naming `origin` on failure.
 cv::Mat load_image(const Sample& sample);
 
 // Decodes every image of the batch that is not in memory yet.

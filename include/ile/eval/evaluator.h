@@ -3,6 +3,7 @@
 #include "ile/learner/learner.h"
 
 #include <functional>
+#include <optional>
 #include <vector>
 
 namespace ile::eval {
@@ -28,6 +29,13 @@ class Evaluator {
   int descriptors_version_ = -1;
 };
 
+// Which test samples a step scores: every `subsample`-th one (CORe50's official reduced test set takes every
+// 20th line) at intermediate steps, and all of them at the last step when `full_at_end`.
+struct TestSchedule {
+  std::size_t subsample = 1;
+  bool full_at_end = true;
+};
+
 struct StepRecord {
   int step = 0;  // training batches learned so far, from 1
   std::size_t seen_samples = 0;
@@ -35,7 +43,9 @@ struct StepRecord {
   std::size_t clusters = 0;
   std::size_t stored_bytes = 0;
   learner::StepTimings train;
-  Evaluation evaluation;
+  Evaluation evaluation;           // on the whole test set, or on every test_subsample-th sample
+  std::size_t test_subsample = 1;  // 1: `evaluation` is on the whole test set
+  std::optional<Evaluation> subsampled;  // at a whole-set step of a subsampled run: the reduced set's score too
 };
 
 struct RunRecord {
@@ -45,6 +55,6 @@ struct RunRecord {
 
 // The protocol of every ILE run: for each training batch, learn it, then evaluate on the test set.
 RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
-                     const std::function<void(const StepRecord&)>& on_step = {});
+                     const std::function<void(const StepRecord&)>& on_step = {}, TestSchedule schedule = {});
 
 }  // namespace ile::eval

@@ -1,0 +1,140 @@
+#include "commands.h"
+#include "experiment.h"
+#include "runtime.h"
+
+#include "ile/data/image_pack.h"
+#include "ile/data/stream.h"
+#include "ile/io/atomic_file.h"
+#include "ile/io/report.h"
+#include "ile/io/results.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <memory>
+
+// The thesis's benchmarks as commands: CORe50 (one stream) and MHRI (leave-one-user-out folds), and the
+// image-reading benchmark behind data.pack.
+namespace ile::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
+  const int threads = configure_threads(c.threads);
+  std::filesystem::remove(c.output_dir / "mhri.md");  // exists only for a protocol that finished
+  spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
+  const std::vector<data::Stream> folds = load_folds(c);
+  std::vector<io::FoldRun> runs;
+  nlohmann::json fold_results = nlohmann::json::array();
+  for (std::size_t f = 0; f < folds.size(); ++f) {
+    const data::Stream& fold = folds[f];
+    const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
+    spdlog::info("fold {}/{}: {}", f + 1, folds.size(), fold.description);
+    const VariantRun run = run_variant(fold, c, c.variant);
+    const nlohmann::json context = {{"config", effective_config(command)},
+                                    {"stream", fold.description},
+                                    {"descriptor", run.descriptor},
+                                    {"memory", memory_table(run)},
+                                    {"runtime", runtime_json(threads)}};
+    io::write_run_outputs(c.output_dir / ("fold-" + user), run.record, context, c.variant + " - " + fold.description);
+    runs.push_back({user, run.record});
+    fold_results.push_back({{"fold", user},
+                            {"accuracy", run.record.steps.back().evaluation.accuracy},
+                            {"steps", run.record.steps.size()}});
+    spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds.size(), user,
+                 100 * run.record.steps.back().evaluation.accuracy);
+  }
+  std::vector<double> finals;
+  for (const io::FoldRun& run : runs) finals.push_back(run.record.steps.back().evaluation.accuracy);
+  const io::MeanStd summary = io::mean_std(finals);
+  const nlohmann::json results = {{"config", effective_config(command)},
+                                  {"folds", fold_results},
+                                  {"accuracy_mean", summary.mean},
+                                  {"accuracy_std", summary.std}};
+  io::write_file_atomically(c.output_dir / "mhri.json", results.dump(2) + "\n");
+  io::write_folds(c.output_dir, "mhri", runs, "MHRI leave-one-user-out: " + c.variant);
+  spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} folds; wrote {}", c.variant, 100 * summary.mean, 100 * summary.std,
+               runs.size(), (c.output_dir / "mhri.md").string());
+}
+
+struct DataBench {
+  fs::path root;
+  fs::path pack;
+  std::size_t limit = 2000;
+};
+
+void bench_data(const DataBench& b) {
+  fs::path image_root = b.root;
+  if (fs::is_directory(b.root / "core50_128x128")) image_root = b.root / "core50_128x128";
+  if (!fs::exists(b.pack)) {
+    const auto start = std::chrono::steady_clock::now();
+    const std::size_t images = data::write_image_pack(image_root, b.pack);
+    std::printf("packed %zu images into %s in %.2f s\n", images, b.pack.string().c_str(), seconds_since(start));
+  }
+  const auto pack = std::make_shared<const data::ImagePack>(b.pack);
+  const std::size_t count = std::min(b.limit == 0 ? pack->size() : b.limit, pack->size());
+  // Same images both ways, read in the pack's order: PNG decode from files, then the pack.
+  std::size_t pixels_png = 0, pixels_pack = 0;
+  auto start = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < count; ++i) {
+    data::Sample sample;
+    sample.path = (image_root / pack->paths()[i]).string();
+    sample.origin = sample.path;
+    pixels_png += data::load_image(sample).total();
+  }
+  const double png_seconds = seconds_since(start);
+  start = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < count; ++i) {
+    data::Sample sample;
+    sample.path = pack->paths()[i];
+    sample.pack = pack;
+    pixels_pack += data::load_image(sample).total();
+  }
+  const double pack_seconds = seconds_since(start);
+  if (pixels_png != pixels_pack) throw std::runtime_error("pack and files disagree on image sizes; re-pack");
+  std::printf("| source | images | seconds | images/s |\n|---|---:|---:|---:|\n");
+  std::printf("| PNG decode (%s) | %zu | %.3f | %.0f |\n", image_root.string().c_str(), count, png_seconds,
+              count / png_seconds);
+  std::printf("| pack read (%s) | %zu | %.3f | %.0f |\n", b.pack.string().c_str(), count, pack_seconds,
+              count / pack_seconds);
+  std::printf("pack / PNG: %.2fx (one thread each, files in the page cache after the first pass)\n",
+              png_seconds / pack_seconds);
+}
+
+}  // namespace
+
+void add_dataset_benchmarks(CLI::App& bench) {
+  auto* core50 = bench.add_subcommand(
+      "core50", "a CORe50 run (NI, NC, NIC, NICv2) with any variant; the usual results in output.dir");
+  auto core50_config = std::make_shared<ExperimentConfig>();
+  core50_config->source = "core50";
+  core50_config->output_dir = "runs/core50";
+  add_experiment_options(*core50, *core50_config, DataAliases::core50);
+  core50->fallthrough();
+  core50->footer(kConfigFooter);
+  core50->callback([core50, core50_config] { run_experiment(*core50, *core50_config); });
+
+  auto* mhri = bench.add_subcommand(
+      "mhri", "MHRI leave-one-user-out: one fold per user, per-fold accuracy per step, mean ± std over folds");
+  auto mhri_config = std::make_shared<ExperimentConfig>();
+  mhri_config->source = "mhri";
+  mhri_config->output_dir = "runs/mhri";
+  add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
+  mhri->fallthrough();
+  mhri->footer(kConfigFooter);
+  mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });
+
+  auto* data_bench = bench.add_subcommand("data", "images/s of PNG decode against reading an `ile data pack`");
+  auto d = std::make_shared<DataBench>();
+  data_bench->add_option("--root", d->root, "image folder (a CORe50 root is read from its core50_128x128/)")
+      ->required();
+  data_bench->add_option("--pack", d->pack, "pack of that folder; written first if it does not exist")->required();
+  data_bench->add_option("--limit", d->limit, "images to read each way (0 = all)")->capture_default_str();
+  data_bench->callback([d] { bench_data(*d); });
+}
+
+}  // namespace ile::cli

@@ -1,0 +1,155 @@
+#include "commands.h"
+#include "runtime.h"
+
+#include "ile/data/core50.h"
+#include "ile/data/image_pack.h"
+#include "ile/data/synth_core50.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <iostream>
+#include <memory>
+#include <set>
+#include <sstream>
+
+namespace ile::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// Logs "<what>: done/total (p%)" about every 10 seconds and at the end, so long jobs show they are alive.
+class ProgressLog {
+ public:
+  explicit ProgressLog(std::string what) : what_(std::move(what)) {}
+  void operator()(std::size_t done, std::size_t total) {
+    const auto now = std::chrono::steady_clock::now();
+    if (done != total && now - last_ < std::chrono::seconds(10)) return;
+    last_ = now;
+    spdlog::info("{}: {}/{} ({:.0f}%)", what_, done, total, total == 0 ? 100.0 : 100.0 * double(done) / double(total));
+  }
+
+ private:
+  std::string what_;
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+std::string joined(const std::set<int>& values, const std::set<int>& marked = {}) {
+  std::ostringstream text;
+  for (int v : values) text << (text.tellp() > 0 ? " " : "") << v << (marked.count(v) ? "*" : "");
+  return text.str();
+}
+
+struct DescribeOptions {
+  fs::path filelists;
+  std::string scenario = "nicv2_79";
+  int run = 0;
+  fs::path root;
+};
+
+void describe(const DescribeOptions& o) {
+  const data::Core50Lists lists = data::read_core50_lists(o.filelists, o.scenario, o.run);
+  fs::path image_root = o.root;
+  if (!o.root.empty() && fs::is_directory(o.root / "core50_128x128")) image_root = o.root / "core50_128x128";
+  const auto missing_of = [&](const data::Core50List& list) {
+    std::size_t missing = 0;
+    for (const data::Core50Line& line : list.lines) missing += fs::exists(image_root / line.path) ? 0 : 1;
+    return missing;
+  };
+  std::ostringstream out;
+  out << "CORe50 " << lists.scenario.name << " run " << o.run << ": " << lists.run_dir.string() << "\n\n"
+      << "| batch | lines | sessions | labels (* = new) | new |" << (o.root.empty() ? "" : " missing images |") << "\n"
+      << "|---:|---:|---|---|---:|" << (o.root.empty() ? "" : "---:|") << "\n";
+  std::set<int> seen;
+  std::size_t lines = 0;
+  for (std::size_t b = 0; b < lists.train_batches.size(); ++b) {
+    const data::Core50List& list = lists.train_batches[b];
+    std::set<int> labels, sessions, fresh;
+    for (const data::Core50Line& line : list.lines) {
+      labels.insert(line.label);
+      sessions.insert(line.session);
+      if (seen.count(line.label) == 0) fresh.insert(line.label);
+    }
+    seen.insert(labels.begin(), labels.end());
+    lines += list.lines.size();
+    out << "| " << b << " | " << list.lines.size() << " | " << joined(sessions) << " | " << joined(labels, fresh)
+        << " | " << fresh.size() << " |";
+    if (!o.root.empty()) out << ' ' << missing_of(list) << " |";
+    out << '\n';
+  }
+  std::set<int> test_sessions, test_labels;
+  for (const data::Core50Line& line : lists.test.lines) {
+    test_sessions.insert(line.session);
+    test_labels.insert(line.label);
+  }
+  out << "\n" << lists.train_batches.size() << " training batches, " << lines << " training lines, " << seen.size()
+      << " labels.\nTest set " << lists.test.file.string() << ": " << lists.test.lines.size() << " lines, sessions "
+      << joined(test_sessions) << ", " << test_labels.size() << " labels";
+  if (!o.root.empty()) out << ", " << missing_of(lists.test) << " missing images";
+  out << ".\n";
+  std::cout << out.str();
+}
+
+void pack(const fs::path& root, const fs::path& out) {
+  fs::path image_root = root;
+  if (fs::is_directory(root / "core50_128x128")) image_root = root / "core50_128x128";
+  spdlog::info("packing the images under {} into {}", image_root.string(), out.string());
+  const auto start = std::chrono::steady_clock::now();
+  ProgressLog progress("packed");
+  const std::size_t images = data::write_image_pack(image_root, out, std::ref(progress));
+  const double seconds = seconds_since(start);
+  spdlog::info("wrote {} images to {} ({:.1f} MB) in {:.1f} s", images, out.string(), fs::file_size(out) / 1e6,
+               seconds);
+}
+
+void synthesize(const data::SynthCore50Config& config) {
+  spdlog::info("writing SYNTHETIC CORe50-shaped data (not CORe50) to {}", config.out.string());
+  const auto start = std::chrono::steady_clock::now();
+  ProgressLog progress("synthetic images");
+  const data::SynthCore50Summary summary = data::synth_core50(config, std::ref(progress));
+  const double seconds = seconds_since(start);
+  spdlog::info("wrote {} images ({} training lines in {} batches, {} test lines) and the filelists {} in {:.1f} s",
+               summary.images, summary.train_lines, config.batches, summary.test_lines, summary.filelists.string(),
+               seconds);
+}
+
+}  // namespace
+
+void add_data_command(CLI::App& app) {
+  auto* data_command = app.add_subcommand("data", "inspect, pack and synthesize benchmark data");
+  data_command->require_subcommand(1);
+
+  auto* describe_command = data_command->add_subcommand(
+      "describe", "CORe50 filelists as a table: lines, sessions and labels per batch, the test set (no images needed)");
+  auto d = std::make_shared<DescribeOptions>();
+  describe_command->add_option("--filelists", d->filelists, "the official batches_filelists folder")->required();
+  describe_command->add_option("--scenario", d->scenario, "ni, nc, nic, nicv2_79, nicv2_196, nicv2_391 or nicv2_<N>")
+      ->capture_default_str();
+  describe_command->add_option("--run", d->run, "run number")->check(CLI::NonNegativeNumber)->capture_default_str();
+  describe_command->add_option("--root", d->root, "also count missing images under this CORe50 root");
+  describe_command->callback([d] { describe(*d); });
+
+  auto* pack_command = data_command->add_subcommand(
+      "pack", "decode every image under a folder once into an HDF5 pack that data.pack reads instead");
+  auto root = std::make_shared<fs::path>();
+  auto out = std::make_shared<fs::path>();
+  pack_command->add_option("--root", *root, "image folder (a CORe50 root is packed from its core50_128x128/)")
+      ->required();
+  pack_command->add_option("--out", *out, "pack file to write, e.g. core50.h5")->required();
+  pack_command->callback([root, out] { pack(*root, *out); });
+
+  auto* synth_command = data_command->add_subcommand(
+      "synth-core50", "write SYNTHETIC images and NICv2-style filelists in CORe50's layout, for smoke and speed runs");
+  auto s = std::make_shared<data::SynthCore50Config>();
+  synth_command->add_option("--out", s->out, "output folder")->required();
+  synth_command->add_option("--objects", s->objects, "objects o1..oN")->capture_default_str();
+  synth_command->add_option("--sessions", s->sessions, "sessions s1..sN (s3, s7, s10 are test)")->capture_default_str();
+  synth_command->add_option("--frames", s->frames, "frames per object and session")->capture_default_str();
+  synth_command->add_option("--size", s->size, "image side in pixels")->capture_default_str();
+  synth_command->add_option("--batches", s->batches, "training batches (folder NIC_v2_<batches>)")->capture_default_str();
+  synth_command->add_option("--seed", s->seed, "seed of the batch order")->capture_default_str();
+  synth_command->callback([s] { synthesize(*s); });
+}
+
+}  // namespace ile::cli

@@ -1,0 +1,166 @@
+// End to end: the dataset commands (`ile data ...`, `ile bench core50|mhri|data`) on generated trees.
+#include "cli/ile_command.h"
+#include "temp_dir.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <cstdlib>
+#include <string>
+
+namespace {
+
+namespace fs = std::filesystem;
+using ile::testing::Command;
+using ile::testing::read_json;
+using ile::testing::run_ile;
+using ile::testing::TempDir;
+
+std::vector<double> step_accuracies(const nlohmann::json& results) {
+  std::vector<double> accuracies;
+  for (const nlohmann::json& step : results["steps"]) accuracies.push_back(step["accuracy"].get<double>());
+  return accuracies;
+}
+
+TEST(DataDescribe, TablesTheOfficialNicV2Lists) {
+  const char* metadata = std::getenv("ILE_CORE50_METADATA");
+  ASSERT_NE(metadata, nullptr);
+  const Command command =
+      run_ile("data describe --filelists " + std::string(metadata) + " --scenario nicv2_79 --run 0");
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("| 0 | 2999 | 1 | 0* 5* 10* 15* 20* 25* 30* 35* 40* 45* | 10 |"), std::string::npos)
+      << command.output.substr(0, 600);
+  EXPECT_NE(command.output.find("79 training batches, 119894 training lines, 50 labels."), std::string::npos);
+  EXPECT_NE(command.output.find("44972 lines, sessions 3 7 10"), std::string::npos);
+}
+
+// A synthetic CORe50-shaped tree: 10 objects, sessions s1-s4 (s3 is test), 3 frames, 4 NICv2-style batches.
+class SyntheticCore50 : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const Command synth = run_ile("data synth-core50 --out " + root().string() +
+                                  " --objects 10 --sessions 4 --frames 3 --size 32 --batches 4");
+    ASSERT_EQ(synth.status, 0) << synth.output;
+    ASSERT_NE(synth.output.find("SYNTHETIC"), std::string::npos) << synth.output;
+  }
+  fs::path root() const { return dir_.path() / "synth"; }
+  std::string core50_arguments() const {
+    return "bench core50 --root " + root().string() + " --filelists " + (root() / "batches_filelists").string() +
+           " --scenario nicv2_4 --run 0 --descriptor.kind hc_rgb --memory.cap 4 --learner.variant inc+d";
+  }
+
+  TempDir dir_{"ile-test-benchmarks"};
+};
+
+TEST_F(SyntheticCore50, DescribePackAndBenchCore50WithTheSameResultsFromFilesAndPack) {
+  const Command describe =
+      run_ile("data describe --filelists " + (root() / "batches_filelists").string() + " --scenario nicv2_4 --root " +
+              root().string());
+  ASSERT_EQ(describe.status, 0) << describe.output;
+  EXPECT_NE(describe.output.find("4 training batches, 90 training lines, 10 labels."), std::string::npos)
+      << describe.output;
+  EXPECT_NE(describe.output.find("30 lines, sessions 3, 10 labels, 0 missing images."), std::string::npos)
+      << describe.output;
+
+  const fs::path pack = dir_.path() / "synth.h5";
+  const Command packing = run_ile("data pack --root " + root().string() + " --out " + pack.string());
+  ASSERT_EQ(packing.status, 0) << packing.output;
+  EXPECT_NE(packing.output.find("wrote 120 images"), std::string::npos) << packing.output;
+
+  const fs::path from_files = dir_.path() / "files";
+  const fs::path from_pack = dir_.path() / "pack";
+  const Command files_run = run_ile(core50_arguments() + " --output.dir " + from_files.string());
+  ASSERT_EQ(files_run.status, 0) << files_run.output;
+  const Command pack_run = run_ile(core50_arguments() + " --data.pack " + pack.string() + " --output.dir " +
+                                   from_pack.string());
+  ASSERT_EQ(pack_run.status, 0) << pack_run.output;
+
+  const nlohmann::json files_results = read_json(from_files / "results.json");
+  const nlohmann::json pack_results = read_json(from_pack / "results.json");
+  ASSERT_EQ(files_results["steps"].size(), 4u);
+  EXPECT_EQ(files_results["steps"][0]["seen_labels"], 2);  // o1 and o6 from s1
+  EXPECT_EQ(files_results["steps"][3]["seen_samples"], 90);
+  EXPECT_EQ(files_results["steps"][3]["tested"], 30);
+  EXPECT_EQ(files_results["config"]["data"]["source"], "core50");
+  EXPECT_EQ(files_results["config"]["data"]["scenario"], "nicv2_4");
+  EXPECT_EQ(step_accuracies(files_results), step_accuracies(pack_results));
+  EXPECT_EQ(files_results["final"]["clusters"], pack_results["final"]["clusters"]);
+}
+
+TEST_F(SyntheticCore50, SubsampledTestAtIntermediateStepsAndBothAtTheEnd) {
+  const fs::path out = dir_.path() / "subsampled";
+  const Command command = run_ile(core50_arguments() + " --data.test_subsample 4 --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json results = read_json(out / "results.json");
+  EXPECT_EQ(results["steps"][0]["tested"], 8);  // test lines 0, 4, ..., 28
+  EXPECT_EQ(results["steps"][0]["test_subsample"], 4);
+  EXPECT_EQ(results["steps"][3]["tested"], 30);
+  EXPECT_EQ(results["steps"][3]["test_subsample"], 1);
+  EXPECT_TRUE(results["final"].contains("accuracy_subsampled"));
+  EXPECT_FALSE(results["steps"][0].contains("accuracy_subsampled"));
+}
+
+TEST_F(SyntheticCore50, CategoryLabelsAndMissingImages) {
+  const fs::path out = dir_.path() / "category";
+  fs::remove(root() / "core50_128x128" / "s3" / "o1" / "C_03_01_000.png");
+  const Command strict = run_ile(core50_arguments() + " --output.dir " + out.string());
+  EXPECT_NE(strict.status, 0);
+  EXPECT_NE(strict.output.find("test_filelist.txt:1:"), std::string::npos) << strict.output;
+  EXPECT_FALSE(fs::exists(out / "results.json"));
+
+  const Command lenient = run_ile(core50_arguments() + " --data.allow_missing true --data.label_level category" +
+                                  " --output.dir " + out.string());
+  ASSERT_EQ(lenient.status, 0) << lenient.output;
+  EXPECT_NE(lenient.output.find("skipped 1 listed images"), std::string::npos) << lenient.output;
+  const nlohmann::json results = read_json(out / "results.json");
+  EXPECT_EQ(results["steps"][3]["tested"], 29);
+  EXPECT_EQ(results["steps"][3]["seen_labels"], 2);  // objects 1-10 are categories 0 and 1
+}
+
+TEST_F(SyntheticCore50, BenchDataComparesPngDecodeWithThePack) {
+  const fs::path pack = dir_.path() / "bench.h5";
+  const Command command = run_ile("bench data --root " + root().string() + " --pack " + pack.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("packed 120 images"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("| PNG decode"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("| pack read"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("pack / PNG:"), std::string::npos) << command.output;
+}
+
+TEST(BenchMhri, LeaveOneUserOutOverThreeUsers) {
+  TempDir dir{"ile-test-bench-mhri"};
+  const fs::path root = dir.path() / "mhri";
+  const std::vector<std::pair<std::string, cv::Scalar>> labels = {
+      {"red_cup", {40, 40, 200}}, {"green_ball", {40, 200, 40}}, {"blue_box", {200, 40, 40}}};
+  for (const std::string user : {"user1", "user2", "user3"})
+    for (const auto& [label, colour] : labels)
+      for (int i = 0; i < 3; ++i) {
+        const fs::path folder = root / user / label;
+        fs::create_directories(folder);
+        cv::Mat image(16, 16, CV_8UC3, colour + cv::Scalar(i * 5, i * 5, i * 5));
+        cv::imwrite((folder / (std::to_string(i) + ".png")).string(), image);
+      }
+  const fs::path out = dir.path() / "out";
+  const Command command = run_ile("bench mhri --root " + root.string() +
+                                  " --descriptor.kind hc_rgb --learner.variant inc --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json summary = read_json(out / "mhri.json");
+  ASSERT_EQ(summary["folds"].size(), 3u);
+  EXPECT_EQ(summary["folds"][0]["fold"], "user1");
+  EXPECT_EQ(summary["folds"][0]["steps"], 2);  // the other two users, one batch each
+  EXPECT_DOUBLE_EQ(summary["accuracy_mean"].get<double>(), 1.0);  // pure colours
+  EXPECT_DOUBLE_EQ(summary["accuracy_std"].get<double>(), 0.0);
+  const nlohmann::json fold = read_json(out / "fold-user2" / "results.json");
+  EXPECT_EQ(fold["steps"][1]["tested"], 9);
+  std::ifstream md(out / "mhri.md");
+  const std::string table{std::istreambuf_iterator<char>(md), {}};
+  EXPECT_NE(table.find("| fold | 1 | 2 |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| user3 | 100.0 | 100.0 |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| Avg | 100.0 | 100.0 |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| Std | 0.0 | 0.0 |"), std::string::npos) << table;
+  EXPECT_TRUE(fs::exists(out / "mhri.png"));
+  EXPECT_TRUE(fs::exists(out / "mhri.csv"));
+}
+
+}  // namespace
