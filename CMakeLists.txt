@@ -12,6 +12,9 @@ if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
 endif()
 
+# Everywhere alike, so that the stages' precompiled headers stay compatible.
+add_compile_definitions(ILE_VERSION="${PROJECT_VERSION}" ILE_SCRIPTS_DIR="${PROJECT_SOURCE_DIR}/scripts")
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(BLAS REQUIRED)
 find_package(OpenMP REQUIRED)
@@ -68,15 +71,16 @@ ile_add_stage(eval
   SOURCES src/eval/evaluator.cpp src/eval/chart.cpp
   DEPS ile_learner)
 ile_add_stage(io
-  SOURCES src/io/atomic_file.cpp src/io/results.cpp src/io/report.cpp
+  SOURCES src/io/atomic_file.cpp src/io/results.cpp src/io/report.cpp src/io/hdf5_file.cpp src/io/checkpoint.cpp
+          src/io/bundle.cpp src/io/recognizer.cpp
   DEPS ile_eval nlohmann_json::nlohmann_json)
+target_precompile_headers(ile_io REUSE_FROM ile_encoders)
 
 add_executable(ile
   src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
   src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
-  src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp)
+  src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
-target_compile_definitions(ile PRIVATE ILE_VERSION="${PROJECT_VERSION}")
 target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)
 
@@ -116,7 +120,12 @@ ile_add_test(memory cluster-memory LIBS ile_memory)
 ile_add_test(train finetuner LIBS ile_train ile_eval)
 ile_add_test(learner learner LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
+ile_add_test(io checkpoint LIBS ile_io)
 ile_add_test(cli run LIBS ile_io)
 ile_add_test(cli benchmarks LIBS ile_io)
+ile_add_test(cli resume LIBS ile_io)
+ile_add_test(cli bundle LIBS ile_io)
 add_dependencies(test-run ile)
 add_dependencies(test-benchmarks ile)
+add_dependencies(test-resume ile)
+add_dependencies(test-bundle ile)

@@ -114,6 +114,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   core50_config->source = "core50";
   core50_config->output_dir = "runs/core50";
   add_experiment_options(*core50, *core50_config, DataAliases::core50);
+  add_resume_option(*core50, *core50_config);
   core50->fallthrough();
   core50->footer(kConfigFooter);
   core50->callback([core50, core50_config] { run_experiment(*core50, *core50_config); });

@@ -150,6 +150,12 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       ->capture_default_str();
   run.add_option("--run.seed", c.seed, "seed of the random memory policy and of a CNN's random init")->capture_default_str();
   add_threads_option(run, c.threads, "--run.threads");
+  run.add_option("--checkpoint.every", c.checkpoint_every,
+                 "ile run / bench core50: write a checkpoint after every n batches and after the last (0 = never)")
+      ->capture_default_str();
+  run.add_option("--checkpoint.keep", c.checkpoint_keep, "newest checkpoints kept in output.dir/checkpoints")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   run.add_option("--output.dir", c.output_dir, "folder for results.json, steps.csv and accuracy.png")
       ->capture_default_str();
 }
@@ -265,7 +271,7 @@ nlohmann::json runtime_json(int threads) {
 eval::TestSchedule test_schedule(const ExperimentConfig& c) { return {c.test_subsample, c.full_test_at_end}; }
 
 VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, const std::string& variant,
-                       learner::RetrainData retrain_data) {
+                       learner::RetrainData retrain_data, Checkpointing* checkpointing) {
   reset_peak_rss();
   const bool offline = variant.rfind("off", 0) == 0;
   const bool retrain = has(variant, "+r");
@@ -296,6 +302,16 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   std::unique_ptr<train::SoftmaxRegression> softmax;
   if (variant == "softmax") softmax = std::make_unique<train::SoftmaxRegression>(c.finetune);
   learner::Learner learner(*descriptor, memory_config, finetuner.get(), retrain_data, softmax.get());
+  if (softmax && checkpointing) {
+    if (checkpointing->resume) throw CLI::ValidationError("--resume", "the softmax baseline has no checkpoints");
+    spdlog::warn("the softmax baseline writes no checkpoints");
+    checkpointing = nullptr;
+  }
+  eval::RunRecord resumed;
+  if (checkpointing && checkpointing->resume) {
+    io::restore_checkpoint(*checkpointing->resume, learner, finetuner.get());
+    resumed = checkpointing->resume->record;
+  }
 
   // Only the offline variants need a re-batched stream; the others learn `stream` itself, uncopied.
   const std::optional<data::Stream> offline_stream =
@@ -304,7 +320,7 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   spdlog::info("{}: {}, descriptor {}", variant, learned.description, descriptor->summary());
   const std::size_t steps = learned.train_batches.size();
   VariantRun run{variant, {}, descriptor->summary(), 0, 0};
-  run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s) {
+  run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
     std::string training = fmt::format("describe {:.2f} s, insert {:.2f} s", s.train.describe, s.train.insert);
     if (finetuner) {
       const train::FinetuneTimings& t = finetuner->last_timings();
@@ -320,7 +336,16 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
     if (s.subsampled)
       spdlog::info("{} step {}/{}: on every {}th test sample {:.2f}%", variant, s.step, steps, c.test_subsample,
                    100 * s.subsampled->accuracy);
-  }, test_schedule(c));
+    if (checkpointing && checkpointing->every > 0 &&
+        (s.step % checkpointing->every == 0 || static_cast<std::size_t>(s.step) == steps)) {
+      const auto start = std::chrono::steady_clock::now();
+      const std::filesystem::path file = checkpointing->folder.save(
+          io::capture_checkpoint(learner, finetuner.get(), checkpointing->config, variant, learned.label_names,
+                                 so_far));
+      spdlog::info("checkpoint {} ({:.1f} MB, {:.2f} s)", file.string(), std::filesystem::file_size(file) / 1e6,
+                   seconds_since(start));
+    }
+  }, test_schedule(c), std::move(resumed));
   if (encoder != nullptr) {
     int64_t parameters = 0;
     for (const at::Tensor& p : encoder->encoder().parameters()) parameters += p.numel();
@@ -336,8 +361,34 @@ nlohmann::json memory_table(const VariantRun& run) {
   return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
 }
 
-void run_experiment(const CLI::App& command, const ExperimentConfig& c) {
+void add_resume_option(CLI::App& command, ExperimentConfig& c) {
+  command.add_option("--resume", c.resume,
+                     "continue the run whose output.dir is DIR from its newest valid checkpoint (give the same "
+                     "config: a difference that changes results is refused)");
+}
+
+void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
+  ExperimentConfig c = given;
+  if (!c.resume.empty()) c.output_dir = c.resume;  // a resumed run writes where it ran
   const int threads = configure_threads(c.threads);
+  Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
+                              c.checkpoint_every, effective_config(command), std::nullopt};
+  if (!c.resume.empty()) {
+    auto found = checkpointing.folder.newest_valid([](const std::filesystem::path& file, const std::string& why) {
+      spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
+    });
+    if (!found) throw std::runtime_error("no valid checkpoint in " + checkpointing.folder.dir().string());
+    const std::vector<std::string> differences =
+        io::result_changing_differences(found->second.config, checkpointing.config);
+    if (!differences.empty()) {
+      std::string list;
+      for (const std::string& difference : differences) list += "\n  " + difference;
+      throw std::runtime_error("refusing to resume from " + found->first.string() +
+                               ": the config differs in what changes results (checkpoint -> now):" + list);
+    }
+    spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
+    checkpointing.resume = std::move(found->second);
+  }
   // A failed run must leave no results.json behind, including one from an earlier run.
   std::filesystem::remove(c.output_dir / "results.json");
   std::string name = command.get_name();  // "run", or "bench core50"
@@ -346,8 +397,8 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& c) {
     name = parent->get_name() + " " + name;
   spdlog::info("ile {}: {} thread(s), output in {}", name, threads, c.output_dir.string());
   const data::Stream stream = load_stream(c);
-  const VariantRun run = run_variant(stream, c, c.variant);
-  const nlohmann::json context = {{"config", effective_config(command)},
+  const VariantRun run = run_variant(stream, c, c.variant, learner::RetrainData::stored_views, &checkpointing);
+  const nlohmann::json context = {{"config", checkpointing.config},
                                   {"stream", stream.description},
                                   {"descriptor", run.descriptor},
                                   {"memory", memory_table(run)},

@@ -3,6 +3,7 @@
 #include "ile/data/fashion_mnist.h"
 #include "ile/descriptors/factory.h"
 #include "ile/eval/evaluator.h"
+#include "ile/io/checkpoint.h"
 #include "ile/learner/learner.h"
 #include "ile/train/finetuner.h"
 
@@ -40,6 +41,9 @@ struct ExperimentConfig {
   std::uint64_t seed = 0;
   int threads = 0;
   std::filesystem::path output_dir = "runs/default";
+  std::size_t checkpoint_every = 1;  // 0 = no checkpoints
+  std::size_t checkpoint_keep = 2;
+  std::filesystem::path resume;      // a run's output.dir to continue from its newest valid checkpoint
 };
 
 // off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
@@ -72,10 +76,22 @@ struct VariantRun {
 
 // Learns `stream` as `variant` prescribes; `retrain_data` chooses what +r finetunes on (the forgetting probe
 // retrains on each batch alone). Logs one line per step.
+// Where a run writes its checkpoints and, when resuming, the one it continues from.
+struct Checkpointing {
+  io::CheckpointFolder folder;
+  std::size_t every = 1;
+  nlohmann::json config;  // the effective config, stored in each checkpoint
+  std::optional<io::Checkpoint> resume;
+};
+
 VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& config, const std::string& variant,
-                       learner::RetrainData retrain_data = learner::RetrainData::stored_views);
+                       learner::RetrainData retrain_data = learner::RetrainData::stored_views,
+                       Checkpointing* checkpointing = nullptr);
 
 nlohmann::json memory_table(const VariantRun& run);
+
+// --resume DIR, for the commands that run_experiment serves.
+void add_resume_option(CLI::App& command, ExperimentConfig& config);
 
 // `ile run` and `ile bench core50`: learn data.source's stream as learner.variant and write results.
 void run_experiment(const CLI::App& command, const ExperimentConfig& config);

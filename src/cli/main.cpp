@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
   ile::cli::add_forgetting_command(app);
   ile::cli::add_info_command(app);
   ile::cli::add_bench_command(app);
+  ile::cli::add_export_commands(app, *app.get_subcommand("bench"));
   ile::cli::add_data_command(app);
   ile::cli::add_vocab_command(app);
   ile::cli::add_weights_command(app);

@@ -10,6 +10,7 @@ void add_run_command(CLI::App& app) {
   auto* command = app.add_subcommand("run", "learn a stream batch by batch and evaluate after each batch");
   auto config = std::make_shared<ExperimentConfig>();
   add_experiment_options(*command, *config);
+  add_resume_option(*command, *config);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([command, config] { run_experiment(*command, *config); });

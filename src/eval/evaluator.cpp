@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <set>
+#include <stdexcept>
+#include <string>
 
 namespace ile::eval {
 
@@ -36,9 +38,14 @@ Evaluation Evaluator::evaluate(learner::Learner& learner) {
 }
 
 RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
-                     const std::function<void(const StepRecord&)>& on_step, TestSchedule schedule) {
+                     const std::function<void(const StepRecord&, const RunRecord&)>& on_step, TestSchedule schedule,
+                     RunRecord resumed) {
   const auto start = std::chrono::steady_clock::now();
-  RunRecord record;
+  RunRecord record = std::move(resumed);
+  const double seconds_before = record.seconds;
+  if (record.steps.size() > stream.train_batches.size())
+    throw std::invalid_argument("resumed after " + std::to_string(record.steps.size()) + " batches of a stream of " +
+                                std::to_string(stream.train_batches.size()));
   const std::size_t subsample = std::max<std::size_t>(1, schedule.subsample);
   data::Batch reduced_test;
   for (std::size_t i = 0; i < stream.test.size(); i += subsample) reduced_test.push_back(stream.test[i]);
@@ -46,7 +53,11 @@ RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
   Evaluator reduced_evaluator(reduced_test);
   std::set<int> seen_labels;
   std::size_t seen_samples = 0;
-  for (std::size_t b = 0; b < stream.train_batches.size(); ++b) {
+  for (std::size_t b = 0; b < record.steps.size(); ++b) {
+    for (const data::Sample& sample : stream.train_batches[b]) seen_labels.insert(sample.label);
+    seen_samples += stream.train_batches[b].size();
+  }
+  for (std::size_t b = record.steps.size(); b < stream.train_batches.size(); ++b) {
     const data::Batch& batch = stream.train_batches[b];
     StepRecord step;
     step.step = static_cast<int>(b) + 1;
@@ -68,9 +79,10 @@ RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
       step.test_subsample = subsample;
     }
     record.steps.push_back(step);
-    if (on_step) on_step(step);
+    record.seconds = seconds_before + seconds_since(start);
+    if (on_step) on_step(step, record);
   }
-  record.seconds = seconds_since(start);
+  record.seconds = seconds_before + seconds_since(start);
   return record;
 }
 

@@ -1,6 +1,8 @@
 #include "ile/learner/learner.h"
 
 #include <chrono>
+#include <stdexcept>
+#include <string>
 
 namespace ile::learner {
 
@@ -96,6 +98,16 @@ std::vector<memory::Prediction> Learner::predict(const descriptors::Matrix& desc
 
 std::size_t Learner::stored_bytes() const {
   return views_.bytes() + memory_.size() * memory_.dimension() * sizeof(float);
+}
+
+void Learner::restore(memory::MemoryState memory, std::uint64_t next_view_id,
+                      std::vector<std::pair<std::uint64_t, ViewStore::View>> views) {
+  memory_.restore(std::move(memory));
+  views_.restore(next_view_id, std::move(views));
+  for (const memory::Cluster& cluster : memory_.clusters()) {
+    if (!views_.contains(cluster.view_id))
+      throw std::invalid_argument("checkpoint: cluster view " + std::to_string(cluster.view_id) + " is not stored");
+  }
 }
 
 }  // namespace ile::learner

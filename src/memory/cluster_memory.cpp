@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <limits>
+#include <sstream>
 #include <stdexcept>
 
 namespace ile::memory {
@@ -20,6 +21,37 @@ Policy parse_policy(const std::string& name) {
 }
 
 std::string policy_name(Policy policy) { return policy_names().at(static_cast<std::size_t>(policy)); }
+
+MemoryState ClusterMemory::state() const {
+  std::ostringstream random;
+  random << random_;
+  return {Matrix(centroids()), clusters_, next_order_, full_inserts_, random.str()};
+}
+
+void ClusterMemory::restore(MemoryState state) {
+  if (static_cast<std::size_t>(state.centroids.rows()) != state.clusters.size())
+    throw std::invalid_argument("memory state: " + std::to_string(state.centroids.rows()) + " centroids for " +
+                                std::to_string(state.clusters.size()) + " clusters");
+  std::unordered_map<int, std::size_t> counts;
+  for (const Cluster& cluster : state.clusters) {
+    if (cluster.order >= state.next_order)
+      throw std::invalid_argument("memory state: a cluster's insertion counter is not below the next one");
+    if (config_.cap > 0 && ++counts[cluster.label] > config_.cap)
+      throw std::invalid_argument("memory state: label " + std::to_string(cluster.label) + " holds more than cap " +
+                                  std::to_string(config_.cap) + " clusters");
+  }
+  std::istringstream random(state.random_state);
+  std::mt19937_64 generator;
+  if (!(random >> generator)) throw std::invalid_argument("memory state: unreadable random generator state");
+  storage_ = std::move(state.centroids);
+  clusters_ = std::move(state.clusters);
+  next_order_ = state.next_order;
+  full_inserts_ = state.full_inserts;
+  random_ = generator;
+  label_counts_.clear();
+  for (const Cluster& cluster : clusters_) ++label_counts_[cluster.label];
+  check_invariants();
+}
 
 ClusterMemory::ClusterMemory(MemoryConfig config) : config_(config), random_(config.seed) {
   if (config_.k < 1) throw std::invalid_argument("memory.k must be at least 1");

@@ -128,7 +128,7 @@ TEST(RunStream, RecordsOneStepPerBatchWithCumulativeCounts) {
   stream.test = {sample(11, 0), sample(201, 1)};
   std::vector<int> reported;
   const eval::RunRecord record =
-      eval::run_stream(stream, learner, [&](const eval::StepRecord& step) { reported.push_back(step.step); });
+      eval::run_stream(stream, learner, [&](const eval::StepRecord& step, const eval::RunRecord&) { reported.push_back(step.step); });
   ASSERT_EQ(record.steps.size(), 2u);
   EXPECT_EQ(reported, (std::vector<int>{1, 2}));
   EXPECT_EQ(record.steps[0].seen_samples, 3u);

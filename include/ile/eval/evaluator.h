@@ -54,7 +54,10 @@ struct RunRecord {
 };
 
 // The protocol of every ILE run: for each training batch, learn it, then evaluate on the test set.
+// `on_step` hears each step with the record so far. A run resumed from a checkpoint passes the record it
+// had reached (`resumed`): learning continues after its last step and its steps and seconds carry over.
 RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
-                     const std::function<void(const StepRecord&)>& on_step = {}, TestSchedule schedule = {});
+                     const std::function<void(const StepRecord&, const RunRecord&)>& on_step = {},
+                     TestSchedule schedule = {}, RunRecord resumed = {});
 
 }  // namespace ile::eval

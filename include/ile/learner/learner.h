@@ -46,6 +46,9 @@ class Learner {
   const ViewStore& views() const { return views_; }
   // Stored data as in thesis Table 8.4: the views' pixels plus the centroids.
   std::size_t stored_bytes() const;
+  // Continues from a checkpoint: the memory and the views it references.
+  void restore(memory::MemoryState memory, std::uint64_t next_view_id,
+               std::vector<std::pair<std::uint64_t, ViewStore::View>> views);
 
  private:
   void reembed();

@@ -3,6 +3,8 @@
 
 #include <cstdint>
 #include <unordered_map>
+#include <utility>
+#include <vector>
 
 namespace ile::learner {
 
@@ -21,6 +23,11 @@ class ViewStore {
   bool contains(std::uint64_t id) const { return views_.count(id) != 0; }
   std::size_t size() const { return views_.size(); }
   std::size_t bytes() const { return bytes_; }  // pixel bytes of every stored view
+
+  std::vector<std::uint64_t> ids() const;  // sorted
+  std::uint64_t next_id() const { return next_id_; }
+  // Replaces the contents, e.g. from a checkpoint; every id must be below `next_id`.
+  void restore(std::uint64_t next_id, std::vector<std::pair<std::uint64_t, View>> views);
 
  private:
   std::unordered_map<std::uint64_t, View> views_;

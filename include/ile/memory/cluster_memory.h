@@ -46,6 +46,15 @@ struct Prediction {
   bool unknown() const { return label == kUnknown; }
 };
 
+// Everything a memory needs to continue exactly where it was: written into checkpoints and bundles.
+struct MemoryState {
+  Matrix centroids;  // row i belongs to clusters[i]
+  std::vector<Cluster> clusters;
+  std::uint64_t next_order = 0;
+  std::uint64_t full_inserts = 0;
+  std::string random_state;  // the random policy's generator, as std::mt19937_64 prints itself
+};
+
 // The class models of the thesis: every label owns a set of clusters (centroid, score, view), at most `cap`
 // of them; queries are classified by the mode of their k nearest centroids. Depends on Eigen only.
 class ClusterMemory {
@@ -74,6 +83,11 @@ class ClusterMemory {
   std::size_t clusters_of(int label) const;
   std::uint64_t full_inserts() const { return full_inserts_; }
   const MemoryConfig& config() const { return config_; }
+
+  MemoryState state() const;
+  // Replaces the contents with `state` (from state() of a memory with the same config); throws
+  // std::invalid_argument if it is inconsistent: sizes, duplicate or out-of-order counters, a full label.
+  void restore(MemoryState state);
 
   // Throws std::logic_error if a label holds more than cap clusters or the bookkeeping disagrees.
   void check_invariants() const;

@@ -53,6 +53,9 @@ class TwoPhaseFinetuner : public EncoderUpdater {
   std::vector<at::Tensor> epoch_batches(int64_t count);
 
   const FinetuneTimings& last_timings() const { return timings_; }
+  // Epochs trained so far: they seed the next epoch's order, so a resumed run must continue the count.
+  std::uint64_t epochs_run() const { return epochs_run_; }
+  void set_epochs_run(std::uint64_t epochs) { epochs_run_ = epochs; }
   const FinetuneConfig& config() const { return config_; }
 
  private:

@@ -1,0 +1,45 @@
+#pragma once
+#include <opencv2/core/mat.hpp>
+
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+// The robot pipeline's API: open an exported bundle, classify views, teach new ones online.
+namespace ile {
+
+struct Recognition {
+  std::string label;  // "unknown" when unknown
+  int label_id = -1;  // -1 when unknown
+  float confidence = 0;  // votes for the label among the k nearest centroids / k
+  float distance = 0;    // to the nearest centroid
+  bool unknown = false;  // nothing learned yet, or nearest centroid beyond the bundle's unknown threshold
+};
+
+class Recognizer {
+ public:
+  // Reads a bundle written by `ile export`; throws std::runtime_error naming a missing, foreign or
+  // other-version file.
+  static Recognizer open(const std::filesystem::path& bundle);
+  Recognizer(Recognizer&&) noexcept;
+  Recognizer& operator=(Recognizer&&) noexcept;
+  ~Recognizer();
+
+  Recognition classify(const cv::Mat& image);  // BGR or gray uint8, any size
+  std::vector<Recognition> classify(const std::vector<cv::Mat>& images);
+  // Inserts the view as a cluster of `label` (new labels are added) with the memory's policy; no retraining.
+  void teach(const cv::Mat& image, const std::string& label);
+  // Writes the taught memory back into the bundle, atomically.
+  void save() const;
+
+  const std::vector<std::string>& labels() const;
+  const std::filesystem::path& bundle() const;
+
+ private:
+  struct State;
+  explicit Recognizer(std::unique_ptr<State> state);
+  std::unique_ptr<State> state_;
+};
+
+}  // namespace ile

@@ -1,0 +1,134 @@
+#include "commands.h"
+#include "runtime.h"
+
+#include "ile/data/stream.h"
+#include "ile/io/bundle.h"
+#include "ile/io/recognizer.h"
+
+#include <opencv2/core.hpp>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <memory>
+
+// The robot pipeline's side: export a checkpoint as a bundle, classify and teach with it, time it.
+namespace ile::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// scripts/export_torchscript.py with Debian's python, which has torch and torchvision.
+void make_torchscript(const fs::path& tensors, const fs::path& out) {
+  const char* source_dir = std::getenv("ILE_SOURCE_DIR");
+  const std::string script =
+      (source_dir ? std::string(source_dir) + "/scripts" : std::string(ILE_SCRIPTS_DIR)) + "/export_torchscript.py";
+  const std::string command =
+      "/usr/bin/python3 '" + script + "' --tensors '" + tensors.string() + "' --out '" + out.string() + "'";
+  if (std::system(command.c_str()) != 0)
+    throw std::runtime_error("the TorchScript export failed: " + command);
+}
+
+// Decoded as training decodes images (gray stays gray), so that descriptors see the same input.
+cv::Mat read_image(const std::string& path) {
+  data::Sample sample;
+  sample.path = path;
+  sample.origin = path;
+  return data::load_image(sample);
+}
+
+struct ClassifyBench {
+  fs::path bundle;
+  std::vector<std::string> images;
+  int repeats = 200;
+  int threads = 0;
+};
+
+void bench_classify(const ClassifyBench& b) {
+  const int threads = configure_threads(b.threads);
+  Recognizer recognizer = Recognizer::open(b.bundle);
+  std::vector<cv::Mat> images;
+  for (const std::string& path : b.images) images.push_back(read_image(path));
+  if (images.empty()) {  // a synthetic view when none is given
+    cv::Mat image(128, 128, CV_8UC3);
+    cv::randu(image, 0, 255);
+    images.push_back(image);
+  }
+  recognizer.classify(images.front());  // warm-up
+  std::vector<double> latencies;
+  const auto start = std::chrono::steady_clock::now();
+  for (int r = 0; r < b.repeats; ++r) {
+    const auto one = std::chrono::steady_clock::now();
+    recognizer.classify(images[static_cast<std::size_t>(r) % images.size()]);
+    latencies.push_back(seconds_since(one) * 1e3);
+  }
+  const double total = seconds_since(start);
+  std::sort(latencies.begin(), latencies.end());
+  const auto percentile = [&](double p) {
+    return latencies[std::min(latencies.size() - 1, static_cast<std::size_t>(p * latencies.size()))];
+  };
+  std::printf("bundle %s, %zu labels, %d thread(s), one image per call, %d calls\n", b.bundle.string().c_str(),
+              recognizer.labels().size(), threads, b.repeats);
+  std::printf("| p50 ms | p99 ms | images/s |\n|---:|---:|---:|\n| %.2f | %.2f | %.1f |\n", percentile(0.5),
+              percentile(0.99), b.repeats / total);
+}
+
+}  // namespace
+
+void add_export_commands(CLI::App& app, CLI::App& bench) {
+  auto* export_command = app.add_subcommand("export", "write a checkpoint as a bundle for the robot pipeline");
+  auto checkpoint = std::make_shared<fs::path>();
+  auto out = std::make_shared<fs::path>();
+  export_command->add_option("--checkpoint", *checkpoint, "checkpoint file (output.dir/checkpoints/step-N.h5)")->required();
+  export_command->add_option("--out", *out, "bundle folder to write")->required();
+  export_command->callback([checkpoint, out] {
+    const io::Checkpoint c = io::read_checkpoint(*checkpoint);
+    const nlohmann::json manifest = io::export_bundle(c, *out, make_torchscript);
+    spdlog::info("wrote bundle {}: {} after {} batches, {} clusters, {} labels, descriptor {}", out->string(),
+                 c.variant, c.record.steps.size(), c.memory.clusters.size(), c.label_names.size(),
+                 manifest["descriptor"]["kind"].get<std::string>());
+  });
+
+  auto* classify = app.add_subcommand("classify", "classify images with a bundle: path, label, confidence, distance");
+  auto bundle = std::make_shared<fs::path>();
+  auto images = std::make_shared<std::vector<std::string>>();
+  auto threads = std::make_shared<int>(0);
+  classify->add_option("--bundle", *bundle, "bundle folder from `ile export`")->required();
+  classify->add_option("images", *images, "image files")->required();
+  add_threads_option(*classify, *threads);
+  classify->callback([bundle, images, threads] {
+    configure_threads(*threads);
+    Recognizer recognizer = Recognizer::open(*bundle);
+    for (const std::string& path : *images) {
+      const Recognition r = recognizer.classify(read_image(path));
+      std::printf("%s %s %.3f %.6f\n", path.c_str(), r.label.c_str(), r.confidence, r.distance);
+    }
+  });
+
+  auto* teach = app.add_subcommand("teach", "insert images as views of a label into a bundle (no retraining)");
+  auto label = std::make_shared<std::string>();
+  teach->add_option("--bundle", *bundle, "bundle folder from `ile export`")->required();
+  teach->add_option("--label", *label, "the images' label; a new one is added")->required();
+  teach->add_option("images", *images, "image files")->required();
+  add_threads_option(*teach, *threads);
+  teach->callback([bundle, label, images, threads] {
+    configure_threads(*threads);
+    Recognizer recognizer = Recognizer::open(*bundle);
+    for (const std::string& path : *images) recognizer.teach(read_image(path), *label);
+    recognizer.save();
+    spdlog::info("taught {} view(s) of '{}'; {} labels; saved {}", images->size(), *label, recognizer.labels().size(),
+                 bundle->string());
+  });
+
+  auto* bench_command = bench.add_subcommand("classify", "per-image latency (p50, p99) and images/s of a bundle");
+  auto b = std::make_shared<ClassifyBench>();
+  bench_command->add_option("--bundle", b->bundle, "bundle folder from `ile export`")->required();
+  bench_command->add_option("images", b->images, "images to classify in turn (default: one random 128 px view)");
+  bench_command->add_option("--repeats", b->repeats, "timed calls")->check(CLI::PositiveNumber)->capture_default_str();
+  add_threads_option(*bench_command, b->threads);
+  bench_command->callback([b] { bench_classify(*b); });
+}
+
+}  // namespace ile::cli

@@ -1,0 +1,134 @@
+#include "hdf5_file.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace ile::io::hdf5 {
+namespace {
+
+constexpr std::size_t kChunkBytes = 1 << 20;
+
+H5::FileAccPropList in_memory() {
+  H5::Exception::dontPrint();  // errors become exceptions with their message; no stack dumps on stderr
+  H5::FileAccPropList access;
+  access.setCore(16 << 20, false);  // grow by 16 MiB, never touch a file
+  return access;
+}
+
+}  // namespace
+
+Writer::Writer() : file_("in-memory.h5", H5F_ACC_TRUNC, H5::FileCreatPropList::DEFAULT, in_memory()) {}
+
+void Writer::group(const std::string& path) { file_.createGroup(path); }
+
+void Writer::write(const std::string& path, std::vector<hsize_t> dims, const H5::PredType& type, const void* data,
+                   std::size_t element_size) {
+  if (dims.empty()) dims = {1};
+  // Chunked (a checksum needs chunks) with an unlimited first dimension, so that empty arrays work too.
+  std::vector<hsize_t> max_dims = dims;
+  max_dims[0] = H5S_UNLIMITED;
+  std::vector<hsize_t> chunk = dims;
+  std::size_t row_bytes = element_size;
+  for (std::size_t i = 1; i < dims.size(); ++i) row_bytes *= std::max<hsize_t>(1, dims[i]);
+  chunk[0] = std::clamp<hsize_t>(kChunkBytes / std::max<std::size_t>(1, row_bytes), 1, std::max<hsize_t>(1, dims[0]));
+  for (hsize_t& c : chunk) c = std::max<hsize_t>(1, c);
+  H5::DSetCreatPropList properties;
+  properties.setChunk(static_cast<int>(chunk.size()), chunk.data());
+  properties.setFletcher32();
+  const H5::DataSpace space(static_cast<int>(dims.size()), dims.data(), max_dims.data());
+  H5::DataSet dataset = file_.createDataSet(path, type, space, properties);
+  bool empty = false;
+  for (hsize_t d : dims) empty = empty || d == 0;
+  if (!empty) dataset.write(data, type);
+}
+
+void Writer::text(const std::string& path, std::string_view text) {
+  array(path, {text.size()}, reinterpret_cast<const std::uint8_t*>(text.data()));
+}
+
+void Writer::attribute(const std::string& object, const std::string& name, const std::string& value) {
+  const H5::StrType type(H5::PredType::C_S1, std::max<std::size_t>(1, value.size()));
+  file_.openGroup(object).createAttribute(name, type, H5::DataSpace()).write(type, value);
+}
+
+void Writer::attribute(const std::string& object, const std::string& name, std::int64_t value) {
+  H5::Attribute attribute = file_.openGroup(object).createAttribute(name, H5::PredType::NATIVE_INT64, H5::DataSpace());
+  attribute.write(H5::PredType::NATIVE_INT64, &value);
+}
+
+std::string Writer::bytes() {
+  file_.flush(H5F_SCOPE_GLOBAL);
+  const ssize_t size = H5Fget_file_image(file_.getId(), nullptr, 0);
+  if (size < 0) throw std::runtime_error("cannot take the image of an in-memory HDF5 file");
+  std::string image(static_cast<std::size_t>(size), '\0');
+  H5Fget_file_image(file_.getId(), image.data(), image.size());
+  return image;
+}
+
+Reader::Reader(const std::filesystem::path& file)
+    : path_(file), file_(translate_errors(file, "cannot open as HDF5", [&] {
+        H5::Exception::dontPrint();
+        if (!std::filesystem::is_regular_file(file)) throw std::runtime_error(file.string() + ": file not found");
+        return H5::H5File(file.string(), H5F_ACC_RDONLY);
+      })) {}
+
+bool Reader::exists(const std::string& path) const {
+  return translate_errors(path_, "cannot read " + path, [&] { return file_.nameExists(path); });
+}
+
+std::vector<hsize_t> Reader::dims(const std::string& path) const {
+  return translate_errors(path_, "cannot read " + path, [&] {
+    if (!file_.nameExists(path)) throw std::runtime_error(path_.string() + ": no " + path + " in the file");
+    const H5::DataSpace space = file_.openDataSet(path).getSpace();
+    std::vector<hsize_t> dims(static_cast<std::size_t>(space.getSimpleExtentNdims()));
+    space.getSimpleExtentDims(dims.data());
+    return dims;
+  });
+}
+
+void Reader::read(const std::string& path, const H5::PredType& type, void* data) const {
+  translate_errors(path_, "cannot read " + path + " (corrupt or truncated?)",
+                   [&] { file_.openDataSet(path).read(data, type); });
+}
+
+std::string Reader::text(const std::string& path) const {
+  const std::vector<std::uint8_t> bytes = array<std::uint8_t>(path);
+  return std::string(bytes.begin(), bytes.end());
+}
+
+std::vector<std::string> Reader::children(const std::string& group) const {
+  return translate_errors(path_, "cannot list " + group, [&] {
+    const H5::Group g = file_.openGroup(group);
+    std::vector<std::string> names;
+    for (hsize_t i = 0; i < g.getNumObjs(); ++i) names.push_back(g.getObjnameByIdx(i));
+    return names;
+  });
+}
+
+bool Reader::is_float(const std::string& path) const {
+  return translate_errors(path_, "cannot read " + path,
+                          [&] { return file_.openDataSet(path).getTypeClass() == H5T_FLOAT; });
+}
+
+bool Reader::has_attribute(const std::string& object, const std::string& name) const {
+  return translate_errors(path_, "cannot read " + object, [&] { return file_.openGroup(object).attrExists(name); });
+}
+
+std::string Reader::string_attribute(const std::string& object, const std::string& name) const {
+  return translate_errors(path_, "cannot read attribute " + name, [&] {
+    const H5::Attribute attribute = file_.openGroup(object).openAttribute(name);
+    std::string value;
+    attribute.read(attribute.getStrType(), value);
+    return value;
+  });
+}
+
+std::int64_t Reader::int_attribute(const std::string& object, const std::string& name) const {
+  return translate_errors(path_, "cannot read attribute " + name, [&] {
+    std::int64_t value = 0;
+    file_.openGroup(object).openAttribute(name).read(H5::PredType::NATIVE_INT64, &value);
+    return value;
+  });
+}
+
+}  // namespace ile::io::hdf5

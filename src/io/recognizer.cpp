@@ -1,0 +1,161 @@
+#include "ile/io/recognizer.h"
+
+#include "hdf5_file.h"
+#include "ile/encoders/preprocess.h"
+#include "ile/io/atomic_file.h"
+#include "ile/io/bundle.h"
+
+#include <torch/csrc/jit/runtime/graph_executor.h>
+#include <torch/script.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cstring>
+#include <fstream>
+#include <optional>
+#include <stdexcept>
+
+namespace ile {
+namespace {
+
+namespace fs = std::filesystem;
+
+nlohmann::json read_manifest(const fs::path& bundle) {
+  const fs::path file = bundle / "manifest.json";
+  std::ifstream in(file);
+  if (!in) throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
+  nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
+  if (manifest.is_discarded() || !manifest.is_object() || manifest.value("format", "") != io::kBundleFormat)
+    throw std::runtime_error(file.string() + ": not an ILE bundle manifest");
+  if (manifest.value("version", -1) != io::kBundleVersion) {
+    throw std::runtime_error(file.string() + ": bundle format version " + manifest["version"].dump() +
+                             "; this ile reads version " + std::to_string(io::kBundleVersion) +
+                             " (export it again with this ile)");
+  }
+  return manifest;
+}
+
+fs::path bundle_file(const fs::path& bundle, const nlohmann::json& manifest, const std::string& role) {
+  const fs::path file = bundle / manifest.at("files").at(role).get<std::string>();
+  if (!fs::is_regular_file(file)) throw std::runtime_error(file.string() + ": missing from the bundle");
+  return file;
+}
+
+}  // namespace
+
+struct Recognizer::State {
+  fs::path bundle;
+  fs::path memory_file;
+  std::vector<std::string> labels;
+  std::unique_ptr<memory::ClusterMemory> memory;
+  std::uint64_t next_view_id = 0;
+  std::unique_ptr<descriptors::Descriptor> static_descriptor;  // or the TorchScript encoder:
+  std::optional<torch::jit::Module> encoder;
+  int input_size = 0;
+  bool channels_last = true;
+
+  descriptors::Matrix describe(const std::vector<cv::Mat>& images) {
+    if (static_descriptor) return static_descriptor->describe(images);
+    c10::InferenceMode inference;
+    const at::Tensor inputs = encoders::to_input_batch(images, input_size, channels_last);
+    const at::Tensor embedding = encoder->forward({inputs}).toTensor().contiguous();
+    descriptors::Matrix described(embedding.size(0), embedding.size(1));
+    std::memcpy(described.data(), embedding.data_ptr<float>(), embedding.numel() * sizeof(float));
+    return described;
+  }
+};
+
+Recognizer::Recognizer(std::unique_ptr<State> state) : state_(std::move(state)) {}
+Recognizer::Recognizer(Recognizer&&) noexcept = default;
+Recognizer& Recognizer::operator=(Recognizer&&) noexcept = default;
+Recognizer::~Recognizer() = default;
+
+Recognizer Recognizer::open(const fs::path& bundle) {
+  const nlohmann::json manifest = read_manifest(bundle);
+  auto state = std::make_unique<State>();
+  state->bundle = bundle;
+  state->memory_file = bundle_file(bundle, manifest, "memory");
+
+  const io::hdf5::Reader in(state->memory_file);
+  if (!in.has_attribute("/", "format") || in.string_attribute("/", "format") != std::string(io::kBundleFormat) + "-memory")
+    throw std::runtime_error(state->memory_file.string() + ": not an ILE bundle memory");
+  if (in.int_attribute("/", "version") != io::kBundleVersion)
+    throw std::runtime_error(state->memory_file.string() + ": bundle memory of another format version");
+  state->labels = nlohmann::json::parse(in.text("/labels.json")).get<std::vector<std::string>>();
+
+  const nlohmann::json& m = manifest.at("memory");
+  memory::MemoryConfig config;
+  config.metric = memory::parse_metric(m.at("metric"));
+  config.k = m.at("k");
+  config.cap = m.at("cap");
+  config.policy = memory::parse_policy(m.at("policy"));
+  config.n_updates = m.at("n_updates");
+  if (m.at("unknown_distance").get<float>() > 0) config.unknown_distance = m.at("unknown_distance").get<float>();
+  config.seed = m.at("seed");
+  state->memory = std::make_unique<memory::ClusterMemory>(config);
+  state->memory->restore(io::hdf5::read_memory_state(in, "/memory"));
+  for (const memory::Cluster& cluster : state->memory->clusters())
+    state->next_view_id = std::max(state->next_view_id, cluster.view_id + 1);
+
+  const nlohmann::json& d = manifest.at("descriptor");
+  if (d.contains("encoder")) {
+    const fs::path encoder_file = bundle_file(bundle, manifest, "encoder");
+    // The profiling executor would re-optimise the module during its first calls; the plain interpreter runs
+    // every call alike, with the same kernels as LibTorch's eager mode (what the tests compare against).
+    torch::jit::setGraphExecutorOptimize(false);
+    try {
+      state->encoder = torch::jit::load(encoder_file.string());
+    } catch (const c10::Error& e) {
+      throw std::runtime_error(encoder_file.string() + ": not a TorchScript module: " + e.what_without_backtrace());
+    }
+    state->encoder->eval();
+    state->input_size = d.at("encoder").at("input_size");
+    state->channels_last = d.at("encoder").at("channels_last");
+  } else {
+    descriptors::DescriptorConfig descriptor;
+    descriptor.kind = d.at("kind");
+    descriptor.size = d.at("size");
+    if (d.contains("vocabulary")) descriptor.vocabulary = bundle / d.at("vocabulary").get<std::string>();
+    state->static_descriptor = descriptors::make_descriptor(descriptor);
+  }
+  return Recognizer(std::move(state));
+}
+
+std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images) {
+  std::vector<Recognition> results;
+  if (images.empty()) return results;
+  for (const memory::Prediction& p : state_->memory->predict(state_->describe(images))) {
+    Recognition r;
+    r.unknown = p.unknown();
+    r.label_id = p.label;
+    r.label = r.unknown ? "unknown"
+              : p.label < static_cast<int>(state_->labels.size()) ? state_->labels[p.label]
+                                                                   : "label " + std::to_string(p.label);
+    r.confidence = p.confidence;
+    r.distance = p.distance;
+    results.push_back(r);
+  }
+  return results;
+}
+
+Recognition Recognizer::classify(const cv::Mat& image) { return classify(std::vector<cv::Mat>{image}).front(); }
+
+void Recognizer::teach(const cv::Mat& image, const std::string& label) {
+  if (label.empty()) throw std::invalid_argument("teach: the label is empty");
+  auto known = std::find(state_->labels.begin(), state_->labels.end(), label);
+  const int id = static_cast<int>(known - state_->labels.begin());
+  if (known == state_->labels.end()) state_->labels.push_back(label);
+  const descriptors::Matrix described = state_->describe({image});
+  state_->memory->insert(described.row(0), id, state_->next_view_id++);
+}
+
+void Recognizer::save() const {
+  io::write_bundle_memory(state_->memory_file, state_->memory->state(), state_->labels);
+  const std::string labels = nlohmann::json({{"labels", state_->labels}}).dump(2) + "\n";
+  io::write_file_atomically(state_->bundle / "labels.json", labels);
+}
+
+const std::vector<std::string>& Recognizer::labels() const { return state_->labels; }
+const fs::path& Recognizer::bundle() const { return state_->bundle; }
+
+}  // namespace ile

@@ -1,0 +1,220 @@
+// End to end: determinism, and exact resume after SIGKILL at several points of a run (during finetuning,
+// during a checkpoint write, during a resumed run).
+#include "cli/ile_command.h"
+#include "ile/io/checkpoint.h"
+#include "temp_dir.h"
+
+#include <gtest/gtest.h>
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <optional>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+namespace {
+
+namespace fs = std::filesystem;
+using ile::testing::read_json;
+using ile::testing::run_ile;
+using ile::testing::TempDir;
+
+// A small CNN run that finetunes after every batch, so that every kind of state is in play.
+const std::string kRun =
+    "run --data.train_per_class 20 --data.test_per_class 10 --descriptor.kind mobilenet_v2 --encoder.input_size 32"
+    " --learner.variant inc+d+r --memory.cap 10 --memory.policy random --train.head_epochs 1 --train.all_epochs 3"
+    " --train.augment true --checkpoint.keep 3";
+
+std::vector<std::string> split(const std::string& text) {
+  std::istringstream in(text);
+  std::vector<std::string> words;
+  for (std::string word; in >> word;) words.push_back(word);
+  return words;
+}
+
+// Starts `ile ARGS` with output into `log`; returns its pid.
+pid_t start_ile(const std::string& arguments, const fs::path& log) {
+  std::vector<std::string> words = split(arguments);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fd, 1);
+    dup2(fd, 2);
+    std::vector<char*> argv;
+    const char* binary = std::getenv("ILE_BINARY");
+    argv.push_back(const_cast<char*>(binary));
+    for (std::string& word : words) argv.push_back(word.data());
+    argv.push_back(nullptr);
+    execv(binary, argv.data());
+    _exit(127);
+  }
+  return pid;
+}
+
+std::string read_text(const fs::path& file) {
+  std::ifstream in(file);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+// Polls every `interval` until `ready()`, then SIGKILLs `pid`; returns false if the process ended first.
+// Polling takes CPU from the run: short intervals only for short windows.
+template <typename Ready>
+bool kill_when(pid_t pid, Ready&& ready, std::chrono::microseconds interval = std::chrono::milliseconds(5)) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (ready()) {
+      kill(pid, SIGKILL);
+      int status = 0;
+      waitpid(pid, &status, 0);
+      return WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL;
+    }
+    int status = 0;
+    if (waitpid(pid, &status, WNOHANG) == pid) return false;
+    std::this_thread::sleep_for(interval);
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+  return false;
+}
+
+bool has_temporary(const fs::path& dir) {
+  std::error_code error;
+  if (!fs::is_directory(dir, error)) return false;
+  for (const fs::directory_entry& entry : fs::directory_iterator(dir, error))
+    if (entry.path().filename().string().find(".tmp.") != std::string::npos) return true;
+  return false;
+}
+
+// results.json without what may differ between equal runs: timings, memory peaks, the output folder.
+nlohmann::json numbers(nlohmann::json results) {
+  for (nlohmann::json& step : results["steps"]) step.erase("seconds");
+  for (const char* key : {"seconds", "train_seconds", "test_seconds"}) results["final"].erase(key);
+  results.erase("memory");
+  results.erase("runtime");
+  results["config"].erase("output");
+  return results;
+}
+
+void expect_same_memory(const fs::path& a, const fs::path& b) {
+  const ile::io::Checkpoint x = ile::io::read_checkpoint(a);
+  const ile::io::Checkpoint y = ile::io::read_checkpoint(b);
+  ASSERT_EQ(x.memory.clusters.size(), y.memory.clusters.size());
+  for (std::size_t i = 0; i < x.memory.clusters.size(); ++i) {
+    EXPECT_EQ(x.memory.clusters[i].label, y.memory.clusters[i].label);
+    EXPECT_EQ(x.memory.clusters[i].score, y.memory.clusters[i].score);
+    EXPECT_EQ(x.memory.clusters[i].view_id, y.memory.clusters[i].view_id);
+    EXPECT_EQ(x.memory.clusters[i].order, y.memory.clusters[i].order);
+  }
+  EXPECT_TRUE(x.memory.centroids == y.memory.centroids) << "centroids differ";
+  EXPECT_EQ(x.memory.random_state, y.memory.random_state);
+  ASSERT_EQ(x.encoder_tensors.size(), y.encoder_tensors.size());
+  for (std::size_t i = 0; i < x.encoder_tensors.size(); ++i)
+    EXPECT_TRUE(x.encoder_tensors[i].second.equal(y.encoder_tensors[i].second)) << x.encoder_tensors[i].first;
+}
+
+class Resume : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    reference_ = new TempDir("ile-test-resume-reference");
+    const auto command = run_ile(kRun + " --output.dir " + reference_->path().string());
+    ASSERT_EQ(command.status, 0) << command.output;
+  }
+  static void TearDownTestSuite() { delete reference_; }
+  static fs::path reference() { return reference_->path(); }
+
+  void expect_like_reference(const fs::path& out) {
+    ASSERT_TRUE(fs::exists(out / "results.json"));
+    EXPECT_EQ(numbers(read_json(out / "results.json")), numbers(read_json(reference() / "results.json")));
+    expect_same_memory(out / "checkpoints" / "step-000005.h5", reference() / "checkpoints" / "step-000005.h5");
+  }
+
+  static TempDir* reference_;
+  TempDir dir_{"ile-test-resume"};
+};
+
+TempDir* Resume::reference_ = nullptr;
+
+TEST_F(Resume, TheSameConfigAndSeedGiveTheSameNumbers) {
+  const auto command = run_ile(kRun + " --output.dir " + dir_.path().string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  expect_like_reference(dir_.path());
+}
+
+TEST_F(Resume, AfterSigkillDuringFinetuning) {
+  const fs::path log = dir_.path() / "log.txt";
+  const pid_t pid = start_ile(kRun + " --output.dir " + dir_.path().string(), log);
+  // The third batch is being finetuned once the second checkpoint is announced and a moment has passed.
+  std::optional<std::chrono::steady_clock::time_point> seen;
+  ASSERT_TRUE(kill_when(pid, [&] {
+    if (!seen && read_text(log).find("step-000002.h5") != std::string::npos) seen = std::chrono::steady_clock::now();
+    return seen && std::chrono::steady_clock::now() - *seen > std::chrono::milliseconds(150);
+  })) << read_text(log);
+  EXPECT_FALSE(fs::exists(dir_.path() / "results.json"));
+  const auto resumed = run_ile(kRun + " --resume " + dir_.path().string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_NE(resumed.output.find("resuming from"), std::string::npos) << resumed.output;
+  expect_like_reference(dir_.path());
+}
+
+TEST_F(Resume, AfterSigkillDuringACheckpointWrite) {
+  const fs::path log = dir_.path() / "log.txt";
+  const pid_t pid = start_ile(kRun + " --output.dir " + dir_.path().string(), log);
+  const fs::path checkpoints = dir_.path() / "checkpoints";
+  // Killed while the first checkpoint after batch 1 that is being written exists only as a temporary file.
+  ASSERT_TRUE(kill_when(
+      pid, [&] { return has_temporary(checkpoints) && fs::exists(checkpoints / "step-000001.h5"); },
+      std::chrono::microseconds(200)))
+      << read_text(log);
+  EXPECT_TRUE(has_temporary(checkpoints));
+  const auto resumed = run_ile(kRun + " --resume " + dir_.path().string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_FALSE(has_temporary(checkpoints));
+  expect_like_reference(dir_.path());
+}
+
+TEST_F(Resume, AfterSigkillOfAResumedRun) {
+  const fs::path log = dir_.path() / "log.txt";
+  pid_t pid = start_ile(kRun + " --output.dir " + dir_.path().string(), log);
+  ASSERT_TRUE(kill_when(pid, [&] { return read_text(log).find("step-000001.h5") != std::string::npos; }));
+  pid = start_ile(kRun + " --resume " + dir_.path().string(), log);
+  ASSERT_TRUE(kill_when(pid, [&] { return read_text(log).find("step-000003.h5") != std::string::npos; }))
+      << read_text(log);
+  const auto resumed = run_ile(kRun + " --resume " + dir_.path().string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  expect_like_reference(dir_.path());
+}
+
+TEST_F(Resume, ACorruptNewestCheckpointIsSkippedForThePreviousOne) {
+  const fs::path out = dir_.path();
+  fs::copy(reference(), out, fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  fs::remove(out / "results.json");
+  // Flip bytes in the middle of the newest checkpoint: a checksum catches it.
+  const fs::path newest = out / "checkpoints" / "step-000005.h5";
+  {
+    std::fstream file(newest, std::ios::in | std::ios::out | std::ios::binary);
+    file.seekp(static_cast<std::streamoff>(fs::file_size(newest) / 2));
+    file.write("corrupt!", 8);
+  }
+  const auto resumed = run_ile(kRun + " --resume " + out.string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_NE(resumed.output.find("skipping checkpoint " + newest.string()), std::string::npos) << resumed.output;
+  EXPECT_NE(resumed.output.find("step-000004.h5 after 4 batches"), std::string::npos) << resumed.output;
+  expect_like_reference(out);
+}
+
+TEST_F(Resume, ADifferentConfigIsRefusedByName) {
+  fs::copy(reference(), dir_.path(), fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  const auto refused = run_ile(kRun + " --memory.k 3 --resume " + dir_.path().string());
+  EXPECT_NE(refused.status, 0);
+  EXPECT_NE(refused.output.find("memory.k: 5 -> 3"), std::string::npos) << refused.output;
+  const auto nothing = run_ile(kRun + " --resume " + (dir_.path() / "absent").string());
+  EXPECT_NE(nothing.status, 0);
+  EXPECT_NE(nothing.output.find("no valid checkpoint"), std::string::npos) << nothing.output;
+}
+
+}  // namespace

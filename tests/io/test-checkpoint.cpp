@@ -1,0 +1,172 @@
+#include "ile/descriptors/factory.h"
+#include "ile/io/checkpoint.h"
+
+#include "temp_dir.h"
+
+#include <H5Cpp.h>
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <torch/torch.h>
+
+#include <fstream>
+
+namespace ile::io {
+namespace {
+
+namespace fs = std::filesystem;
+using ile::testing::TempDir;
+
+data::Batch colour_batch(int label, int count, int seed) {
+  data::Batch batch;
+  cv::RNG random(seed);
+  for (int i = 0; i < count; ++i) {
+    data::Sample sample;
+    sample.image = cv::Mat(8, 8, CV_8UC3);
+    random.fill(sample.image, cv::RNG::UNIFORM, 0, 255);
+    sample.label = label;
+    batch.push_back(sample);
+  }
+  return batch;
+}
+
+// A learner with a static descriptor that has stored views, merged clusters and random-policy state.
+struct Fixture {
+  Fixture() : descriptor(descriptors::make_descriptor(config())), learner(*descriptor, memory_config()) {
+    learner.learn(colour_batch(0, 6, 1));
+    learner.learn(colour_batch(1, 5, 2));
+  }
+  static descriptors::DescriptorConfig config() {
+    descriptors::DescriptorConfig c;
+    c.kind = "hc_rgb";
+    return c;
+  }
+  static memory::MemoryConfig memory_config() {
+    memory::MemoryConfig m;
+    m.cap = 3;
+    m.policy = memory::Policy::random;
+    m.seed = 7;
+    return m;
+  }
+  std::unique_ptr<descriptors::Descriptor> descriptor;
+  learner::Learner learner;
+};
+
+eval::RunRecord two_steps() {
+  eval::RunRecord record;
+  record.seconds = 1.5;
+  for (int s = 1; s <= 2; ++s) {
+    eval::StepRecord step;
+    step.step = s;
+    step.seen_samples = 6 * s;
+    step.evaluation.accuracy = 0.25 * s;
+    step.evaluation.total = 4;
+    if (s == 2) step.subsampled = eval::Evaluation{0.5, 1, 2, 0, 0, 0};
+    record.steps.push_back(step);
+  }
+  return record;
+}
+
+TEST(Checkpoint, RoundTripRestoresMemoryViewsRecordAndGenerators) {
+  TempDir dir("ile-test-checkpoint");
+  Fixture original;
+  torch::manual_seed(42);
+  const Checkpoint saved = capture_checkpoint(original.learner, nullptr, {{"memory", {{"cap", 3}}}}, "inc+d", {"a", "b"}, two_steps());
+  const fs::path file = dir.path() / "step-000002.h5";
+  write_checkpoint(file, saved);
+  const double expected_draw = torch::rand({1}).item<double>();
+
+  const Checkpoint loaded = read_checkpoint(file);
+  EXPECT_EQ(loaded.config["memory"]["cap"], 3);
+  EXPECT_EQ(loaded.variant, "inc+d");
+  EXPECT_EQ(loaded.label_names, (std::vector<std::string>{"a", "b"}));
+  ASSERT_EQ(loaded.record.steps.size(), 2u);
+  EXPECT_DOUBLE_EQ(loaded.record.steps[1].evaluation.accuracy, 0.5);
+  ASSERT_TRUE(loaded.record.steps[1].subsampled.has_value());
+  EXPECT_DOUBLE_EQ(loaded.record.steps[1].subsampled->accuracy, 0.5);
+
+  Fixture resumed;  // a fresh learner that saw other data
+  restore_checkpoint(loaded, resumed.learner, nullptr);
+  const memory::MemoryState a = original.learner.memory().state();
+  const memory::MemoryState b = resumed.learner.memory().state();
+  EXPECT_TRUE(a.centroids == b.centroids);
+  ASSERT_EQ(a.clusters.size(), b.clusters.size());
+  for (std::size_t i = 0; i < a.clusters.size(); ++i) {
+    EXPECT_EQ(a.clusters[i].view_id, b.clusters[i].view_id);
+    EXPECT_EQ(a.clusters[i].order, b.clusters[i].order);
+    EXPECT_EQ(a.clusters[i].score, b.clusters[i].score);
+  }
+  EXPECT_EQ(a.random_state, b.random_state);
+  EXPECT_EQ(original.learner.views().ids(), resumed.learner.views().ids());
+  for (std::uint64_t id : original.learner.views().ids())
+    EXPECT_EQ(cv::norm(original.learner.views().at(id).image, resumed.learner.views().at(id).image, cv::NORM_INF), 0);
+  EXPECT_DOUBLE_EQ(torch::rand({1}).item<double>(), expected_draw);  // the generator continues where it was
+
+  // Both learners continue identically, the random policy included.
+  original.learner.learn(colour_batch(0, 4, 3));
+  resumed.learner.learn(colour_batch(0, 4, 3));
+  EXPECT_EQ(original.learner.memory().state().random_state, resumed.learner.memory().state().random_state);
+  EXPECT_EQ(original.learner.views().ids(), resumed.learner.views().ids());
+}
+
+TEST(Checkpoint, TruncatedCorruptForeignAndMissingFilesAreNamedErrors) {
+  TempDir dir("ile-test-checkpoint");
+  Fixture fixture;
+  const fs::path good = dir.path() / "good.h5";
+  write_checkpoint(good, capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, two_steps()));
+  const auto expect_error = [](const fs::path& file, const std::string& fragment) {
+    try {
+      read_checkpoint(file);
+      ADD_FAILURE() << file << " was accepted";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(file.string()), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  const fs::path truncated = dir.path() / "truncated.h5";
+  fs::copy_file(good, truncated);
+  fs::resize_file(truncated, fs::file_size(good) / 2);
+  expect_error(truncated, "");
+
+  const fs::path foreign = dir.path() / "foreign.h5";
+  { H5::H5File(foreign.string(), H5F_ACC_TRUNC).createGroup("/something"); }
+  expect_error(foreign, "not an ILE checkpoint");
+
+  const fs::path text = dir.path() / "text.h5";
+  std::ofstream(text) << "hello";
+  expect_error(text, "cannot open as HDF5");
+  expect_error(dir.path() / "absent.h5", "not found");
+}
+
+TEST(CheckpointFolder, KeepsTheNewestAndSkipsUnreadableOnes) {
+  TempDir dir("ile-test-checkpoint");
+  Fixture fixture;
+  CheckpointFolder folder(dir.path() / "checkpoints", 2);
+  eval::RunRecord record = two_steps();
+  for (int steps = 1; steps <= 3; ++steps) {
+    record.steps.resize(static_cast<std::size_t>(steps), record.steps.front());
+    folder.save(capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, record));
+  }
+  EXPECT_FALSE(fs::exists(folder.dir() / "step-000001.h5"));
+  EXPECT_TRUE(fs::exists(folder.dir() / "step-000002.h5"));
+  fs::resize_file(folder.dir() / "step-000003.h5", 100);
+  std::ofstream(folder.dir() / "step-000004.h5.tmp.123") << "partial";
+  std::vector<fs::path> skipped;
+  const auto found = folder.newest_valid([&](const fs::path& file, const std::string&) { skipped.push_back(file); });
+  ASSERT_TRUE(found.has_value());
+  EXPECT_EQ(found->first.filename(), "step-000002.h5");
+  EXPECT_EQ(found->second.record.steps.size(), 2u);
+  ASSERT_EQ(skipped.size(), 1u);
+  EXPECT_EQ(skipped[0].filename(), "step-000003.h5");
+  EXPECT_FALSE(fs::exists(folder.dir() / "step-000004.h5.tmp.123"));
+}
+
+TEST(CheckpointConfig, OnlyResultChangingDifferencesCount) {
+  const nlohmann::json stored = {{"memory", {{"cap", 20}, {"k", 5}}}, {"output", {{"dir", "a"}}}};
+  const nlohmann::json given = {{"memory", {{"cap", 20}, {"k", 3}}}, {"output", {{"dir", "b"}}},
+                                {"checkpoint", {{"every", 2}}}};
+  EXPECT_EQ(result_changing_differences(stored, given), (std::vector<std::string>{"memory.k: 5 -> 3"}));
+  EXPECT_TRUE(result_changing_differences(stored, stored).empty());
+}
+
+}  // namespace
+}  // namespace ile::io
