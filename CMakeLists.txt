@@ -79,7 +79,8 @@ target_precompile_headers(ile_io REUSE_FROM ile_encoders)
 add_executable(ile
   src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
   src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
-  src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp)
+  src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp
+  src/cli/bench_step.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)
@@ -125,7 +126,9 @@ ile_add_test(cli run LIBS ile_io)
 ile_add_test(cli benchmarks LIBS ile_io)
 ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)
+ile_add_test(cli bench-step LIBS ile_io)
 add_dependencies(test-run ile)
 add_dependencies(test-benchmarks ile)
 add_dependencies(test-resume ile)
 add_dependencies(test-bundle ile)
+add_dependencies(test-bench-step ile)

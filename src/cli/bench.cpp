@@ -198,6 +198,7 @@ void add_bench_command(CLI::App& app) {
   encoder->callback([e] { bench_encoder(*e); });
 
   add_dataset_benchmarks(*bench);
+  add_step_benchmarks(*bench);
 }
 
 }  // namespace ile::cli
