@@ -388,6 +388,8 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
     }
     spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
     checkpointing.resume = std::move(found->second);
+  } else if (const std::size_t old = checkpointing.folder.clear(); old > 0) {
+    spdlog::warn("removed {} checkpoint(s) of an earlier run in {}", old, checkpointing.folder.dir().string());
   }
   // A failed run must leave no results.json behind, including one from an earlier run.
   std::filesystem::remove(c.output_dir / "results.json");

@@ -345,6 +345,12 @@ fs::path CheckpointFolder::save(const Checkpoint& checkpoint) {
   return file;
 }
 
+std::size_t CheckpointFolder::clear() {
+  const std::vector<fs::path> all = files();
+  for (const fs::path& file : all) fs::remove(file);
+  return all.size();
+}
+
 std::optional<std::pair<fs::path, Checkpoint>> CheckpointFolder::newest_valid(
     const std::function<void(const fs::path&, const std::string&)>& skipped) const {
   std::error_code error;

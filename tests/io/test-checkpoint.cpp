@@ -158,6 +158,11 @@ TEST(CheckpointFolder, KeepsTheNewestAndSkipsUnreadableOnes) {
   ASSERT_EQ(skipped.size(), 1u);
   EXPECT_EQ(skipped[0].filename(), "step-000003.h5");
   EXPECT_FALSE(fs::exists(folder.dir() / "step-000004.h5.tmp.123"));
+
+  EXPECT_EQ(folder.clear(), 2u);  // step-000002 and the unreadable step-000003
+  record.steps.resize(1);
+  folder.save(capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, record));
+  EXPECT_TRUE(fs::exists(folder.dir() / "step-000001.h5"));  // not pruned against an older run's higher steps
 }
 
 TEST(CheckpointConfig, OnlyResultChangingDifferencesCount) {

@@ -59,6 +59,9 @@ class CheckpointFolder {
   // passed over. Leftover temporary files of an interrupted write are removed. nullopt if none is valid.
   std::optional<std::pair<std::filesystem::path, Checkpoint>> newest_valid(
       const std::function<void(const std::filesystem::path&, const std::string&)>& skipped) const;
+  // Removes every checkpoint (a new run in this folder must not keep, or prune against, an older run's);
+  // returns how many there were.
+  std::size_t clear();
 
  private:
   std::vector<std::filesystem::path> files() const;  // oldest first
