@@ -47,6 +47,7 @@ ile_add_stage(vision
 ile_add_stage(encoders
   SOURCES src/encoders/encoder.cpp src/encoders/mobilenet_v2.cpp src/encoders/resnet.cpp src/encoders/vgg.cpp
           src/encoders/weights.cpp src/encoders/preprocess.cpp
+          src/encoders/inference_graph.cpp
   DEPS ile_vision ${TORCH_LIBRARIES})
 target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
 ile_add_stage(descriptors

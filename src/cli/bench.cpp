@@ -129,10 +129,10 @@ void bench_encoder(const EncoderBench& b) {
       c10::InferenceMode inference;
       encoder->forward(x);
     });
-    if (const auto folded = encoder->folded_embedding()) {
-      ile["inference_bn_folded" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+    if (const auto optimized = encoder->optimized_embedding()) {
+      ile["inference_optimized" + suffix] = images_per_second(b.batch, b.iterations, [&] {
         c10::InferenceMode inference;
-        encoder->head()(folded(x));
+        encoder->head()(optimized(x));
       });
     }
     encoder->train();

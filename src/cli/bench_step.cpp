@@ -55,7 +55,7 @@ struct StepBench {
   int encoder_batch = 64;
   std::size_t test = 2249;
   bool channels_last = true;
-  bool fold_batchnorm = false;
+  bool optimize_inference = false;
   bool in_memory = false;  // batch and test views already decoded (no PNG decode in describe / test)
   bool compare = false;
   int repeats = 1;
@@ -215,7 +215,7 @@ Seconds ile_step(const StepBench& b, const Workload& w) {
   descriptors::EncoderConfig encoder_config;
   encoder_config.input_size = b.size;
   encoder_config.channels_last = b.channels_last;
-  encoder_config.fold_batchnorm = b.fold_batchnorm;
+  encoder_config.optimize_inference = b.optimize_inference;
   encoder_config.batch_size = b.encoder_batch;
   encoder_config.seed = b.seed;
   descriptors::EncoderDescriptor descriptor(b.arch, encoder_config);
@@ -375,7 +375,7 @@ void bench_step(const StepBench& b) {
               b.arch.c_str(), b.size, b.image_size, b.in_memory ? "in memory" : "batch and test decoded from PNG",
               b.views, b.batch_views, b.cap, b.epochs_head, b.epochs_all, b.train_batch, b.encoder_batch, b.test,
               threads, allocator_summary().c_str(), b.channels_last ? ", channels_last" : ", contiguous",
-              b.fold_batchnorm ? ", BatchNorm folded for inference" : "");
+              b.optimize_inference ? ", inference graph optimised" : "");
   std::printf("SYNTHETIC views (procedural, seed %llu); seconds are the best per stage over %d repeat(s)\n",
               static_cast<unsigned long long>(b.seed), b.repeats);
   nlohmann::json result = {{"config",
@@ -383,7 +383,7 @@ void bench_step(const StepBench& b) {
                              {"batch_views", b.batch_views}, {"cap", b.cap}, {"epochs_all", b.epochs_all},
                              {"epochs_head", b.epochs_head}, {"train_batch", b.train_batch},
                              {"encoder_batch", b.encoder_batch}, {"test", b.test}, {"channels_last", b.channels_last},
-                             {"fold_batchnorm", b.fold_batchnorm}, {"in_memory", b.in_memory},
+                             {"optimize_inference", b.optimize_inference}, {"in_memory", b.in_memory},
                              {"threads", threads}, {"repeats", b.repeats}, {"allocator", allocator_summary()}}},
                            {"ile", ile},
                            {"ile_runs", ile_runs},
@@ -734,7 +734,8 @@ void add_step_options(CLI::App& command, StepBench& b, bool measurement_only) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   command.add_option("--channels-last", b.channels_last, "channels_last layout")->capture_default_str();
-  command.add_option("--fold-batchnorm", b.fold_batchnorm, "infer with BatchNorm folded (mobilenet_v2; rounding differs)")
+  command.add_option("--optimize-inference", b.optimize_inference,
+                     "describe with a graph optimised for inference (not vgg16; rounding differs)")
       ->capture_default_str();
   command.add_option("--in-memory", b.in_memory, "batch and test views decoded up front (no PNG decode timed)")
       ->capture_default_str();

@@ -98,8 +98,9 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option("--encoder.channels_last", c.descriptor.encoder.channels_last,
                  "CNN kinds: channels_last memory layout (faster on CPU, same results)")
       ->capture_default_str();
-  run.add_option("--encoder.fold_batchnorm", c.descriptor.encoder.fold_batchnorm,
-                 "CNN kinds: describe with BatchNorm folded into the convolutions (mobilenet_v2; faster, "
+  run.add_option("--encoder.optimize_inference", c.descriptor.encoder.optimize_inference,
+                 "CNN kinds: describe with a frozen TorchScript graph optimised for inference (BatchNorm folded, "
+                 "activations fused, oneDNN convolutions; mobilenet_v2 and resnet50; about 1.5x faster, "
                  "embeddings differ by float rounding)")
       ->capture_default_str();
   run.add_option("--encoder.batch_size", c.descriptor.encoder.batch_size, "CNN kinds: images per forward pass")

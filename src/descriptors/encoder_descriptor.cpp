@@ -26,15 +26,15 @@ EncoderDescriptor::EncoderDescriptor(const std::string& arch, EncoderConfig conf
   }
   if (config_.channels_last) encoders::set_weight_layout(*encoder_, at::MemoryFormat::ChannelsLast);
   encoder_->eval();
-  if (config_.fold_batchnorm) {
-    folded_ = encoder_->folded_embedding();
-    folded_version_ = version_;
+  if (config_.optimize_inference) {
+    optimized_ = encoder_->optimized_embedding();
+    optimized_version_ = version_;
   }
 }
 
 std::string EncoderDescriptor::summary() const {
   return encoder_->arch() + " (" + origin_ + "), " + std::to_string(config_.input_size) + " px, " +
-         (folded_ ? "BatchNorm folded, " : "") +
+         (optimized_ ? "optimised for inference, " : "") +
          std::to_string(encoder_->embedding_dim()) + "-d" + (config_.normalize ? ", L2-normalised" : "");
 }
 
@@ -42,9 +42,9 @@ Matrix EncoderDescriptor::describe(const std::vector<cv::Mat>& images) {
   Matrix described(static_cast<Eigen::Index>(images.size()), encoder_->embedding_dim());
   const bool was_training = encoder_->is_training();
   encoder_->eval();
-  if (config_.fold_batchnorm && folded_version_ != version_) {
-    folded_ = encoder_->folded_embedding();
-    folded_version_ = version_;
+  if (config_.optimize_inference && optimized_version_ != version_) {
+    optimized_ = encoder_->optimized_embedding();
+    optimized_version_ = version_;
   }
   {
     c10::InferenceMode inference;
@@ -52,7 +52,7 @@ Matrix EncoderDescriptor::describe(const std::vector<cv::Mat>& images) {
       const std::size_t count = std::min<std::size_t>(config_.batch_size, images.size() - start);
       const std::vector<cv::Mat> chunk(images.begin() + start, images.begin() + start + count);
       const at::Tensor inputs = encoders::to_input_batch(chunk, config_.input_size, config_.channels_last);
-      at::Tensor embedding = folded_ ? folded_(inputs) : encoder_->embed(inputs);
+      at::Tensor embedding = optimized_ ? optimized_(inputs) : encoder_->embed(inputs);
       if (config_.normalize) embedding = torch::nn::functional::normalize(embedding, torch::nn::functional::NormalizeFuncOptions().dim(1));
       embedding = embedding.contiguous();
       std::memcpy(described.row(static_cast<Eigen::Index>(start)).data(), embedding.data_ptr<float>(),

@@ -1,5 +1,7 @@
 #include "ile/encoders/mobilenet_v2.h"
 
+#include "inference_graph.h"
+
 #include <torch/torch.h>
 
 namespace ile::encoders {
@@ -96,76 +98,34 @@ torch::Tensor MobileNetV2Impl::head_input(const torch::Tensor& images) {
   return torch::adaptive_avg_pool2d(features->forward(images), {1, 1}).flatten(1);
 }
 
-namespace {
-
-// conv(x) then eval-mode BatchNorm is one convolution with weight W * s and bias beta - mean * s,
-// s = gamma / sqrt(var + eps).
-struct FoldedConv {
-  torch::Tensor weight;
-  torch::Tensor bias;
-  std::vector<int64_t> stride;
-  std::vector<int64_t> padding;
-  int64_t groups;
-  bool relu6;
-};
-
-FoldedConv fold(const torch::nn::Conv2dImpl& conv, const torch::nn::BatchNorm2dImpl& norm, bool relu6) {
-  torch::NoGradGuard no_grad;
-  const torch::Tensor scale = norm.weight / torch::sqrt(norm.running_var + norm.options.eps());
-  torch::Tensor weight = conv.weight * scale.view({-1, 1, 1, 1});
-  // The same layout rule as set_weight_layout: channels_last but for the RGB stem.
-  if (weight.size(1) != 3) weight = weight.contiguous(at::MemoryFormat::ChannelsLast);
-  const auto& o = conv.options;
-  return {weight,
-          norm.bias - norm.running_mean * scale,
-          at::IntArrayRef(o.stride()).vec(),
-          at::IntArrayRef(c10::get<torch::ExpandingArray<2>>(o.padding())).vec(),
-          o.groups(),
-          relu6};
-}
-
-// Module::as, not Sequential::ptr<T>, which needs a forward() that BatchNorm's base hides.
-FoldedConv fold_at(const torch::nn::SequentialImpl& layers, std::size_t conv, bool relu6) {
-  return fold(*layers.ptr(conv)->as<torch::nn::Conv2dImpl>(), *layers.ptr(conv + 1)->as<torch::nn::BatchNorm2dImpl>(),
-              relu6);
-}
-
-torch::Tensor run_folded(const FoldedConv& conv, const torch::Tensor& x) {
-  torch::Tensor y = torch::conv2d(x, conv.weight, conv.bias, conv.stride, conv.padding, 1, conv.groups);
-  return conv.relu6 ? y.clamp_(0, 6) : y;
-}
-
-struct FoldedBlock {
-  std::vector<FoldedConv> convs;
-  bool residual;
-};
-
-}  // namespace
-
-std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::folded_embedding() const {
-  std::vector<FoldedBlock> blocks;
+std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::optimized_embedding() const {
+  InferenceGraph graph;
+  // Module::as, not Sequential::ptr<T>, which needs a forward() that BatchNorm's base hides.
+  const auto conv_norm = [&](const torch::nn::SequentialImpl& layers, std::size_t conv, const std::string& x) {
+    return graph.batch_norm(graph.conv(x, *layers.ptr(conv)->as<torch::nn::Conv2dImpl>()),
+                            *layers.ptr(conv + 1)->as<torch::nn::BatchNorm2dImpl>());
+  };
+  const auto conv_norm_relu6 = [&](const torch::nn::SequentialImpl& layers, const std::string& x) {
+    return graph.hardtanh(conv_norm(layers, 0, x), 0, 6);
+  };
+  std::string x = InferenceGraph::input();
   for (const auto& child : features->children()) {
     if (const auto* stem = child->as<ConvBnRelu6Impl>()) {
-      blocks.push_back({{fold_at(*stem, 0, true)}, false});
+      x = conv_norm_relu6(*stem, x);
       continue;
     }
     const auto& block = *child->as<InvertedResidualImpl>();
     const torch::nn::SequentialImpl& layers = *block.conv_;
-    FoldedBlock folded{{}, block.use_residual_};
-    const std::size_t convs = layers.size() - 2;  // ConvBnRelu6 blocks, then the linear 1x1 conv and its norm
-    for (std::size_t i = 0; i < convs; ++i) folded.convs.push_back(fold_at(*layers.ptr(i)->as<ConvBnRelu6Impl>(), 0, true));
-    folded.convs.push_back(fold_at(layers, convs, false));
-    blocks.push_back(std::move(folded));
+    const std::size_t activated = layers.size() - 2;  // ConvBnRelu6 blocks, then the linear 1x1 conv and its norm
+    std::string y = x;
+    for (std::size_t i = 0; i < activated; ++i) y = conv_norm_relu6(*layers.ptr(i)->as<ConvBnRelu6Impl>(), y);
+    y = conv_norm(layers, activated, y);
+    x = block.use_residual_ ? graph.add(x, y) : y;
   }
-  return [blocks = std::move(blocks)](const torch::Tensor& images) {
+  const auto embed = graph.build(graph.pooled(x));
+  return [embed](const torch::Tensor& images) {
     check_images(images);
-    torch::Tensor x = images;
-    for (const FoldedBlock& block : blocks) {
-      torch::Tensor y = x;
-      for (const FoldedConv& conv : block.convs) y = run_folded(conv, y);
-      x = block.residual ? x + y : y;
-    }
-    return torch::adaptive_avg_pool2d(x, {1, 1}).flatten(1);
+    return embed(images);
   };
 }
 

@@ -1,5 +1,7 @@
 #include "ile/encoders/resnet.h"
 
+#include "inference_graph.h"
+
 #include <torch/torch.h>
 
 #include <cmath>
@@ -38,6 +40,18 @@ class BottleneckImpl : public torch::nn::Module {
     out = bn3_->forward(conv3_->forward(out));
     out += downsample_ ? downsample_->forward(x) : x;
     return out.relu_();
+  }
+
+  // The same computation in eval mode, written into `graph`.
+  std::string append_to(InferenceGraph& graph, const std::string& x) const {
+    std::string out = graph.relu(graph.batch_norm(graph.conv(x, *conv1_), *bn1_));
+    out = graph.relu(graph.batch_norm(graph.conv(out, *conv2_), *bn2_));
+    out = graph.batch_norm(graph.conv(out, *conv3_), *bn3_);
+    const std::string identity =
+        downsample_ ? graph.batch_norm(graph.conv(x, *downsample_->ptr(0)->as<torch::nn::Conv2dImpl>()),
+                                       *downsample_->ptr(1)->as<torch::nn::BatchNorm2dImpl>())
+                    : x;
+    return graph.relu(graph.add(out, identity));
   }
 
  private:
@@ -94,6 +108,18 @@ torch::Tensor ResNet50Impl::head_input(const torch::Tensor& images) {
   x = torch::max_pool2d(x, 3, 2, 1);
   x = layer4->forward(layer3->forward(layer2->forward(layer1->forward(x))));
   return torch::adaptive_avg_pool2d(x, {1, 1}).flatten(1);
+}
+
+std::function<torch::Tensor(const torch::Tensor&)> ResNet50Impl::optimized_embedding() const {
+  InferenceGraph graph;
+  std::string x = graph.max_pool(graph.relu(graph.batch_norm(graph.conv(InferenceGraph::input(), *conv1), *bn1)), 3, 2, 1);
+  for (const torch::nn::Sequential& layer : {layer1, layer2, layer3, layer4})
+    for (const auto& block : layer->children()) x = block->as<BottleneckImpl>()->append_to(graph, x);
+  const auto embed = graph.build(graph.pooled(x));
+  return [embed](const torch::Tensor& images) {
+    check_images(images);
+    return embed(images);
+  };
 }
 
 void ResNet50Impl::init_head_rows(torch::Tensor weight, torch::Tensor bias) {

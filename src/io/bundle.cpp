@@ -46,7 +46,7 @@ descriptors::DescriptorConfig descriptor_config_from(const nlohmann::json& confi
   d.encoder.normalize = get_or<bool>(config, "encoder", "normalize", d.encoder.normalize);
   d.encoder.gap512 = get_or<bool>(config, "encoder", "gap512", d.encoder.gap512);
   d.encoder.channels_last = get_or<bool>(config, "encoder", "channels_last", d.encoder.channels_last);
-  d.encoder.fold_batchnorm = get_or<bool>(config, "encoder", "fold_batchnorm", d.encoder.fold_batchnorm);
+  d.encoder.optimize_inference = get_or<bool>(config, "encoder", "optimize_inference", d.encoder.optimize_inference);
   d.encoder.batch_size = get_or<int>(config, "encoder", "batch_size", d.encoder.batch_size);
   d.encoder.seed = get_or<std::uint64_t>(config, "run", "seed", 0);
   return d;

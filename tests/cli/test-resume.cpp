@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <optional>
 #include <fstream>
 #include <sstream>
@@ -143,6 +144,37 @@ TEST_F(Resume, TheSameConfigAndSeedGiveTheSameNumbers) {
   const auto command = run_ile(kRun + " --output.dir " + dir_.path().string());
   ASSERT_EQ(command.status, 0) << command.output;
   expect_like_reference(dir_.path());
+}
+
+// The allocator settings only buy speed (issue 7): glibc's defaults must give the same numbers and memory.
+TEST_F(Resume, GlibcAllocatorDefaultsGiveTheSameNumbers) {
+  setenv("ILE_MALLOC", "default", 1);
+  const auto command = run_ile(kRun + " --output.dir " + dir_.path().string());
+  unsetenv("ILE_MALLOC");
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_EQ(read_json(dir_.path() / "results.json")["runtime"]["allocator"], "glibc malloc defaults (ILE_MALLOC=default)");
+  EXPECT_NE(read_json(reference() / "results.json")["runtime"]["allocator"], "glibc malloc defaults (ILE_MALLOC=default)");
+  expect_like_reference(dir_.path());
+}
+
+// encoder.optimize_inference changes embeddings by rounding only, and its graph is rebuilt after every
+// finetuning: the final memory has the same clusters, with centroids within rounding of the eager ones (a graph
+// left on the weights before finetuning would be far off).
+TEST_F(Resume, TheOptimisedInferenceGraphFollowsTheFinetunedWeights) {
+  const auto command = run_ile(kRun + " --encoder.optimize_inference true --output.dir " + dir_.path().string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("optimised for inference"), std::string::npos) << command.output;
+  const ile::io::Checkpoint optimised = ile::io::read_checkpoint(dir_.path() / "checkpoints" / "step-000005.h5");
+  const ile::io::Checkpoint eager = ile::io::read_checkpoint(reference() / "checkpoints" / "step-000005.h5");
+  ASSERT_EQ(optimised.memory.clusters.size(), eager.memory.clusters.size());
+  for (std::size_t i = 0; i < eager.memory.clusters.size(); ++i) {
+    EXPECT_EQ(optimised.memory.clusters[i].label, eager.memory.clusters[i].label);
+    EXPECT_EQ(optimised.memory.clusters[i].view_id, eager.memory.clusters[i].view_id);
+  }
+  ASSERT_EQ(optimised.memory.centroids.rows(), eager.memory.centroids.rows());
+  EXPECT_LT((optimised.memory.centroids - eager.memory.centroids).cwiseAbs().maxCoeff(), 1e-3);
+  for (std::size_t i = 0; i < eager.encoder_tensors.size(); ++i)  // training itself is untouched
+    EXPECT_TRUE(optimised.encoder_tensors[i].second.equal(eager.encoder_tensors[i].second)) << eager.encoder_tensors[i].first;
 }
 
 TEST_F(Resume, AfterSigkillDuringFinetuning) {

@@ -125,6 +125,15 @@ TEST(BenchKnnCommand, PrintsTheRatioToGemm) {
   EXPECT_NE(command.output.find("knn / gemm = "), std::string::npos) << command.output;
 }
 
+TEST(BenchEncoderCommand, TimesIleAndPyTorchWithTheOptimisedGraph) {
+  const Command command = run_ile("bench encoder --arch mobilenet_v2 --size 32 --batch 2 --iterations 1");
+  ASSERT_EQ(command.status, 0) << command.output;
+  for (const char* measure : {"ile inference_optimized_channels_last", "ile train_channels_last",
+                              "pytorch torchscript_optimized_inference", "inference: ile best / pytorch best = ",
+                              "training: ile channels_last / pytorch eager channels_last = "})
+    EXPECT_NE(command.output.find(measure), std::string::npos) << measure << "\n" << command.output;
+}
+
 TEST_F(RunCommand, BuildsAnOrbVocabularyAndLearnsWithBowOrb) {
   // The vocabulary comes from other images than the stream's, as in the thesis.
   const auto vocabulary_images = dir / "vocabulary-images";

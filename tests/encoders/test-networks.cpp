@@ -283,25 +283,31 @@ TEST_F(EncoderFactoryTest, RejectsEmptyHeadsAndNonImageInput) {
 }  // namespace
 }  // namespace ile::encoders
 
-TEST(FoldedEmbedding, EqualsTheEvalEmbeddingOfACalibratedMobileNetV2) {
+// The graph optimised for inference equals the eval embedding, for each network that has one.
+class OptimizedEmbedding : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(OptimizedEmbedding, EqualsTheEvalEmbeddingOfACalibratedNetwork) {
   torch::manual_seed(0);
-  const ile::encoders::Encoder encoder = ile::encoders::make_encoder("mobilenet_v2");
+  const ile::encoders::Encoder encoder = ile::encoders::make_encoder(GetParam());
   const torch::Tensor images = torch::rand({4, 3, 64, 64});
   {
     // Train-mode passes give the BatchNorms non-trivial statistics, so that folding them is really tested.
     torch::NoGradGuard no_grad;
     encoder->train();
-    for (int i = 0; i < 10; ++i) encoder->forward(images);
+    for (int i = 0; i < 3; ++i) encoder->forward(images);
   }
   encoder->eval();
   c10::InferenceMode inference;
   const torch::Tensor expected = encoder->embed(images);
-  const auto folded = encoder->folded_embedding();
-  ASSERT_TRUE(folded);
+  const auto optimized = encoder->optimized_embedding();
+  ASSERT_TRUE(optimized);
   for (const torch::Tensor& input : {images, images.contiguous(at::MemoryFormat::ChannelsLast)}) {
-    const torch::Tensor actual = folded(input);
+    const torch::Tensor actual = optimized(input);
     ASSERT_EQ(actual.sizes(), expected.sizes());
     EXPECT_LE((actual - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>());
   }
-  EXPECT_FALSE(ile::encoders::make_encoder("resnet50")->folded_embedding());
 }
+
+INSTANTIATE_TEST_SUITE_P(Networks, OptimizedEmbedding, ::testing::Values("mobilenet_v2", "resnet50"));
+
+TEST(OptimizedEmbedding, Vgg16HasNone) { EXPECT_FALSE(ile::encoders::make_encoder("vgg16")->optimized_embedding()); }

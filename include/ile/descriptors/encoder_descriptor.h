@@ -14,7 +14,7 @@ struct EncoderConfig {
   bool normalize = true;          // L2-normalise embeddings
   bool gap512 = false;            // vgg16: pooled conv features (512) instead of fc7 (4096)
   bool channels_last = true;
-  bool fold_batchnorm = false;    // infer with BatchNorm folded into the convolutions (MobileNetV2; rounding differs)
+  bool optimize_inference = false;  // describe with a graph optimised for inference (not vgg16; rounding differs)
   int batch_size = 64;            // images per forward pass
   std::uint64_t seed = 0;         // random init when there are no weights
 };
@@ -40,8 +40,8 @@ class EncoderDescriptor : public Descriptor {
   encoders::Encoder encoder_;
   std::string origin_;  // where the weights came from
   int version_ = 0;
-  std::function<at::Tensor(const at::Tensor&)> folded_;  // built from the weights of `folded_version_`
-  int folded_version_ = -1;
+  std::function<at::Tensor(const at::Tensor&)> optimized_;  // built from the weights of `optimized_version_`
+  int optimized_version_ = -1;
 };
 
 }  // namespace ile::descriptors

@@ -17,7 +17,7 @@ class MobileNetV2Impl : public EncoderImpl {
 
   torch::Tensor head_input(const torch::Tensor& images) override;
   double head_dropout() const override { return 0.2; }
-  std::function<torch::Tensor(const torch::Tensor&)> folded_embedding() const override;
+  std::function<torch::Tensor(const torch::Tensor&)> optimized_embedding() const override;
   std::string arch() const override { return "mobilenet_v2"; }
   int64_t embedding_dim() const override { return kLastChannels; }
 

@@ -17,6 +17,7 @@ class ResNet50Impl : public EncoderImpl {
   explicit ResNet50Impl(int64_t num_classes = 1000);
 
   torch::Tensor head_input(const torch::Tensor& images) override;
+  std::function<torch::Tensor(const torch::Tensor&)> optimized_embedding() const override;
   std::string arch() const override { return "resnet50"; }
   int64_t embedding_dim() const override { return kEmbeddingDim; }
 
