@@ -28,6 +28,30 @@ def best_seconds(fn, repeats):
     return best
 
 
+def convolution_kind(weight_shape):
+    out_channels, in_per_group, kh, _ = weight_shape
+    if in_per_group == 1 and kh > 1:
+        return "depthwise"
+    return "pointwise 1x1" if kh == 1 else "full (stem)"
+
+
+def print_convolution_kinds(prof, steps, gemm):
+    """Forward and backward time and GFLOP/s per kind of convolution, from the recorded weight shapes."""
+    kinds = collections.defaultdict(lambda: [0.0, 0.0, 0.0])  # forward s, backward s, forward flops
+    for event in prof.key_averages(group_by_input_shape=True):
+        if event.key == "aten::conv2d" and len(event.input_shapes) > 1 and len(event.input_shapes[1]) == 4:
+            kind = kinds[convolution_kind(event.input_shapes[1])]
+            kind[0] += event.cpu_time_total / 1e6 / steps
+            kind[2] += (event.flops or 0) / steps
+        elif event.key == "aten::convolution_backward" and len(event.input_shapes) > 2 and len(event.input_shapes[2]) == 4:
+            kinds[convolution_kind(event.input_shapes[2])][1] += event.cpu_time_total / 1e6 / steps
+    print("| convolutions | forward ms | forward GFLOP/s | backward ms | backward GFLOP/s (2x forward FLOPs) |")
+    print("|---|---:|---:|---:|---:|")
+    for name, (forward, backward, flops) in sorted(kinds.items()):
+        print(f"| {name} | {forward * 1e3:.1f} | {flops / forward / 1e9:.1f} ({flops / forward / 1e9 / gemm:.0%} of GEMM) | "
+              f"{backward * 1e3:.1f} | {2 * flops / backward / 1e9:.1f} |")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--arch", default="mobilenet_v2")
@@ -66,7 +90,7 @@ def main():
     for hook in hooks:
         hook.remove()
     step()
-    with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+    with profile(activities=[ProfilerActivity.CPU], with_flops=True, record_shapes=True) as prof:
         start = time.perf_counter()
         for _ in range(args.steps):
             step()
@@ -91,6 +115,7 @@ def main():
     for name, seconds in sorted(groups.items(), key=lambda item: -item[1]):
         if seconds / total >= 0.01:
             print(f"| {name} | {seconds * 1e3:.1f} | {seconds / total:.0%} |")
+    print_convolution_kinds(prof, args.steps, gemm)
     backward = groups.get("aten::convolution_backward", 0.0)
     print(f"convolution forward: {conv_flops / 1e9:.2f} GFLOP per step in {conv_seconds * 1e3:.1f} ms = "
           f"{conv_flops / conv_seconds / 1e9:.1f} GFLOP/s ({conv_flops / conv_seconds / 1e9 / gemm:.0%} of GEMM)")
