@@ -39,6 +39,7 @@ def print_convolution_kinds(prof, steps, gemm):
     """Forward and backward time and GFLOP/s per kind of convolution, from the recorded weight shapes."""
     kinds = collections.defaultdict(lambda: [0.0, 0.0, 0.0])  # forward s, backward s, forward flops
     for event in prof.key_averages(group_by_input_shape=True):
+        # The profiler counts FLOPs on aten::conv2d, around mkldnn_convolution.
         if event.key == "aten::conv2d" and len(event.input_shapes) > 1 and len(event.input_shapes[1]) == 4:
             kind = kinds[convolution_kind(event.input_shapes[1])]
             kind[0] += event.cpu_time_total / 1e6 / steps
@@ -47,6 +48,7 @@ def print_convolution_kinds(prof, steps, gemm):
             kinds[convolution_kind(event.input_shapes[2])][1] += event.cpu_time_total / 1e6 / steps
     print("| convolutions | forward ms | forward GFLOP/s | backward ms | backward GFLOP/s (2x forward FLOPs) |")
     print("|---|---:|---:|---:|---:|")
+    kinds["all"] = [sum(kind[i] for kind in kinds.values()) for i in range(3)]
     for name, (forward, backward, flops) in sorted(kinds.items()):
         print(f"| {name} | {forward * 1e3:.1f} | {flops / forward / 1e9:.1f} ({flops / forward / 1e9 / gemm:.0%} of GEMM) | "
               f"{backward * 1e3:.1f} | {2 * flops / backward / 1e9:.1f} |")
@@ -97,13 +99,9 @@ def main():
         wall = (time.perf_counter() - start) / args.steps
 
     groups = collections.defaultdict(float)  # self seconds per step
-    conv_flops = conv_seconds = 0.0
     for event in prof.key_averages():
         if event.key.startswith("aten::") and event.self_cpu_time_total > 0:
             groups[event.key] += event.self_cpu_time_total / 1e6 / args.steps
-        if event.key == "aten::conv2d":  # the profiler counts FLOPs here, around mkldnn_convolution
-            conv_flops += (event.flops or 0) / args.steps
-            conv_seconds += event.cpu_time_total / 1e6 / args.steps
     total = sum(groups.values())
     pass_seconds = 2 * norm_bytes[0] / (copy * 1e9)  # one read and one write of every BatchNorm input
 
@@ -116,12 +114,6 @@ def main():
         if seconds / total >= 0.01:
             print(f"| {name} | {seconds * 1e3:.1f} | {seconds / total:.0%} |")
     print_convolution_kinds(prof, args.steps, gemm)
-    backward = groups.get("aten::convolution_backward", 0.0)
-    print(f"convolution forward: {conv_flops / 1e9:.2f} GFLOP per step in {conv_seconds * 1e3:.1f} ms = "
-          f"{conv_flops / conv_seconds / 1e9:.1f} GFLOP/s ({conv_flops / conv_seconds / 1e9 / gemm:.0%} of GEMM)")
-    if backward:
-        print(f"convolution backward (about twice the forward FLOPs): {2 * conv_flops / backward / 1e9:.1f} GFLOP/s "
-              f"({2 * conv_flops / backward / 1e9 / gemm:.0%} of GEMM)")
     print(f"BatchNorm inputs: {norm_bytes[0] / 2**20:.0f} MiB per forward; one read + write pass over them at the "
           f"copy bandwidth takes {pass_seconds * 1e3:.1f} ms")
 

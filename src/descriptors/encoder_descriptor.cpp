@@ -26,10 +26,13 @@ EncoderDescriptor::EncoderDescriptor(const std::string& arch, EncoderConfig conf
   }
   if (config_.channels_last) encoders::set_weight_layout(*encoder_, at::MemoryFormat::ChannelsLast);
   encoder_->eval();
-  if (config_.optimize_inference) {
-    optimized_ = encoder_->optimized_embedding();
-    optimized_version_ = version_;
-  }
+  refresh_optimized();  // now, so that summary() can say whether the network has the graph
+}
+
+void EncoderDescriptor::refresh_optimized() {
+  if (!config_.optimize_inference || optimized_version_ == version_) return;
+  optimized_ = encoder_->optimized_embedding();
+  optimized_version_ = version_;
 }
 
 std::string EncoderDescriptor::summary() const {
@@ -42,10 +45,7 @@ Matrix EncoderDescriptor::describe(const std::vector<cv::Mat>& images) {
   Matrix described(static_cast<Eigen::Index>(images.size()), encoder_->embedding_dim());
   const bool was_training = encoder_->is_training();
   encoder_->eval();
-  if (config_.optimize_inference && optimized_version_ != version_) {
-    optimized_ = encoder_->optimized_embedding();
-    optimized_version_ = version_;
-  }
+  refresh_optimized();
   {
     c10::InferenceMode inference;
     for (std::size_t start = 0; start < images.size(); start += config_.batch_size) {

@@ -40,6 +40,9 @@ class EncoderDescriptor : public Descriptor {
   encoders::Encoder encoder_;
   std::string origin_;  // where the weights came from
   int version_ = 0;
+  // Builds the optimised graph again when the weights changed since it was built (optimize_inference only).
+  void refresh_optimized();
+
   std::function<at::Tensor(const at::Tensor&)> optimized_;  // built from the weights of `optimized_version_`
   int optimized_version_ = -1;
 };
