@@ -80,6 +80,7 @@ struct EncoderBench {
   int size = 128;
   int batch = 32;
   int iterations = 5;
+  int rounds = 3;
   bool python = true;
   int threads = 0;
 };
@@ -93,7 +94,7 @@ double images_per_second(int batch, int iterations, const std::function<void()>&
 }
 
 // torchvision's figures from scripts/bench_encoder.py, run with the same threads and allocator settings.
-nlohmann::json python_figures(const EncoderBench& b, int threads) {
+std::map<std::string, double> python_figures(const EncoderBench& b, int threads) {
   const char* source_dir = std::getenv("ILE_SOURCE_DIR");
   const std::string script = std::string(source_dir ? source_dir : ".") + "/scripts/bench_encoder.py";
   const std::string command = malloc_environment() + " /usr/bin/python3 " + script + " --arch " + b.arch +
@@ -101,69 +102,105 @@ nlohmann::json python_figures(const EncoderBench& b, int threads) {
                               " --iterations " + std::to_string(b.iterations) + " --threads " +
                               std::to_string(threads);
   FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) return nullptr;
+  if (pipe == nullptr) return {};
   std::string output;
   char buffer[4096];
   while (std::fgets(buffer, sizeof buffer, pipe) != nullptr) output += buffer;
   if (pclose(pipe) != 0) {
     spdlog::warn("the PyTorch side failed ({}); run it by hand to see why", command);
-    return nullptr;
+    return {};
   }
-  return nlohmann::json::parse(output, nullptr, false);
+  const nlohmann::json figures = nlohmann::json::parse(output, nullptr, false);
+  if (!figures.is_object()) return {};
+  return figures.get<std::map<std::string, double>>();
 }
 
+std::map<std::string, double> ile_figures(const EncoderBench& b, encoders::EncoderImpl& encoder,
+                                          const torch::Tensor& inputs, const torch::Tensor& labels) {
+  std::map<std::string, double> figures;
+  for (const bool channels_last : {false, true}) {
+    const auto layout = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
+    const std::string suffix = channels_last ? "_channels_last" : "";
+    encoders::set_weight_layout(encoder, layout);
+    const torch::Tensor x = inputs.contiguous(layout);
+    encoder.eval();
+    figures["inference" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+      c10::InferenceMode inference;
+      encoder.forward(x);
+    });
+    if (const auto optimized = encoder.optimized_embedding()) {
+      figures["inference_optimized" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+        c10::InferenceMode inference;
+        encoder.head()(optimized(x));
+      });
+    }
+    encoder.train();
+    torch::optim::SGD optimizer(encoder.parameters(), torch::optim::SGDOptions(1e-3).momentum(0.9));
+    figures["train" + suffix] = images_per_second(b.batch, b.iterations, [&] {
+      optimizer.zero_grad();
+      torch::nn::functional::cross_entropy(encoder.forward(x), labels).backward();
+      optimizer.step();
+    });
+  }
+  return figures;
+}
+
+// Per measure, the best and the worst round.
+struct Spread {
+  double best = 0;
+  double worst = 1e300;
+};
+
+void add_round(std::map<std::string, Spread>& spreads, const std::map<std::string, double>& figures) {
+  for (const auto& [name, value] : figures) {
+    Spread& spread = spreads[name];
+    spread.best = std::max(spread.best, value);
+    spread.worst = std::min(spread.worst, value);
+  }
+}
+
+double best_of(const std::map<std::string, Spread>& spreads, const std::string& prefix) {
+  double best = 0;
+  for (const auto& [name, spread] : spreads)
+    if (name.rfind(prefix, 0) == 0) best = std::max(best, spread.best);
+  return best;
+}
+
+// Rounds alternate ILE and PyTorch so that this VM's speed drift, which reaches 2x within minutes, hits both
+// sides alike; each side is scored by its best round.
 void bench_encoder(const EncoderBench& b) {
   const int threads = configure_threads(b.threads);
   torch::manual_seed(0);
   const encoders::Encoder encoder = encoders::make_encoder(b.arch);
   const torch::Tensor inputs = torch::rand({b.batch, 3, b.size, b.size});
   const torch::Tensor labels = torch::randint(0, 1000, {b.batch});
-  std::map<std::string, double> ile;
-  for (const bool channels_last : {false, true}) {
-    const auto layout = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
-    const std::string suffix = channels_last ? "_channels_last" : "";
-    encoders::set_weight_layout(*encoder, layout);
-    const torch::Tensor x = inputs.contiguous(layout);
-    encoder->eval();
-    ile["inference" + suffix] = images_per_second(b.batch, b.iterations, [&] {
-      c10::InferenceMode inference;
-      encoder->forward(x);
-    });
-    if (const auto optimized = encoder->optimized_embedding()) {
-      ile["inference_optimized" + suffix] = images_per_second(b.batch, b.iterations, [&] {
-        c10::InferenceMode inference;
-        encoder->head()(optimized(x));
-      });
-    }
-    encoder->train();
-    torch::optim::SGD optimizer(encoder->parameters(), torch::optim::SGDOptions(1e-3).momentum(0.9));
-    ile["train" + suffix] = images_per_second(b.batch, b.iterations, [&] {
-      optimizer.zero_grad();
-      torch::nn::functional::cross_entropy(encoder->forward(x), labels).backward();
-      optimizer.step();
-    });
+  std::map<std::string, Spread> ile;
+  std::map<std::string, Spread> pytorch;
+  for (int round = 1; round <= b.rounds; ++round) {
+    spdlog::info("round {}/{}: ile", round, b.rounds);
+    add_round(ile, ile_figures(b, *encoder, inputs, labels));
+    if (!b.python) continue;
+    spdlog::info("round {}/{}: pytorch", round, b.rounds);
+    add_round(pytorch, python_figures(b, threads));
   }
-  std::printf("%s at %d px, batch %d, %d thread(s), %s\n", b.arch.c_str(), b.size, b.batch, threads,
-              allocator_summary().c_str());
-  std::printf("%-44s %10s\n", "images/s", "");
-  for (const auto& [name, value] : ile) std::printf("ile %-40s %10.1f\n", name.c_str(), value);
+  std::printf("%s at %d px, batch %d, %d thread(s), %d round(s) of %d step(s), %s\n", b.arch.c_str(), b.size,
+              b.batch, threads, b.rounds, b.iterations, allocator_summary().c_str());
+  std::printf("%-44s %10s %10s\n", "images/s", "best", "worst");
+  for (const auto& [name, spread] : ile)
+    std::printf("ile %-40s %10.1f %10.1f\n", name.c_str(), spread.best, spread.worst);
   if (!b.python) return;
-  const nlohmann::json torch_figures = python_figures(b, threads);
-  if (!torch_figures.is_object()) {
+  if (pytorch.empty()) {
     std::printf("PyTorch figures unavailable\n");
     return;
   }
-  for (const auto& [name, value] : torch_figures.items())
-    std::printf("pytorch %-36s %10.1f\n", name.c_str(), value.get<double>());
-  const double best_inference = std::max({torch_figures["eager_inference"].get<double>(),
-                                          torch_figures["eager_channels_last_inference"].get<double>(),
-                                          torch_figures["torchscript_optimized_inference"].get<double>()});
-  double ile_inference = 0;
-  for (const auto& [name, value] : ile)
-    if (name.rfind("inference", 0) == 0) ile_inference = std::max(ile_inference, value);
-  std::printf("inference: ile best / pytorch best = %.2f (target >= 1.0)\n", ile_inference / best_inference);
+  for (const auto& [name, spread] : pytorch)
+    std::printf("pytorch %-36s %10.1f %10.1f\n", name.c_str(), spread.best, spread.worst);
+  const double best_inference = std::max({pytorch["eager_inference"].best, pytorch["eager_channels_last_inference"].best,
+                                          pytorch["torchscript_optimized_inference"].best});
+  std::printf("inference: ile best / pytorch best = %.2f (target >= 1.0)\n",
+              best_of(ile, "inference") / best_inference);
   std::printf("training: ile channels_last / pytorch eager channels_last = %.2f (target >= 1.0)\n",
-              ile["train_channels_last"] / torch_figures["eager_channels_last_train"].get<double>());
+              ile["train_channels_last"].best / pytorch["eager_channels_last_train"].best);
 }
 
 }  // namespace
@@ -191,7 +228,12 @@ void add_bench_command(CLI::App& app) {
       ->capture_default_str();
   encoder->add_option("--size", e->size, "input side in pixels")->check(CLI::Range(32, 1024))->capture_default_str();
   encoder->add_option("--batch", e->batch, "images per step")->check(CLI::PositiveNumber)->capture_default_str();
-  encoder->add_option("--iterations", e->iterations, "timed steps per measure")->check(CLI::PositiveNumber)->capture_default_str();
+  encoder->add_option("--iterations", e->iterations, "timed steps per measure and round")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  encoder->add_option("--rounds", e->rounds, "rounds, ILE then PyTorch in each (the best round is reported)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   encoder->add_option("--python", e->python, "also time torchvision in /usr/bin/python3 (scripts/bench_encoder.py)")
       ->capture_default_str();
   add_threads_option(*encoder, e->threads);
