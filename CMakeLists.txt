@@ -26,6 +26,10 @@ find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Torch REQUIRED)
 find_package(GTest REQUIRED)
+# oneDNN, the library LibTorch runs its convolutions on (Debian's libdnnl-dev, the same libdnnl.so.2). Found
+# directly: its CMake package insists on OpenCL headers for a GPU runtime ILE does not use.
+find_path(DNNL_INCLUDE_DIR dnnl.hpp REQUIRED)
+find_library(DNNL_LIBRARY dnnl REQUIRED)
 
 # One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow
 # data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> cli.
@@ -49,6 +53,8 @@ ile_add_stage(encoders
           src/encoders/weights.cpp src/encoders/preprocess.cpp
           src/encoders/inference_graph.cpp
   DEPS ile_vision ${TORCH_LIBRARIES})
+target_include_directories(ile_encoders PRIVATE ${DNNL_INCLUDE_DIR})
+target_link_libraries(ile_encoders PRIVATE ${DNNL_LIBRARY})
 target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp

@@ -99,9 +99,9 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
                  "CNN kinds: channels_last memory layout (faster on CPU, same results)")
       ->capture_default_str();
   run.add_option("--encoder.optimize_inference", c.descriptor.encoder.optimize_inference,
-                 "CNN kinds: describe with a frozen TorchScript graph optimised for inference (BatchNorm folded, "
-                 "activations fused, oneDNN convolutions; mobilenet_v2 and resnet50; about 1.5x faster, "
-                 "embeddings differ by float rounding)")
+                 "CNN kinds: describe with the network compiled to oneDNN primitives (BatchNorm folded, "
+                 "activations and residual sums fused into the convolutions; mobilenet_v2 and resnet50; about "
+                 "1.7x faster than eager mobilenet_v2, embeddings differ by float rounding)")
       ->capture_default_str();
   run.add_option("--encoder.batch_size", c.descriptor.encoder.batch_size, "CNN kinds: images per forward pass")
       ->check(CLI::PositiveNumber)

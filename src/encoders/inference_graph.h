@@ -1,48 +1,53 @@
 #pragma once
-// Private to the encoders stage: keeps the TorchScript headers out of the public ones.
+// Private to the encoders stage: keeps oneDNN's headers out of the public ones.
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/conv.h>
 
 #include <functional>
 #include <memory>
-#include <string>
-
-namespace torch::jit {
-struct Module;
-}
+#include <vector>
 
 namespace ile::encoders {
 
-// Writes a network's eval-mode forward as TorchScript source over the network's own tensors, then freezes it
-// and runs optimize_for_inference: BatchNorm folded into the convolutions, convolutions prepacked for oneDNN
-// with their activations fused. It is what torch.jit.optimize_for_inference does to a torchvision model in
-// Python, done in C++ from ILE's modules. Values are names of TorchScript variables.
+// A network's eval-mode forward compiled to oneDNN primitives (the library LibTorch runs its convolutions on)
+// with what neither LibTorch eager nor TorchScript's optimize_for_inference fuses on this build: every
+// BatchNorm folded into its convolution, and the activation (clip for ReLU6, ReLU) and the residual sum done by
+// the convolution as post-ops, while its output is still in cache, instead of one more pass over memory each.
+//
+// The forward is traced in execution order, one call per operation; a Value names an operation's output.
+// batch_norm, hardtanh, relu and add attach to the convolution that produced their operand, so that operand
+// must not have been used by another operation yet. Primitives are made for each input shape on first use
+// and kept.
 class InferenceGraph {
  public:
+  using Value = int;
+
   InferenceGraph();
   ~InferenceGraph();
 
-  std::string conv(const std::string& x, const torch::nn::Conv2dImpl& conv);
-  std::string batch_norm(const std::string& x, const torch::nn::BatchNorm2dImpl& norm);
-  std::string hardtanh(const std::string& x, double low, double high);
-  std::string relu(const std::string& x);
-  std::string max_pool(const std::string& x, int64_t kernel, int64_t stride, int64_t padding);
-  std::string add(const std::string& a, const std::string& b);
-  // Global average pooling, flattened to N x C.
-  std::string pooled(const std::string& x);
+  static Value input() { return 0; }
+  Value conv(Value x, const torch::nn::Conv2dImpl& conv);
+  Value batch_norm(Value x, const torch::nn::BatchNorm2dImpl& norm);
+  Value hardtanh(Value x, double low, double high);
+  Value relu(Value x);
+  Value max_pool(Value x, int64_t kernel, int64_t stride, int64_t padding);
+  // One operand must be a convolution's output, traced after everything else that reads the other operand;
+  // the other is summed into it in place.
+  Value add(Value a, Value b);
+  // Global average pooling, N x C.
+  Value pooled(Value x);
 
-  // The frozen, optimised forward from the graph's input ("x") to `output`; call once.
-  std::function<torch::Tensor(const torch::Tensor&)> build(const std::string& output);
-  static std::string input() { return "x"; }
+  // The forward from the input images (N x C x H x W float, contiguous or channels_last) to `output`, which
+  // must be pooled(); call once.
+  std::function<torch::Tensor(const torch::Tensor&)> build(Value output);
+
+  struct Node;
 
  private:
-  std::string assign(const std::string& expression);
-  std::string attribute(const torch::Tensor& tensor);
+  Node& convolution_output(Value x, const char* operation);
+  Value append(Node node);
 
-  std::unique_ptr<torch::jit::Module> module_;
-  std::string body_;
-  int values_ = 0;
-  int attributes_ = 0;
+  std::vector<Node> nodes_;
 };
 
 }  // namespace ile::encoders

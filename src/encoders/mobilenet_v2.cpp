@@ -9,6 +9,30 @@ namespace {
 
 constexpr int64_t kStemChannels = 32;
 
+// ReLU6 clamped in place, its gradient taken from the clamped output. LibTorch's hardtanh_ computes the same
+// numbers but clamps into a temporary and copies it back, one more pass over every activation: about 6 % of a
+// MobileNetV2 training step here (aten::copy_ in scripts/profile_step.py).
+struct InplaceRelu6 : torch::autograd::Function<InplaceRelu6> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* context, torch::Tensor x) {
+    x.clamp_(0, 6);
+    context->mark_dirty({x});
+    context->save_for_backward({x});
+    return x;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* context,
+                                                 torch::autograd::variable_list output_grads) {
+    return {torch::hardtanh_backward(output_grads[0], context->get_saved_variables()[0], 0, 6)};
+  }
+};
+
+class Relu6Impl : public torch::nn::Module {
+ public:
+  torch::Tensor forward(torch::Tensor x) { return InplaceRelu6::apply(x); }
+};
+
+TORCH_MODULE(Relu6);
+
 // Conv2dNormActivation of torchvision: children "0" conv (no bias), "1" batch norm, "2" ReLU6.
 class ConvBnRelu6Impl : public torch::nn::SequentialImpl {
  public:
@@ -20,7 +44,7 @@ class ConvBnRelu6Impl : public torch::nn::SequentialImpl {
                                     .groups(groups)
                                     .bias(false)));
     push_back(torch::nn::BatchNorm2d(out_channels));
-    push_back(torch::nn::ReLU6(torch::nn::ReLU6Options().inplace(true)));
+    push_back(Relu6());
   }
 
   // Sequential's forward is a template, which a parent Sequential cannot hold.
@@ -101,14 +125,14 @@ torch::Tensor MobileNetV2Impl::head_input(const torch::Tensor& images) {
 std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::optimized_embedding() const {
   InferenceGraph graph;
   // Module::as, not Sequential::ptr<T>, which needs a forward() that BatchNorm's base hides.
-  const auto conv_norm = [&](const torch::nn::SequentialImpl& layers, std::size_t conv, const std::string& x) {
+  const auto conv_norm = [&](const torch::nn::SequentialImpl& layers, std::size_t conv, InferenceGraph::Value x) {
     return graph.batch_norm(graph.conv(x, *layers.ptr(conv)->as<torch::nn::Conv2dImpl>()),
                             *layers.ptr(conv + 1)->as<torch::nn::BatchNorm2dImpl>());
   };
-  const auto conv_norm_relu6 = [&](const torch::nn::SequentialImpl& layers, const std::string& x) {
+  const auto conv_norm_relu6 = [&](const torch::nn::SequentialImpl& layers, InferenceGraph::Value x) {
     return graph.hardtanh(conv_norm(layers, 0, x), 0, 6);
   };
-  std::string x = InferenceGraph::input();
+  InferenceGraph::Value x = InferenceGraph::input();
   for (const auto& child : features->children()) {
     if (const auto* stem = child->as<ConvBnRelu6Impl>()) {
       x = conv_norm_relu6(*stem, x);
@@ -117,7 +141,7 @@ std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::optimized_em
     const auto& block = *child->as<InvertedResidualImpl>();
     const torch::nn::SequentialImpl& layers = *block.conv_;
     const std::size_t activated = layers.size() - 2;  // ConvBnRelu6 blocks, then the linear 1x1 conv and its norm
-    std::string y = x;
+    InferenceGraph::Value y = x;
     for (std::size_t i = 0; i < activated; ++i) y = conv_norm_relu6(*layers.ptr(i)->as<ConvBnRelu6Impl>(), y);
     y = conv_norm(layers, activated, y);
     x = block.use_residual_ ? graph.add(x, y) : y;

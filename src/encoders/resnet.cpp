@@ -43,11 +43,11 @@ class BottleneckImpl : public torch::nn::Module {
   }
 
   // The same computation in eval mode, written into `graph`.
-  std::string append_to(InferenceGraph& graph, const std::string& x) const {
-    std::string out = graph.relu(graph.batch_norm(graph.conv(x, *conv1_), *bn1_));
+  InferenceGraph::Value append_to(InferenceGraph& graph, InferenceGraph::Value x) const {
+    InferenceGraph::Value out = graph.relu(graph.batch_norm(graph.conv(x, *conv1_), *bn1_));
     out = graph.relu(graph.batch_norm(graph.conv(out, *conv2_), *bn2_));
     out = graph.batch_norm(graph.conv(out, *conv3_), *bn3_);
-    const std::string identity =
+    const InferenceGraph::Value identity =
         downsample_ ? graph.batch_norm(graph.conv(x, *downsample_->ptr(0)->as<torch::nn::Conv2dImpl>()),
                                        *downsample_->ptr(1)->as<torch::nn::BatchNorm2dImpl>())
                     : x;
@@ -112,7 +112,7 @@ torch::Tensor ResNet50Impl::head_input(const torch::Tensor& images) {
 
 std::function<torch::Tensor(const torch::Tensor&)> ResNet50Impl::optimized_embedding() const {
   InferenceGraph graph;
-  std::string x = graph.max_pool(graph.relu(graph.batch_norm(graph.conv(InferenceGraph::input(), *conv1), *bn1)), 3, 2, 1);
+  InferenceGraph::Value x = graph.max_pool(graph.relu(graph.batch_norm(graph.conv(InferenceGraph::input(), *conv1), *bn1)), 3, 2, 1);
   for (const torch::nn::Sequential& layer : {layer1, layer2, layer3, layer4})
     for (const auto& block : layer->children()) x = block->as<BottleneckImpl>()->append_to(graph, x);
   const auto embed = graph.build(graph.pooled(x));

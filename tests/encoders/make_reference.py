@@ -12,7 +12,12 @@ Writes into DIR:
                    and, for the --channels-last-sizes, "logits_channels_last" and "embedding_channels_last"
                    computed from the input in channels_last: its convolutions round differently (by up to
                    2e-4 in resnet50), so LibTorch's channels_last outputs are compared with these
+  gradient-S.pt    for mobilenet_v2 and resnet50, at each --channels-last-sizes S: the gradient with respect
+                   to the input (contiguous and channels_last) of sum(embedding * "projection") in train mode
+                   (batch statistics), which runs backward through every convolution, BatchNorm and activation
 """
+
+import copy
 
 import argparse
 import sys
@@ -85,6 +90,23 @@ def main():
                 reference["logits_channels_last"] = model(channels_last)
                 reference["embedding_channels_last"] = embedding(arguments.arch, model, channels_last)
         torch.save(reference, arguments.out_dir / f"reference-{size}.pt")
+    if arguments.arch != "vgg16":  # vgg16's embedding passes a train-mode Dropout
+        for size in arguments.channels_last_sizes:
+            torch.save(train_mode_gradients(arguments, model, size), arguments.out_dir / f"gradient-{size}.pt")
+
+
+def train_mode_gradients(arguments, model, size):
+    trained = copy.deepcopy(model).train()  # train-mode passes update the running statistics
+    images = normalised_images(arguments.seed + 1, BATCH, size)
+    torch.manual_seed(arguments.seed + 3)
+    projection = torch.randn(BATCH, embedding(arguments.arch, trained, images).shape[1])
+    gradients = {"input": images, "projection": projection}
+    for name, layout in (("input_grad", torch.contiguous_format), ("input_grad_channels_last", torch.channels_last)):
+        net = trained.to(memory_format=layout)
+        x = images.contiguous(memory_format=layout).detach().requires_grad_()
+        (gradient,) = torch.autograd.grad((embedding(arguments.arch, net, x) * projection).sum(), x)
+        gradients[name] = gradient.contiguous()
+    return gradients
 
 
 if __name__ == "__main__":

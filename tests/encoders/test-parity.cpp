@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "ile/encoders/preprocess.h"
 #include "ile/encoders/weights.h"
 
 namespace {
@@ -46,6 +47,29 @@ void expect_close(const std::string& what, const torch::Tensor& actual, const c1
   std::cout << "[ parity   ] " << what << ": max |difference| " << difference << ", max |torchvision| "
             << expected.abs().max().item<double>() << '\n';
   EXPECT_LE(difference, kTolerance) << what;
+}
+
+// Backward through the network in train mode (batch statistics), as finetuning runs it: the gradient of
+// sum(embedding * projection) with respect to the input images.
+void expect_train_mode_gradients_close(ile::encoders::EncoderImpl& encoder, const fs::path& file,
+                                       const std::string& at_size) {
+  const c10::impl::GenericDict reference = read_reference(file);
+  const torch::Tensor projection = reference.at("projection").toTensor();
+  torch::AutoGradMode grad(true);
+  encoder.train();
+  for (const auto& [name, layout] : {std::pair{"input_grad", torch::MemoryFormat::Contiguous},
+                                     std::pair{"input_grad_channels_last", torch::MemoryFormat::ChannelsLast}}) {
+    ile::encoders::set_weight_layout(encoder, layout);
+    const torch::Tensor images = reference.at("input").toTensor().contiguous(layout).detach().requires_grad_();
+    const torch::Tensor gradient = torch::autograd::grad({(encoder.embed(images) * projection).sum()}, {images})[0];
+    const torch::Tensor expected = reference.at(name).toTensor();
+    const double difference = (gradient - expected).abs().max().item<double>();
+    std::cout << "[ parity   ] " << at_size << " train-mode " << name << ": max |difference| " << difference
+              << ", max |torchvision| " << expected.abs().max().item<double>() << '\n';
+    EXPECT_LE(difference, kTolerance * expected.abs().max().item<double>()) << at_size << " " << name;
+  }
+  ile::encoders::set_weight_layout(encoder, torch::MemoryFormat::Contiguous);
+  encoder.eval();
 }
 
 class Parity : public ::testing::TestWithParam<std::string> {
@@ -95,6 +119,10 @@ TEST_P(Parity, MatchesTorchvision) {
                    reference.at("embedding_channels_last"));
     }
   }
+  // Last: train-mode passes change the running statistics.
+  if (arch != "vgg16")
+    expect_train_mode_gradients_close(*encoder, directory_ / ("gradient-" + std::to_string(kChannelsLastSize) + ".pt"),
+                                      arch + " at " + std::to_string(kChannelsLastSize) + " px");
 }
 
 INSTANTIATE_TEST_SUITE_P(Networks, Parity, ::testing::Values("mobilenet_v2", "resnet50", "vgg16"),

@@ -21,10 +21,9 @@ class EncoderImpl : public torch::nn::Module {
   // Logits: head(dropout(head_input)), dropout as torchvision places it before the last Linear.
   torch::Tensor forward(const torch::Tensor& images);
   virtual double head_dropout() const { return 0.0; }
-  // The eval-mode embedding as a frozen TorchScript graph optimised for inference, from the current weights:
-  // torch.jit.optimize_for_inference done in C++ (BatchNorm folded into the convolutions, activations fused,
-  // convolutions prepacked for oneDNN). Empty for networks without it (vgg16). Equal to embed() in eval mode
-  // up to float rounding; build it again after the weights change.
+  // The eval-mode embedding compiled to oneDNN primitives from the current weights: BatchNorm folded into the
+  // convolutions, activations and residual sums fused into them as post-ops. Empty for networks without it
+  // (vgg16). Equal to embed() in eval mode up to float rounding; build it again after the weights change.
   virtual std::function<torch::Tensor(const torch::Tensor&)> optimized_embedding() const { return {}; }
 
   virtual std::string arch() const = 0;
