@@ -4,6 +4,7 @@
 #include "ile/encoders/encoder.h"
 #include "ile/encoders/preprocess.h"
 #include "ile/memory/cluster_memory.h"
+#include "ile/train/finetuner.h"
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -137,7 +138,7 @@ std::map<std::string, double> ile_figures(const EncoderBench& b, encoders::Encod
     encoder.train();
     torch::optim::SGD optimizer(encoder.parameters(), torch::optim::SGDOptions(1e-3).momentum(0.9));
     figures["train" + suffix] = images_per_second(b.batch, b.iterations, [&] {
-      optimizer.zero_grad();
+      train::clear_gradients(optimizer);
       torch::nn::functional::cross_entropy(encoder.forward(x), labels).backward();
       optimizer.step();
     });

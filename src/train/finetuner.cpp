@@ -28,6 +28,11 @@ at::Tensor epoch_order(std::uint64_t seed, std::uint64_t epoch, int64_t count) {
   return torch::randperm(count, generator, torch::kLong);
 }
 
+void clear_gradients(torch::optim::Optimizer& optimizer) {
+  for (auto& group : optimizer.param_groups())
+    for (auto& parameter : group.params()) parameter.mutable_grad().reset();
+}
+
 TwoPhaseFinetuner::TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config)
     : descriptor_(descriptor), config_(config) {
   if (config_.batch_size < 2) throw std::invalid_argument("train.batch_size must be at least 2 (BatchNorm)");
@@ -67,7 +72,7 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
   torch::optim::SGD optimizer = make_sgd(head->parameters(), config_.head_lr, config_);
   for (int epoch = 0; epoch < config_.head_epochs; ++epoch)
     for (const at::Tensor& batch : epoch_batches(inputs.size(0))) {
-      optimizer.zero_grad();
+      clear_gradients(optimizer);
       const at::Tensor input = torch::dropout(features.index_select(0, batch), encoder.head_dropout(), true);
       torch::nn::functional::cross_entropy(head(input), targets.index_select(0, batch)).backward();
       optimizer.step();
@@ -89,7 +94,7 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
         input = torch::where(flip.view({-1, 1, 1, 1}), input.flip({3}), input);
       }
       if (descriptor_.config().channels_last) input = input.contiguous(at::MemoryFormat::ChannelsLast);
-      optimizer.zero_grad();
+      clear_gradients(optimizer);
       torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch)).backward();
       optimizer.step();
     }

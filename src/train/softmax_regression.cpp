@@ -44,7 +44,7 @@ void SoftmaxRegression::learn(const descriptors::Matrix& descriptors, const std:
     const at::Tensor order = epoch_order(config_.seed, epochs_run_++, inputs.size(0));
     for (int64_t start = 0; start < inputs.size(0); start += config_.batch_size) {
       const at::Tensor batch = order.slice(0, start, start + config_.batch_size);
-      optimizer.zero_grad();
+      clear_gradients(optimizer);
       torch::nn::functional::cross_entropy(classifier_(inputs.index_select(0, batch)), targets.index_select(0, batch))
           .backward();
       optimizer.step();

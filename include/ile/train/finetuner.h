@@ -6,6 +6,10 @@
 
 #include <cstdint>
 
+namespace torch::optim {
+class Optimizer;
+}
+
 namespace ile::train {
 
 // Thesis Ch. 8: "all layers are frozen except the last one for 5 epochs with an SGD and a learning rate of
@@ -26,6 +30,10 @@ struct FinetuneConfig {
 // A seeded permutation of `count` views for one epoch: the seed and the epoch's index fix it, so every epoch
 // differs and reruns agree.
 at::Tensor epoch_order(std::uint64_t seed, std::uint64_t epoch, int64_t count);
+
+// Drops every gradient of the optimizer's parameters, as PyTorch's zero_grad(set_to_none=True): the next
+// backward then hands each gradient over instead of adding it to zeros. Same numbers, two passes fewer.
+void clear_gradients(torch::optim::Optimizer& optimizer);
 
 struct FinetuneTimings {
   double preprocess = 0;  // stored views to one input tensor, once per update
