@@ -81,7 +81,7 @@ struct EncoderBench {
   int size = 128;
   int batch = 32;
   int iterations = 5;
-  int rounds = 3;
+  int rounds = 5;
   bool python = true;
   int threads = 0;
 };

@@ -3,6 +3,7 @@
 #include <dnnl.hpp>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <map>
 #include <mutex>
 #include <stdexcept>
@@ -68,10 +69,18 @@ class CompiledGraph {
     const std::lock_guard<std::mutex> lock(mutex_);
     auto plan = plans_.find(key);
     if (plan == plans_.end()) {
+      // Each plan holds its activation buffers (88 MB for MobileNetV2, 32 images of 128 px), and every partial
+      // last batch is a new shape: only the most recently used plans are kept.
+      if (plans_.size() == kMaxPlans) {
+        plans_.erase(std::min_element(plans_.begin(), plans_.end(), [](const auto& a, const auto& b) {
+          return a.second.last_use < b.second.last_use;
+        }));
+      }
       const memory::desc images_desc = plain_desc({key[0], key[1], key[2], key[3]},
                                                   channels_last ? memory::format_tag::nhwc : memory::format_tag::nchw);
       plan = plans_.emplace(key, make_plan(images_desc)).first;
     }
+    plan->second.last_use = ++calls_;
     const memory::dims output_dims = plan->second.output.get_desc().dims();
     torch::Tensor out = torch::empty({output_dims[0], output_dims[1]});
     plan->second.images.set_data_handle(x.data_ptr());
@@ -94,7 +103,9 @@ class CompiledGraph {
     memory images;  // handles set per call
     memory output;
     std::vector<torch::Tensor> buffers;
+    uint64_t last_use = 0;
   };
+  static constexpr std::size_t kMaxPlans = 4;
 
   // Buffers assigned greedily in execution order: a value takes a free buffer and frees its operands' buffers
   // after their last reader; a conv with an accumulator writes into the accumulator's buffer.
@@ -263,6 +274,7 @@ class CompiledGraph {
   mutable dnnl::stream stream_{engine_};
   std::mutex mutex_;
   std::map<std::vector<int64_t>, Plan> plans_;  // by N, C, H, W, channels_last
+  uint64_t calls_ = 0;
 };
 
 }  // namespace

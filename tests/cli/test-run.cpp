@@ -126,7 +126,7 @@ TEST(BenchKnnCommand, PrintsTheRatioToGemm) {
 }
 
 TEST(BenchEncoderCommand, TimesIleAndPyTorchWithTheOptimisedGraph) {
-  const Command command = run_ile("bench encoder --arch mobilenet_v2 --size 32 --batch 2 --iterations 1");
+  const Command command = run_ile("bench encoder --arch mobilenet_v2 --size 32 --batch 2 --iterations 1 --rounds 2");
   ASSERT_EQ(command.status, 0) << command.output;
   for (const char* measure : {"ile inference_optimized_channels_last", "ile train_channels_last",
                               "pytorch torchscript_optimized_inference", "inference: ile best / pytorch best = ",

@@ -308,6 +308,26 @@ TEST_P(OptimizedEmbedding, EqualsTheEvalEmbeddingOfACalibratedNetwork) {
   }
 }
 
+// Every input shape gets its own oneDNN primitives, of which only the most recent few are kept.
+TEST_P(OptimizedEmbedding, HandlesManyInputShapes) {
+  torch::manual_seed(0);
+  const ile::encoders::Encoder encoder = ile::encoders::make_encoder(GetParam());
+  encoder->eval();
+  c10::InferenceMode inference;
+  const auto optimized = encoder->optimized_embedding();
+  ASSERT_TRUE(optimized);
+  const torch::Tensor images = torch::rand({6, 3, 48, 48});
+  for (const int64_t count : {6, 1, 5, 2, 4, 3, 6}) {
+    const torch::Tensor batch = images.slice(0, 0, count);
+    const torch::Tensor expected = encoder->embed(batch);
+    EXPECT_LE((optimized(batch) - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>())
+        << count << " images";
+  }
+  const torch::Tensor larger = torch::rand({2, 3, 80, 64});
+  const torch::Tensor expected = encoder->embed(larger);
+  EXPECT_LE((optimized(larger) - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>());
+}
+
 INSTANTIATE_TEST_SUITE_P(Networks, OptimizedEmbedding, ::testing::Values("mobilenet_v2", "resnet50"));
 
 TEST(OptimizedEmbedding, Vgg16HasNone) { EXPECT_FALSE(ile::encoders::make_encoder("vgg16")->optimized_embedding()); }
