@@ -97,6 +97,38 @@ TEST_F(Finetuner, PhaseOneOnCachedFeaturesEqualsTheNaiveLoop) {
   EXPECT_LE((cached.encoder().head()->bias - naive.encoder().head()->bias).abs().max().item<float>(), 1e-5);
 }
 
+// Phase 2 drops gradients between steps (train::clear_gradients) instead of zeroing them: the same weights.
+TEST_F(Finetuner, PhaseTwoEqualsTheLoopThatZeroesGradients) {
+  train::FinetuneConfig config;
+  config.all_epochs = 2;
+  config.batch_size = 4;
+  descriptors::EncoderDescriptor dropping("mobilenet_v2", small_encoder()), zeroing("mobilenet_v2", small_encoder());
+  dropping.encoder().set_num_classes(3);
+  zeroing.encoder().set_num_classes(3);
+  const at::Tensor inputs = encoders::to_input_batch(images, 32);
+
+  torch::manual_seed(7);
+  train::TwoPhaseFinetuner(dropping, config).train_all(inputs, targets);
+
+  torch::manual_seed(7);
+  train::TwoPhaseFinetuner schedule(zeroing, config);
+  encoders::EncoderImpl& encoder = zeroing.encoder();
+  encoder.train();
+  torch::optim::SGD optimizer(encoder.parameters(), torch::optim::SGDOptions(config.all_lr).momentum(config.momentum));
+  for (int epoch = 0; epoch < config.all_epochs; ++epoch)
+    for (const at::Tensor& batch : schedule.epoch_batches(inputs.size(0))) {
+      optimizer.zero_grad();
+      at::Tensor input = inputs.index_select(0, batch);
+      if (zeroing.config().channels_last) input = input.contiguous(at::MemoryFormat::ChannelsLast);
+      torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch)).backward();
+      optimizer.step();
+    }
+
+  const auto expected = snapshot(zeroing.encoder());
+  for (const auto& [name, tensor] : snapshot(dropping.encoder()))
+    EXPECT_TRUE(torch::equal(tensor, expected.at(name))) << name;
+}
+
 TEST_F(Finetuner, PhaseOneChangesOnlyTheHead) {
   train::FinetuneConfig config;
   descriptors::EncoderDescriptor descriptor("mobilenet_v2", small_encoder());
