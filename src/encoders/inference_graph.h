@@ -16,8 +16,8 @@ namespace ile::encoders {
 //
 // The forward is traced in execution order, one call per operation; a Value names an operation's output.
 // batch_norm, hardtanh, relu and add attach to the convolution that produced their operand, so that operand
-// must not have been used by another operation yet. Primitives are made for each input shape on first use
-// and kept.
+// must not have been used by another operation yet. Primitives are made for each input shape on first use;
+// those of the four most recently used shapes are kept.
 class InferenceGraph {
  public:
   using Value = int;
