@@ -83,6 +83,14 @@ void EncoderImpl::check_images(const torch::Tensor& images) {
   }
 }
 
+std::function<torch::Tensor(const torch::Tensor&)> EncoderImpl::checking_images(
+    std::function<torch::Tensor(const torch::Tensor&)> embed) {
+  return [embed = std::move(embed)](const torch::Tensor& images) {
+    check_images(images);
+    return embed(images);
+  };
+}
+
 const std::vector<std::string>& encoder_archs() {
   static const std::vector<std::string> archs = {"mobilenet_v2", "resnet50", "vgg16"};
   return archs;

@@ -14,14 +14,16 @@ namespace ile::encoders {
 
 using dnnl::memory;
 
-namespace {
-
-struct PostOp {
+struct InferenceGraph::PostOp {
   bool sum = false;  // else an elementwise op
   dnnl::algorithm algorithm = dnnl::algorithm::undef;
   float alpha = 0;
   float beta = 0;
 };
+
+namespace {
+
+using PostOp = InferenceGraph::PostOp;
 
 memory::dims pair(at::IntArrayRef values) { return {values[0], values[1]}; }
 
@@ -37,12 +39,15 @@ struct InferenceGraph::Node {
   memory::dims kernel, stride, padding, dilation;
   int64_t groups = 1;
   bool normalized = false;
-  bool activated = false;
   Value accumulator = -1;  // summed into this conv's output, in the accumulator's memory
   std::vector<PostOp> post_ops;
   // Liveness: the last operation that reads this value, and whether a later conv took over its memory.
   Value last_reader = -1;
   bool absorbed = false;
+
+  bool activated() const {
+    return std::any_of(post_ops.begin(), post_ops.end(), [](const PostOp& op) { return !op.sum; });
+  }
 };
 
 namespace {
@@ -61,8 +66,6 @@ class CompiledGraph {
   CompiledGraph(std::vector<Node> nodes, Value output) : nodes_(std::move(nodes)), output_(output) {}
 
   torch::Tensor operator()(const torch::Tensor& images) {
-    if (images.dim() != 4 || images.scalar_type() != torch::kFloat)
-      throw std::invalid_argument("the inference graph takes N x C x H x W float images");
     const bool channels_last = !images.is_contiguous() && images.is_contiguous(at::MemoryFormat::ChannelsLast);
     const torch::Tensor x = channels_last ? images : images.contiguous();
     const std::vector<int64_t> key{x.size(0), x.size(1), x.size(2), x.size(3), channels_last};
@@ -332,21 +335,19 @@ Value InferenceGraph::batch_norm(Value x, const torch::nn::BatchNorm2dImpl& norm
   return x;
 }
 
-Value InferenceGraph::hardtanh(Value x, double low, double high) {
-  Node& node = convolution_output(x, "hardtanh");
-  if (node.activated) throw std::logic_error("InferenceGraph::hardtanh: the convolution is already activated");
-  node.post_ops.push_back({false, dnnl::algorithm::eltwise_clip, float(low), float(high)});
-  node.activated = true;
+Value InferenceGraph::activate(Value x, const char* operation, const PostOp& activation) {
+  Node& node = convolution_output(x, operation);
+  if (node.activated())
+    throw std::logic_error(std::string("InferenceGraph::") + operation + ": the convolution is already activated");
+  node.post_ops.push_back(activation);
   return x;
 }
 
-Value InferenceGraph::relu(Value x) {
-  Node& node = convolution_output(x, "relu");
-  if (node.activated) throw std::logic_error("InferenceGraph::relu: the convolution is already activated");
-  node.post_ops.push_back({false, dnnl::algorithm::eltwise_relu, 0.0f, 0.0f});
-  node.activated = true;
-  return x;
+Value InferenceGraph::hardtanh(Value x, double low, double high) {
+  return activate(x, "hardtanh", {false, dnnl::algorithm::eltwise_clip, float(low), float(high)});
 }
+
+Value InferenceGraph::relu(Value x) { return activate(x, "relu", {false, dnnl::algorithm::eltwise_relu, 0.0f, 0.0f}); }
 
 Value InferenceGraph::max_pool(Value x, int64_t kernel, int64_t stride, int64_t padding) {
   Node node;
@@ -361,7 +362,7 @@ Value InferenceGraph::max_pool(Value x, int64_t kernel, int64_t stride, int64_t 
 Value InferenceGraph::add(Value a, Value b) {
   const auto can_take_sum = [&](Value v) {
     const Node& node = nodes_[v];
-    return v > 0 && node.kind == Node::Kind::conv && node.last_reader < 0 && !node.activated && node.accumulator < 0;
+    return v > 0 && node.kind == Node::Kind::conv && node.last_reader < 0 && !node.activated() && node.accumulator < 0;
   };
   if (a <= 0 || b <= 0 || a >= Value(nodes_.size()) || b >= Value(nodes_.size()) || a == b)
     throw std::logic_error("InferenceGraph::add: operands must be two values other than the input");

@@ -37,14 +37,17 @@ class InferenceGraph {
   // Global average pooling, N x C.
   Value pooled(Value x);
 
-  // The forward from the input images (N x C x H x W float, contiguous or channels_last) to `output`, which
-  // must be pooled(); call once.
+  // The forward from the input images (N x C x H x W float, contiguous or channels_last, as the encoder's
+  // check_images has checked) to `output`, which must be pooled(); call once.
   std::function<torch::Tensor(const torch::Tensor&)> build(Value output);
 
   struct Node;
+  struct PostOp;
 
  private:
   Node& convolution_output(Value x, const char* operation);
+  // Appends the activation to the convolution that produced x.
+  Value activate(Value x, const char* operation, const PostOp& activation);
   Value append(Node node);
 
   std::vector<Node> nodes_;

@@ -146,11 +146,7 @@ std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::optimized_em
     y = conv_norm(layers, activated, y);
     x = block.use_residual_ ? graph.add(x, y) : y;
   }
-  const auto embed = graph.build(graph.pooled(x));
-  return [embed](const torch::Tensor& images) {
-    check_images(images);
-    return embed(images);
-  };
+  return checking_images(graph.build(graph.pooled(x)));
 }
 
 void MobileNetV2Impl::init_head_rows(torch::Tensor weight, torch::Tensor bias) {

@@ -115,11 +115,7 @@ std::function<torch::Tensor(const torch::Tensor&)> ResNet50Impl::optimized_embed
   InferenceGraph::Value x = graph.max_pool(graph.relu(graph.batch_norm(graph.conv(InferenceGraph::input(), *conv1), *bn1)), 3, 2, 1);
   for (const torch::nn::Sequential& layer : {layer1, layer2, layer3, layer4})
     for (const auto& block : layer->children()) x = block->as<BottleneckImpl>()->append_to(graph, x);
-  const auto embed = graph.build(graph.pooled(x));
-  return [embed](const torch::Tensor& images) {
-    check_images(images);
-    return embed(images);
-  };
+  return checking_images(graph.build(graph.pooled(x)));
 }
 
 void ResNet50Impl::init_head_rows(torch::Tensor weight, torch::Tensor bias) {

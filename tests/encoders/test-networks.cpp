@@ -284,7 +284,14 @@ TEST_F(EncoderFactoryTest, RejectsEmptyHeadsAndNonImageInput) {
 }  // namespace ile::encoders
 
 // The graph optimised for inference equals the eval embedding, for each network that has one.
-class OptimizedEmbedding : public ::testing::TestWithParam<std::string> {};
+class OptimizedEmbedding : public ::testing::TestWithParam<std::string> {
+ protected:
+  // Equal up to float rounding: the folded BatchNorms and fused post-ops round differently.
+  static void expect_equal_up_to_rounding(const torch::Tensor& actual, const torch::Tensor& expected) {
+    ASSERT_EQ(actual.sizes(), expected.sizes());
+    EXPECT_LE((actual - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>());
+  }
+};
 
 TEST_P(OptimizedEmbedding, EqualsTheEvalEmbeddingOfACalibratedNetwork) {
   torch::manual_seed(0);
@@ -301,11 +308,8 @@ TEST_P(OptimizedEmbedding, EqualsTheEvalEmbeddingOfACalibratedNetwork) {
   const torch::Tensor expected = encoder->embed(images);
   const auto optimized = encoder->optimized_embedding();
   ASSERT_TRUE(optimized);
-  for (const torch::Tensor& input : {images, images.contiguous(at::MemoryFormat::ChannelsLast)}) {
-    const torch::Tensor actual = optimized(input);
-    ASSERT_EQ(actual.sizes(), expected.sizes());
-    EXPECT_LE((actual - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>());
-  }
+  for (const torch::Tensor& input : {images, images.contiguous(at::MemoryFormat::ChannelsLast)})
+    expect_equal_up_to_rounding(optimized(input), expected);
 }
 
 // Every input shape gets its own oneDNN primitives, of which only the most recent few are kept.
@@ -318,14 +322,12 @@ TEST_P(OptimizedEmbedding, HandlesManyInputShapes) {
   ASSERT_TRUE(optimized);
   const torch::Tensor images = torch::rand({6, 3, 48, 48});
   for (const int64_t count : {6, 1, 5, 2, 4, 3, 6}) {
+    SCOPED_TRACE(std::to_string(count) + " images");
     const torch::Tensor batch = images.slice(0, 0, count);
-    const torch::Tensor expected = encoder->embed(batch);
-    EXPECT_LE((optimized(batch) - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>())
-        << count << " images";
+    expect_equal_up_to_rounding(optimized(batch), encoder->embed(batch));
   }
   const torch::Tensor larger = torch::rand({2, 3, 80, 64});
-  const torch::Tensor expected = encoder->embed(larger);
-  EXPECT_LE((optimized(larger) - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>());
+  expect_equal_up_to_rounding(optimized(larger), encoder->embed(larger));
 }
 
 INSTANTIATE_TEST_SUITE_P(Networks, OptimizedEmbedding, ::testing::Values("mobilenet_v2", "resnet50"));

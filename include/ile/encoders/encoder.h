@@ -44,6 +44,9 @@ class EncoderImpl : public torch::nn::Module {
   virtual void init_head_rows(torch::Tensor weight, torch::Tensor bias) = 0;
   // Throws std::invalid_argument unless `images` is a float32 N x 3 x H x W batch.
   static void check_images(const torch::Tensor& images);
+  // `embed`, with check_images first.
+  static std::function<torch::Tensor(const torch::Tensor&)> checking_images(
+      std::function<torch::Tensor(const torch::Tensor&)> embed);
 
  private:
   torch::nn::Linear head_{nullptr};
