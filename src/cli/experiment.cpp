@@ -101,7 +101,7 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option("--encoder.optimize_inference", c.descriptor.encoder.optimize_inference,
                  "CNN kinds: describe with the network compiled to oneDNN primitives (BatchNorm folded, "
                  "activations and residual sums fused into the convolutions; mobilenet_v2 and resnet50; about "
-                 "1.7x faster than eager mobilenet_v2, embeddings differ by float rounding)")
+                 "1.7-2x faster than eager mobilenet_v2, embeddings differ by float rounding)")
       ->capture_default_str();
   run.add_option("--encoder.batch_size", c.descriptor.encoder.batch_size, "CNN kinds: images per forward pass")
       ->check(CLI::PositiveNumber)
