@@ -20,10 +20,12 @@ find_package(BLAS REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs features2d objdetect)
 find_package(ZLIB REQUIRED)
+find_package(OpenSSL 3 REQUIRED COMPONENTS Crypto)
 find_package(HDF5 REQUIRED COMPONENTS CXX)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(tomlplusplus 3 REQUIRED)
 find_package(Torch REQUIRED)
 find_package(GTest REQUIRED)
 # oneDNN, the library LibTorch runs its convolutions on (Debian's libdnnl-dev, the same libdnnl.so.2). Found
@@ -43,15 +45,15 @@ endfunction()
 
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
-          src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/synth_core50.cpp
-  DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5)
+          src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/synth_core50.cpp src/data/sha256.cpp
+  DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5 OpenSSL::Crypto)
 ile_add_stage(vision
   SOURCES src/vision/image.cpp
   DEPS ile_data opencv_imgproc)
 ile_add_stage(encoders
   SOURCES src/encoders/encoder.cpp src/encoders/mobilenet_v2.cpp src/encoders/resnet.cpp src/encoders/vgg.cpp
           src/encoders/weights.cpp src/encoders/preprocess.cpp
-          src/encoders/inference_graph.cpp
+          src/encoders/inference_graph.cpp src/encoders/cpu_isa.cpp
   DEPS ile_vision ${TORCH_LIBRARIES})
 target_include_directories(ile_encoders PRIVATE ${DNNL_INCLUDE_DIR})
 target_link_libraries(ile_encoders PRIVATE ${DNNL_LIBRARY})
@@ -78,7 +80,7 @@ ile_add_stage(eval
   SOURCES src/eval/evaluator.cpp src/eval/chart.cpp
   DEPS ile_learner)
 ile_add_stage(io
-  SOURCES src/io/atomic_file.cpp src/io/results.cpp src/io/report.cpp src/io/hdf5_file.cpp src/io/checkpoint.cpp
+  SOURCES src/io/atomic_file.cpp src/io/output.cpp src/io/run_folder.cpp src/io/results.cpp src/io/report.cpp src/io/hdf5_file.cpp src/io/checkpoint.cpp
           src/io/bundle.cpp src/io/recognizer.cpp
   DEPS ile_eval nlohmann_json::nlohmann_json)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)
@@ -89,7 +91,7 @@ add_executable(ile
   src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp
   src/cli/bench_step.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
-target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 ${TORCH_LIBRARIES})
+target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)
 
 enable_testing()
@@ -100,15 +102,21 @@ find_path(ILE_CORE50_METADATA NIC_v2_79/run0/train_batch_00_filelist.txt
           DOC "folder of the official CORe50 filelists used by the tests")
 set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR};ILE_PYTHON=${ILE_PYTHON};ILE_CORE50_METADATA=${ILE_CORE50_METADATA}")
 
-# Registers tests/<stage>/test-<name>.cpp as one CTest executable.
+# Registers tests/<stage>/test-<name>.cpp as one CTest executable. AVX2_PASS runs it a second time on oneDNN's
+# AVX2 kernels (DNNL_MAX_CPU_ISA), which sum in another order than AVX-512's: an AVX-512 machine then also
+# checks what an AVX2-only one computes.
 function(ile_add_test stage name)
-  cmake_parse_arguments(TEST "" "" "LIBS" ${ARGN})
+  cmake_parse_arguments(TEST "AVX2_PASS" "" "LIBS" ${ARGN})
   set(target test-${name})
   add_executable(${target} tests/${stage}/test-${name}.cpp)
   target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_link_libraries(${target} PRIVATE ${TEST_LIBS} GTest::gtest_main)
   add_test(NAME ${target} COMMAND ${target})
   set_tests_properties(${target} PROPERTIES ENVIRONMENT "${ILE_TEST_ENV}")
+  if(TEST_AVX2_PASS)
+    add_test(NAME ${target}-avx2 COMMAND ${target})
+    set_tests_properties(${target}-avx2 PROPERTIES ENVIRONMENT "${ILE_TEST_ENV};DNNL_MAX_CPU_ISA=AVX2")
+  endif()
 endfunction()
 
 ile_add_test(data fashion-mnist LIBS ile_data)
@@ -119,14 +127,14 @@ ile_add_test(data core50 LIBS ile_data)
 ile_add_test(data mhri LIBS ile_data)
 ile_add_test(descriptors descriptors LIBS ile_descriptors)
 ile_add_test(descriptors bow-orb LIBS ile_descriptors)
-ile_add_test(encoders networks LIBS ile_encoders)
+ile_add_test(encoders networks LIBS ile_encoders AVX2_PASS)
 ile_add_test(encoders weights LIBS ile_encoders)
-ile_add_test(encoders parity LIBS ile_encoders)
+ile_add_test(encoders parity LIBS ile_encoders AVX2_PASS)
 ile_add_test(encoders preprocess LIBS ile_encoders)
 ile_add_test(memory metric LIBS ile_memory)
 ile_add_test(memory cluster-memory LIBS ile_memory)
-ile_add_test(train finetuner LIBS ile_train ile_eval)
-ile_add_test(learner learner LIBS ile_eval)
+ile_add_test(train finetuner LIBS ile_train ile_eval AVX2_PASS)
+ile_add_test(learner learner LIBS ile_eval AVX2_PASS)
 ile_add_test(io results LIBS ile_io)
 ile_add_test(io checkpoint LIBS ile_io)
 ile_add_test(cli run LIBS ile_io)
@@ -134,8 +142,10 @@ ile_add_test(cli benchmarks LIBS ile_io)
 ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)
 ile_add_test(cli bench-step LIBS ile_io)
+ile_add_test(cli outputs LIBS ile_io)
 add_dependencies(test-run ile)
 add_dependencies(test-benchmarks ile)
 add_dependencies(test-resume ile)
 add_dependencies(test-bundle ile)
 add_dependencies(test-bench-step ile)
+add_dependencies(test-outputs ile)

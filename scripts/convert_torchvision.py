@@ -13,13 +13,15 @@ torchvision weights enum (IMAGENET1K_V1, DEFAULT, ...) and needs internet. --ran
 torchvision network with its random initialisation after torch.manual_seed(N).
 
 The output is a torch.save zip archive of the plain dict
-  {"format": "ile-weights", "version": 1, "arch": ARCH, "tensors": {torchvision name: tensor}}
+  {"format": "ile-weights", "version": 2, "arch": ARCH, "tensors": {torchvision name: tensor}, "sha256": HEX}
 with contiguous float32 tensors (num_batches_tracked stays int64), which LibTorch's torch::pickle_load reads;
 it cannot read the OrderedDict of a torchvision state dict. `ile weights inspect FILE` shows what a file
-holds.
+holds. "sha256" covers the tensors in name order, each as its name, a NUL, its shape as comma-separated
+sizes, a NUL and its little-endian bytes (tensors_sha256 below); ILE refuses a file whose tensors differ.
 """
 
 import argparse
+import hashlib
 import os
 import sys
 import tempfile
@@ -29,7 +31,7 @@ import torch
 import torchvision
 
 WEIGHTS_FORMAT = "ile-weights"
-WEIGHTS_VERSION = 1
+WEIGHTS_VERSION = 2  # 2: "sha256" of the tensors
 ARCHS = ("mobilenet_v2", "resnet50", "vgg16")
 # The last Linear, whose rows are the classes: the only tensor whose shape may differ from torchvision's.
 HEAD_WEIGHT = {"mobilenet_v2": "classifier.1.weight", "resnet50": "fc.weight", "vgg16": "classifier.6.weight"}
@@ -101,12 +103,23 @@ def validate_state_dict(arch, state_dict, source):
     return num_classes
 
 
+def tensors_sha256(tensors):
+    """The weight file's checksum; src/encoders/weights.cpp computes the same."""
+    digest = hashlib.sha256()
+    for name in sorted(tensors):
+        tensor = tensors[name]
+        digest.update(name.encode() + b"\0" + ",".join(str(d) for d in tensor.shape).encode() + b"\0")
+        digest.update(tensor.contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
 def write_weights(arch, state_dict, out):
     """Writes an ILE weight file atomically: readers never see a half-written file under `out`."""
     tensors = {name: tensor.detach().contiguous() if name.endswith("num_batches_tracked")
                else tensor.detach().to(torch.float32).contiguous()
                for name, tensor in state_dict.items()}
-    contents = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "arch": arch, "tensors": tensors}
+    contents = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "arch": arch, "tensors": tensors,
+                "sha256": tensors_sha256(tensors)}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     descriptor, temporary = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")

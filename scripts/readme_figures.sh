@@ -3,7 +3,7 @@
 # About 20 minutes on 2 cores: the default job, then the Fashion-MNIST ablation and forgetting probe.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-build/ile run --config configs/default.toml --output.dir runs/readme-default
+build/ile run --config configs/default.toml --output.dir runs/readme-default --overwrite
 cp runs/readme-default/accuracy.png scripts/figures/default-accuracy.png
 build/ile ablate --config configs/ablation-fashion.toml --output.dir runs/readme-ablation
 cp runs/readme-ablation/accuracy.png scripts/figures/ablation-accuracy.png

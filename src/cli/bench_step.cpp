@@ -26,6 +26,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <memory>
 #include <random>
 #include <set>
@@ -62,6 +63,7 @@ struct StepBench {
   std::uint64_t seed = 0;
   int threads = 0;
   fs::path out;   // JSON with the measurement and per-view costs
+  bool force = false;
   fs::path keep;  // keep the generated data here instead of a temporary folder
 };
 
@@ -332,6 +334,8 @@ void print_target(const std::string& what, double value, bool met, const std::st
 void bench_step(const StepBench& b) {
   const int threads = configure_threads(b.threads);
   if (b.cap != 0 && b.batch_views == 0) throw CLI::ValidationError("--batch-views", "must be positive");
+  std::optional<io::StagedOutput> out;
+  if (!b.out.empty()) out.emplace(b.out, bench_json_output(), b.force);
   std::unique_ptr<fs::path> temporary;
   fs::path dir = b.keep;
   if (dir.empty()) {
@@ -450,8 +454,8 @@ void bench_step(const StepBench& b) {
     result["pytorch_total"] = py_total;
   }
   result["ile_total"] = total_of(ile);
-  if (!b.out.empty()) {
-    std::ofstream(b.out) << result.dump(2) << "\n";
+  if (out) {
+    write_bench_json(*out, result, "step");
     std::printf("wrote %s\n", b.out.string().c_str());
   }
 }
@@ -471,6 +475,7 @@ struct ProjectBench {
   fs::path costs;    // JSON from `bench step --out`; without it a short measurement is made
   fs::path against;  // results.json of a real run of these lists, to compare per stage
   fs::path out;
+  bool force = false;
   StepBench measure;  // the short measurement
 };
 
@@ -508,6 +513,8 @@ T config_value(const nlohmann::json& config, const char* section, const char* ke
 
 void bench_project(ProjectBench p) {
   const int threads = configure_threads(p.measure.threads);
+  std::optional<io::StagedOutput> staged;
+  if (!p.out.empty()) staged.emplace(p.out, bench_json_output(), p.force);
   nlohmann::json measured_run;
   if (!p.against.empty()) {
     std::ifstream in(p.against);
@@ -694,8 +701,8 @@ void bench_project(ProjectBench p) {
                 std::abs(error) <= 0.10 ? "within" : "NOT within");
     out["against"] = {{"file", p.against.string()}, {"stages", errors}, {"error", error}};
   }
-  if (!p.out.empty()) {
-    std::ofstream(p.out) << out.dump(2) << "\n";
+  if (staged) {
+    write_bench_json(*staged, out, "project-core50");
     std::printf("wrote %s\n", p.out.string().c_str());
   }
 }
@@ -757,6 +764,7 @@ void add_step_benchmarks(CLI::App& bench) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   step->add_option("--out", b->out, "write the measurement and per-view costs as JSON (for bench project-core50)");
+  add_force_flag(*step, b->force);
   step->add_option("--keep", b->keep, "write the generated views here and keep them (default: a temporary folder)");
   step->callback([b] { bench_step(*b); });
 
@@ -783,6 +791,7 @@ void add_step_benchmarks(CLI::App& bench) {
   project->add_option("--against", p->against,
                       "results.json of a real run of these lists: compare per stage (its epochs, S, subsample win)");
   project->add_option("--out", p->out, "write the projection as JSON");
+  add_force_flag(*project, p->force);
   add_step_options(*project, p->measure, true);
   project->callback([p] { bench_project(*p); });
 }

@@ -8,6 +8,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <set>
@@ -91,27 +92,49 @@ void describe(const DescribeOptions& o) {
   std::cout << out.str();
 }
 
-void pack(const fs::path& root, const fs::path& out) {
+bool is_image_pack(const fs::path& file) {
+  try {
+    data::ImagePack pack(file);
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+// What synth-core50 writes: its class names say "synthetic_" (a real CORe50 folder is never replaced).
+bool is_synthetic_core50(const fs::path& folder) {
+  std::ifstream in(folder / "core50_class_names.txt");
+  std::string first;
+  return std::getline(in, first) && first.rfind("synthetic_", 0) == 0;
+}
+
+void pack(const fs::path& root, const fs::path& target, bool force) {
+  io::StagedOutput out(target, {"an image pack", false, is_image_pack}, force);
   fs::path image_root = root;
   if (fs::is_directory(root / "core50_128x128")) image_root = root / "core50_128x128";
-  spdlog::info("packing the images under {} into {}", image_root.string(), out.string());
+  spdlog::info("packing the images under {} into {}", image_root.string(), target.string());
   const auto start = std::chrono::steady_clock::now();
   ProgressLog progress("packed");
-  const std::size_t images = data::write_image_pack(image_root, out, std::ref(progress));
+  const std::size_t images = data::write_image_pack(image_root, out.path(), std::ref(progress));
+  out.commit();
   const double seconds = seconds_since(start);
-  spdlog::info("wrote {} images to {} ({:.1f} MB) in {:.1f} s", images, out.string(), fs::file_size(out) / 1e6,
+  spdlog::info("wrote {} images to {} ({:.1f} MB) in {:.1f} s", images, target.string(), fs::file_size(target) / 1e6,
                seconds);
 }
 
-void synthesize(const data::SynthCore50Config& config) {
+void synthesize(const data::SynthCore50Config& config, bool force) {
+  io::StagedOutput out(config.out, {"a synthetic CORe50 folder", true, is_synthetic_core50}, force);
   spdlog::info("writing SYNTHETIC CORe50-shaped data (not CORe50) to {}", config.out.string());
   const auto start = std::chrono::steady_clock::now();
   ProgressLog progress("synthetic images");
-  const data::SynthCore50Summary summary = data::synth_core50(config, std::ref(progress));
+  data::SynthCore50Config staged = config;
+  staged.out = out.path();
+  const data::SynthCore50Summary summary = data::synth_core50(staged, std::ref(progress));
+  out.commit();
   const double seconds = seconds_since(start);
   spdlog::info("wrote {} images ({} training lines in {} batches, {} test lines) and the filelists {} in {:.1f} s",
-               summary.images, summary.train_lines, config.batches, summary.test_lines, summary.filelists.string(),
-               seconds);
+               summary.images, summary.train_lines, config.batches, summary.test_lines,
+               (config.out / summary.filelists.lexically_relative(out.path())).string(), seconds);
 }
 
 }  // namespace
@@ -137,19 +160,23 @@ void add_data_command(CLI::App& app) {
   pack_command->add_option("--root", *root, "image folder (a CORe50 root is packed from its core50_128x128/)")
       ->required();
   pack_command->add_option("--out", *out, "pack file to write, e.g. core50.h5")->required();
-  pack_command->callback([root, out] { pack(*root, *out); });
+  auto force = std::make_shared<bool>(false);
+  add_force_flag(*pack_command, *force);
+  pack_command->callback([root, out, force] { pack(*root, *out, *force); });
 
   auto* synth_command = data_command->add_subcommand(
       "synth-core50", "write SYNTHETIC images and NICv2-style filelists in CORe50's layout, for smoke and speed runs");
   auto s = std::make_shared<data::SynthCore50Config>();
   synth_command->add_option("--out", s->out, "output folder")->required();
+  auto synth_force = std::make_shared<bool>(false);
+  add_force_flag(*synth_command, *synth_force);
   synth_command->add_option("--objects", s->objects, "objects o1..oN")->capture_default_str();
   synth_command->add_option("--sessions", s->sessions, "sessions s1..sN (s3, s7, s10 are test)")->capture_default_str();
   synth_command->add_option("--frames", s->frames, "frames per object and session")->capture_default_str();
   synth_command->add_option("--size", s->size, "image side in pixels")->capture_default_str();
   synth_command->add_option("--batches", s->batches, "training batches (folder NIC_v2_<batches>)")->capture_default_str();
   synth_command->add_option("--seed", s->seed, "seed of the batch order")->capture_default_str();
-  synth_command->callback([s] { synthesize(*s); });
+  synth_command->callback([s, synth_force] { synthesize(*s, *synth_force); });
 }
 
 }  // namespace ile::cli

@@ -8,6 +8,8 @@
 
 #include <spdlog/spdlog.h>
 
+#include <cstdlib>
+#include <fstream>
 #include <memory>
 #include <sstream>
 
@@ -21,11 +23,30 @@ struct EmbedOptions {
   std::vector<std::string> images;
   std::filesystem::path manifest;
   std::filesystem::path out;
+  bool force = false;
   int threads = 0;
 };
 
+// What `ile embed` writes: rows of a name and numbers.
+bool is_embedding_csv(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  std::string line;
+  if (!std::getline(in, line)) return true;  // empty
+  std::istringstream fields(line);
+  std::string field;
+  std::getline(fields, field, ',');
+  std::size_t numbers = 0;
+  for (; std::getline(fields, field, ','); ++numbers) {
+    char* end = nullptr;
+    std::strtod(field.c_str(), &end);
+    if (end == field.c_str() || *end != '\0') return false;
+  }
+  return numbers > 0;
+}
+
 void embed(const EmbedOptions& o) {
   configure_threads(o.threads);
+  io::StagedOutput out(o.out, {"an embedding CSV", false, is_embedding_csv}, o.force);
   data::Batch samples;
   if (!o.manifest.empty()) {
     const data::Stream stream = data::manifest_stream(o.manifest);
@@ -59,7 +80,8 @@ void embed(const EmbedOptions& o) {
     done += count;
     spdlog::info("{}/{} images embedded", done, samples.size());
   }
-  io::write_file_atomically(o.out, csv.str());
+  io::write_file_atomically(out.path(), csv.str());
+  out.commit();
   spdlog::info("wrote {}", o.out.string());
 }
 
@@ -80,6 +102,7 @@ void add_embed_command(CLI::App& app) {
   command->add_option("--seed", o->encoder.seed, "seed of the random init when no weights are given")->capture_default_str();
   command->add_option("--manifest", o->manifest, "embed every row of a manifest CSV (train rows, then test rows)");
   command->add_option("--out", o->out, "CSV file to write")->required();
+  add_force_flag(*command, o->force);
   command->add_option("images", o->images, "image files")->check(CLI::ExistingFile);
   add_threads_option(*command, o->threads);
   command->callback([o] { embed(*o); });

@@ -6,7 +6,9 @@
 #include "ile/data/manifest.h"
 #include "ile/data/mhri.h"
 #include "ile/descriptors/encoder_descriptor.h"
+#include "ile/encoders/cpu_isa.h"
 #include "ile/io/results.h"
+#include "ile/io/run_folder.h"
 
 #include <spdlog/spdlog.h>
 
@@ -15,6 +17,8 @@
 #include <optional>
 
 namespace ile::cli {
+
+namespace fs = std::filesystem;
 
 const std::vector<std::string>& variant_names() {
   static const std::vector<std::string> names = {"off", "off+r", "inc", "inc+d", "inc+r", "inc+d+r", "softmax"};
@@ -47,7 +51,7 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       })
       ->capture_default_str();
   run.add_option(name("run", core50), c.core50.run, "core50: run<N> of the scenario")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 1e6))
       ->capture_default_str();
   run.add_option("--data.label_level", c.core50.label_level,
                  "core50: object (50 labels, as listed) or category (10, from the path's object)")
@@ -63,18 +67,20 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
                  "manifest's folder): read images from it instead of files, same results");
   run.add_option("--data.test_subsample", c.test_subsample,
                  "score intermediate steps on every n-th test sample (20 = CORe50's reduced test set)")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e6))
       ->capture_default_str();
   run.add_option("--data.full_test_at_end", c.full_test_at_end,
                  "score the last step on the whole test set (and on the subsample, for comparison)")
       ->capture_default_str();
   run.add_option("--data.dir", c.fashion.dir, "folder of the Fashion-MNIST IDX .gz files")->capture_default_str();
   run.add_option("--data.classes_per_batch", c.fashion.classes_per_batch, "fashion_mnist: new classes per batch")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e4))
       ->capture_default_str();
   run.add_option("--data.train_per_class", c.fashion.train_per_class, "fashion_mnist: training images per class (0 = all)")
+      ->check(count_within(0, 1e7))
       ->capture_default_str();
   run.add_option("--data.test_per_class", c.fashion.test_per_class, "fashion_mnist: test images per class (0 = all)")
+      ->check(count_within(0, 1e7))
       ->capture_default_str();
   run.add_option("--data.seed", c.fashion.seed, "fashion_mnist: seed of the in-batch shuffle")->capture_default_str();
   run.add_option("--descriptor.kind", c.descriptor.kind, "raw, hc_rgb, hog, bow_orb, mobilenet_v2, resnet50 or vgg16")
@@ -82,13 +88,13 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       ->capture_default_str();
   run.add_option("--descriptor.size", c.descriptor.size,
                  "resize side before describing (0 = the kind's default: raw as stored, hog 64, bow_orb 128)")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 4096))
       ->capture_default_str();
   run.add_option("--descriptor.vocabulary", c.descriptor.vocabulary, "bow_orb: vocabulary from `ile vocab build`");
   run.add_option("--encoder.weights", c.descriptor.encoder.weights,
                  "CNN kinds: ILE weight file from scripts/convert_torchvision.py (empty = seeded random init)");
   run.add_option("--encoder.input_size", c.descriptor.encoder.input_size, "CNN kinds: input side in pixels")
-      ->check(CLI::Range(32, 1024))
+      ->check(count_within(32, 1024))
       ->capture_default_str();
   run.add_option("--encoder.normalize", c.descriptor.encoder.normalize, "CNN kinds: L2-normalise embeddings")
       ->capture_default_str();
@@ -104,7 +110,7 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
                  "1.7-2x faster than eager mobilenet_v2, embeddings differ by float rounding)")
       ->capture_default_str();
   run.add_option("--encoder.batch_size", c.descriptor.encoder.batch_size, "CNN kinds: images per forward pass")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e5))
       ->capture_default_str();
   run.add_option("--learner.variant", c.variant,
                  "off, off+r, inc, inc+d (memory.cap applies), inc+r, inc+d+r (finetune a CNN after each batch) "
@@ -112,28 +118,37 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       ->check(CLI::IsMember(variant_names()))
       ->capture_default_str();
   run.add_option("--train.head_epochs", c.finetune.head_epochs, "+r phase 1: epochs on the head, backbone frozen")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 1e5))
       ->capture_default_str();
-  run.add_option("--train.head_lr", c.finetune.head_lr, "+r phase 1: SGD learning rate")->capture_default_str();
+  run.add_option("--train.head_lr", c.finetune.head_lr, "+r phase 1: SGD learning rate")
+      ->check(within(0, 1e3, "("))
+      ->capture_default_str();
   run.add_option("--train.all_epochs", c.finetune.all_epochs, "+r phase 2: epochs on all layers")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 1e5))
       ->capture_default_str();
-  run.add_option("--train.all_lr", c.finetune.all_lr, "+r phase 2: SGD learning rate")->capture_default_str();
+  run.add_option("--train.all_lr", c.finetune.all_lr, "+r phase 2: SGD learning rate")
+      ->check(within(0, 1e3, "("))
+      ->capture_default_str();
   run.add_option("--train.offline_epochs", c.offline_epochs, "off+r: epochs on all layers over all training data")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 1e5))
       ->capture_default_str();
-  run.add_option("--train.offline_lr", c.offline_lr, "off+r: SGD learning rate")->capture_default_str();
+  run.add_option("--train.offline_lr", c.offline_lr, "off+r: SGD learning rate")
+      ->check(within(0, 1e3, "("))
+      ->capture_default_str();
   run.add_option("--train.batch_size", c.finetune.batch_size, "views per SGD step (changes results)")
-      ->check(CLI::Range(2, 4096))
+      ->check(count_within(2, 4096))
       ->capture_default_str();
   run.add_option("--train.momentum", c.finetune.momentum, "SGD momentum (the thesis says only SGD)")
+      ->check(within(0, 1, ")"))
       ->capture_default_str();
-  run.add_option("--train.weight_decay", c.finetune.weight_decay, "SGD weight decay")->capture_default_str();
+  run.add_option("--train.weight_decay", c.finetune.weight_decay, "SGD weight decay")
+      ->check(within(0, 1e3))
+      ->capture_default_str();
   run.add_option("--train.seed", c.finetune.seed, "seed of the minibatch order and of augmentation")
       ->capture_default_str();
   run.add_option("--train.augment", c.finetune.augment, "random horizontal flips in phase 2")->capture_default_str();
-  run.add_option("--memory.cap", c.cap, "clusters kept per label, S, for the +d variants")
-      ->check(CLI::PositiveNumber)
+  run.add_option("--memory.cap", c.cap, "clusters kept per label, S, for the +d variants (0 = unlimited)")
+      ->check(count_within(0, 1e7))
       ->capture_default_str();
   run.add_option("--memory.policy", c.policy, "closest, combination or random: how a full label is shrunk")
       ->check(CLI::IsMember(memory::policy_names()))
@@ -141,21 +156,24 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option("--memory.metric", c.metric, "euclidean, cosine or bhattacharyya")
       ->check(CLI::IsMember(memory::metric_names()))
       ->capture_default_str();
-  run.add_option("--memory.k", c.k, "neighbours voting in k-NN")->check(CLI::PositiveNumber)->capture_default_str();
+  run.add_option("--memory.k", c.k, "neighbours voting in k-NN")
+      ->check(count_within(1, 1e6))
+      ->capture_default_str();
   run.add_option("--memory.n_updates", c.n_updates, "combination: every n-th full insert removes the worst cluster")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   run.add_option("--memory.unknown_distance", c.unknown_distance,
                  "predict `unknown` when the nearest centroid is farther than this (0 = off)")
-      ->check(CLI::NonNegativeNumber)
+      ->check(within(0, 1e30))
       ->capture_default_str();
   run.add_option("--run.seed", c.seed, "seed of the random memory policy and of a CNN's random init")->capture_default_str();
   add_threads_option(run, c.threads, "--run.threads");
   run.add_option("--checkpoint.every", c.checkpoint_every,
                  "ile run / bench core50: write a checkpoint after every n batches and after the last (0 = never)")
+      ->check(count_within(0, 1e9))
       ->capture_default_str();
   run.add_option("--checkpoint.keep", c.checkpoint_keep, "newest checkpoints kept in output.dir/checkpoints")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e6))
       ->capture_default_str();
   run.add_option("--output.dir", c.output_dir, "folder for results.json, steps.csv and accuracy.png")
       ->capture_default_str();
@@ -266,7 +284,8 @@ std::vector<data::Stream> load_folds(const ExperimentConfig& c) {
 nlohmann::json runtime_json(int threads) {
   return {{"threads", threads},
           {"allocator", allocator_summary()},
-          {"denormals", flush_denormals() ? "flushed to zero" : "kept"}};
+          {"denormals", flush_denormals() ? "flushed to zero" : "kept"},
+          {"onednn_isa", encoders::onednn_cpu_isa()}};
 }
 
 eval::TestSchedule test_schedule(const ExperimentConfig& c) { return {c.test_subsample, c.full_test_at_end}; }
@@ -366,12 +385,27 @@ void add_resume_option(CLI::App& command, ExperimentConfig& c) {
   command.add_option("--resume", c.resume,
                      "continue the run whose output.dir is DIR from its newest valid checkpoint (give the same "
                      "config: a difference that changes results is refused)");
+  command.add_flag("--overwrite", c.overwrite,
+                   "start afresh in an output.dir that holds an earlier run, removing that run's files "
+                   "(results.json, steps.csv, accuracy.png, checkpoints/step-N.h5; nothing else)");
 }
 
 void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
   ExperimentConfig c = given;
-  if (!c.resume.empty()) c.output_dir = c.resume;  // a resumed run writes where it ran
+  if (!c.resume.empty()) {
+    const CLI::Option* output = command.get_option("--output.dir");
+    if (output->count() > 0 && fs::weakly_canonical(c.output_dir) != fs::weakly_canonical(c.resume))
+      throw CLI::ValidationError("--resume", "a resumed run writes into its own folder " + c.resume.string() +
+                                                 ": drop --output.dir " + c.output_dir.string());
+    if (c.overwrite) throw CLI::ValidationError("--overwrite", "cannot be combined with --resume");
+    if (!fs::is_directory(c.resume))
+      throw std::runtime_error("--resume " + c.resume.string() + ": no such folder, so no valid checkpoint to resume");
+    c.output_dir = c.resume;
+  }
   const int threads = configure_threads(c.threads);
+  // Everything that can be checked before the run is, so that a bad input fails before anything is written.
+  const data::Stream stream = load_stream(c);
+  const io::RunFolder folder(c.output_dir);
   Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
                               c.checkpoint_every, effective_config(command), std::nullopt};
   if (!c.resume.empty()) {
@@ -389,17 +423,23 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
     }
     spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
     checkpointing.resume = std::move(found->second);
-  } else if (const std::size_t old = checkpointing.folder.clear(); old > 0) {
-    spdlog::warn("removed {} checkpoint(s) of an earlier run in {}", old, checkpointing.folder.dir().string());
+    // A failed resumed run must leave no results.json behind: the one there may be of an earlier end.
+    fs::remove(c.output_dir / "results.json");
+  } else if (const std::vector<fs::path> earlier = folder.earlier_run_files(); !earlier.empty()) {
+    if (!c.overwrite)
+      throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
+                               earlier.front().lexically_relative(c.output_dir).string() +
+                               (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
+                               "): give --resume " + c.output_dir.string() +
+                               " to continue it, --overwrite to replace it, or another output.dir");
+    spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder.remove_earlier_run(),
+                 c.output_dir.string());
   }
-  // A failed run must leave no results.json behind, including one from an earlier run.
-  std::filesystem::remove(c.output_dir / "results.json");
   std::string name = command.get_name();  // "run", or "bench core50"
   for (const CLI::App* parent = command.get_parent(); parent != nullptr && parent->get_parent() != nullptr;
        parent = parent->get_parent())
     name = parent->get_name() + " " + name;
   spdlog::info("ile {}: {} thread(s), output in {}", name, threads, c.output_dir.string());
-  const data::Stream stream = load_stream(c);
   const VariantRun run = run_variant(stream, c, c.variant, learner::RetrainData::stored_views, &checkpointing);
   const nlohmann::json context = {{"config", checkpointing.config},
                                   {"stream", stream.description},

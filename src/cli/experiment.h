@@ -44,6 +44,7 @@ struct ExperimentConfig {
   std::size_t checkpoint_every = 1;  // 0 = no checkpoints
   std::size_t checkpoint_keep = 2;
   std::filesystem::path resume;      // a run's output.dir to continue from its newest valid checkpoint
+  bool overwrite = false;            // replace an earlier run's files in output.dir instead of refusing
 };
 
 // off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
@@ -63,7 +64,7 @@ data::Stream load_stream(const ExperimentConfig& config);
 // Leave-one-user-out folds of data.source = mhri (a <user>/<label>/ tree) or manifest (by its group column).
 std::vector<data::Stream> load_folds(const ExperimentConfig& config);
 eval::TestSchedule test_schedule(const ExperimentConfig& config);
-// Process settings that can change timings (and, for denormals, the last bits of results).
+// Process settings that can change timings (and, for denormals and the oneDNN ISA, the last bits of results).
 nlohmann::json runtime_json(int threads);
 
 struct VariantRun {
@@ -90,7 +91,7 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& confi
 
 nlohmann::json memory_table(const VariantRun& run);
 
-// --resume DIR, for the commands that run_experiment serves.
+// --resume DIR and --overwrite, for the commands that run_experiment serves.
 void add_resume_option(CLI::App& command, ExperimentConfig& config);
 
 // `ile run` and `ile bench core50`: learn data.source's stream as learner.variant and write results.

@@ -31,6 +31,14 @@ void make_torchscript(const fs::path& tensors, const fs::path& out) {
     throw std::runtime_error("the TorchScript export failed: " + command);
 }
 
+// RFC 4180: a field with a comma, quote or line break is quoted, its quotes doubled.
+std::string csv_field(const std::string& text) {
+  if (text.find_first_of(",\"\r\n") == std::string::npos) return text;
+  std::string quoted = "\"";
+  for (const char c : text) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return quoted + "\"";
+}
+
 // Decoded as training decodes images (gray stays gray), so that descriptors see the same input.
 cv::Mat read_image(const std::string& path) {
   data::Sample sample;
@@ -82,16 +90,19 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
   auto checkpoint = std::make_shared<fs::path>();
   auto out = std::make_shared<fs::path>();
   export_command->add_option("--checkpoint", *checkpoint, "checkpoint file (output.dir/checkpoints/step-N.h5)")->required();
-  export_command->add_option("--out", *out, "bundle folder to write")->required();
-  export_command->callback([checkpoint, out] {
+  export_command->add_option("--out", *out, "bundle folder to write (an earlier bundle there is replaced)")->required();
+  auto force = std::make_shared<bool>(false);
+  add_force_flag(*export_command, *force);
+  export_command->callback([checkpoint, out, force] {
     const io::Checkpoint c = io::read_checkpoint(*checkpoint);
-    const nlohmann::json manifest = io::export_bundle(c, *out, make_torchscript);
+    const nlohmann::json manifest = io::export_bundle(c, *out, make_torchscript, *force);
     spdlog::info("wrote bundle {}: {} after {} batches, {} clusters, {} labels, descriptor {}", out->string(),
                  c.variant, c.record.steps.size(), c.memory.clusters.size(), c.label_names.size(),
                  manifest["descriptor"]["kind"].get<std::string>());
   });
 
-  auto* classify = app.add_subcommand("classify", "classify images with a bundle: path, label, confidence, distance");
+  auto* classify = app.add_subcommand("classify", "classify images with a bundle: CSV (RFC 4180) of path, label, confidence, distance; "
+                                 "a bad image is reported on stderr and makes the exit status 1");
   auto bundle = std::make_shared<fs::path>();
   auto images = std::make_shared<std::vector<std::string>>();
   auto threads = std::make_shared<int>(0);
@@ -101,10 +112,20 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
   classify->callback([bundle, images, threads] {
     configure_threads(*threads);
     Recognizer recognizer = Recognizer::open(*bundle);
+    std::printf("path,label,confidence,distance\n");
+    std::size_t failed = 0;
     for (const std::string& path : *images) {
-      const Recognition r = recognizer.classify(read_image(path));
-      std::printf("%s %s %.3f %.6f\n", path.c_str(), r.label.c_str(), r.confidence, r.distance);
+      try {
+        const Recognition r = recognizer.classify(read_image(path));
+        std::printf("%s,%s,%.3f,%.6f\n", csv_field(path).c_str(), csv_field(r.label).c_str(), r.confidence,
+                    r.distance);
+      } catch (const std::exception& e) {  // the other images are still classified
+        spdlog::error("{}", e.what());
+        ++failed;
+      }
     }
+    if (failed > 0) throw std::runtime_error(std::to_string(failed) + " of " + std::to_string(images->size()) +
+                                             " image(s) could not be classified");
   });
 
   auto* teach = app.add_subcommand("teach", "insert images as views of a label into a bundle (no retraining)");
@@ -114,6 +135,11 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
   teach->add_option("images", *images, "image files")->required();
   add_threads_option(*teach, *threads);
   teach->callback([bundle, label, images, threads] {
+    try {
+      check_label(*label);
+    } catch (const std::invalid_argument& e) {
+      throw CLI::ValidationError("--label", e.what());
+    }
     configure_threads(*threads);
     Recognizer recognizer = Recognizer::open(*bundle);
     for (const std::string& path : *images) recognizer.teach(read_image(path), *label);

@@ -1,6 +1,8 @@
 #include "commands.h"
 #include "runtime.h"
 
+#include "ile/encoders/cpu_isa.h"
+
 #include <ATen/Context.h>
 #include <ATen/Parallel.h>
 #include <opencv2/core/utility.hpp>
@@ -23,7 +25,8 @@ void add_info_command(CLI::App& app) {
               << "compute threads " << used << " (LibTorch intra-op " << at::get_num_threads() << ", inter-op "
               << at::get_num_interop_threads() << ")\n"
               << "blas " << loaded_blas_library() << '\n'
-              << "onednn " << (at::hasMKLDNN() ? "available" : "not available") << '\n'
+              << "onednn " << (at::hasMKLDNN() ? "available" : "not available") << ", kernels for "
+              << encoders::onednn_cpu_isa() << '\n'
               << "opencv " << CV_VERSION << ", " << cv::getNumThreads() << " thread(s)\n"
               << "allocator " << allocator_summary() << '\n'
               << "denormals " << (flush_denormals() ? "flushed to zero" : "kept (ILE_DENORMALS=keep)") << '\n';

@@ -1,11 +1,20 @@
 #include "runtime.h"
 
+#include "ile/io/atomic_file.h"
+
+#include <nlohmann/json.hpp>
+#include <toml++/toml.h>
+
 #include <ATen/Context.h>
 #include <ATen/Parallel.h>
 #include <malloc.h>
 #include <opencv2/core/utility.hpp>
 
+#include <cmath>
+#include <cstdlib>
 #include <fstream>
+#include <iomanip>
+#include <sstream>
 #include <thread>
 
 namespace ile::cli {
@@ -64,7 +73,7 @@ int configure_threads(int threads) {
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name) {
   return command.add_option(name, threads, "compute threads for LibTorch, OpenMP and BLAS (0 = all cores)")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(count_within(0, 1024));
 }
 
 std::string loaded_blas_library() {
@@ -81,15 +90,56 @@ std::string loaded_blas_library() {
   return "none mapped";
 }
 
+namespace {
+
+std::string where(const std::string& file, const toml::source_region& source) {
+  return file + ":" + std::to_string(source.begin.line) + ":" + std::to_string(source.begin.column);
+}
+
+// A TOML value as the text CLI11 parses into the option (floats round-trip exactly; nan and inf stay words,
+// which the options' finite checks refuse).
+std::string option_text(const toml::node& value, const std::string& file, const std::string& key) {
+  if (const auto* text = value.as_string()) return text->get();
+  if (const auto* flag = value.as_boolean()) return flag->get() ? "true" : "false";
+  if (const auto* integer = value.as_integer()) return std::to_string(integer->get());
+  if (const auto* real = value.as_floating_point()) {
+    std::ostringstream out;
+    out << std::setprecision(17) << real->get();
+    return out.str();
+  }
+  throw CLI::ConfigError(where(file, value.source()) + ": " + key + " takes a string, number or boolean");
+}
+
+}  // namespace
+
 std::vector<CLI::ConfigItem> SectionedConfig::from_config(std::istream& input) const {
   const std::vector<CLI::App*> given = root_.get_subcommands();
   if (given.empty()) throw CLI::ConfigError("--config needs a subcommand that takes it, e.g. `ile run --config F`");
+  const std::string file = root_.get_option("--config")->as<std::string>();
+  toml::table table;
+  try {
+    table = toml::parse(input, file);  // a UTF-8 BOM is skipped; duplicate keys and tables are errors
+  } catch (const toml::parse_error& error) {
+    throw CLI::ConfigError(where(file, error.source()) + ": " + std::string(error.description()));
+  }
   std::vector<CLI::ConfigItem> flat;
-  for (CLI::ConfigItem item : CLI::ConfigTOML::from_config(input)) {
-    if (item.name == "++" || item.name == "--") continue;  // section markers: only subcommands use them
-    item.name = item.fullname();
-    item.parents = {given.front()->get_name()};
-    flat.push_back(std::move(item));
+  for (const auto& [section, keys] : table) {
+    const toml::table* entries = keys.as_table();
+    if (entries == nullptr)
+      throw CLI::ConfigError(where(file, keys.source()) + ": " + std::string(section.str()) +
+                             " must be a [section] of keys, e.g. [memory] cap = 20");
+    for (const auto& [key, value] : *entries) {
+      CLI::ConfigItem item;
+      item.name = std::string(section.str()) + "." + std::string(key.str());
+      item.parents = {given.front()->get_name()};
+      if (value.is_table()) throw CLI::ConfigError(where(file, value.source()) + ": " + item.name + " is a table");
+      if (const toml::array* values = value.as_array()) {
+        for (const toml::node& element : *values) item.inputs.push_back(option_text(element, file, item.name));
+      } else {
+        item.inputs = {option_text(value, file, item.name)};
+      }
+      flat.push_back(std::move(item));
+    }
   }
   return flat;
 }
@@ -98,6 +148,54 @@ void add_config_option(CLI::App& root) {
   root.set_config("--config", "", "run, ablate, forgetting: TOML file whose [section] keys set --section.key");
   root.config_formatter(std::make_shared<SectionedConfig>(root));
   root.allow_config_extras(CLI::config_extras_mode::error);
+}
+
+io::OutputKind bench_json_output() {
+  return {"a benchmark JSON", false, [](const std::filesystem::path& file) {
+            std::ifstream in(file);
+            const nlohmann::json json = nlohmann::json::parse(in, nullptr, false);
+            return json.is_object() && json.contains("bench");
+          }};
+}
+
+void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench) {
+  result["bench"] = bench;
+  io::write_file_atomically(out.path(), result.dump(2) + "\n");
+  out.commit();
+}
+
+namespace {
+
+CLI::Validator bounded(double low, double high, bool open_low, bool open_high, bool whole) {
+  const std::string range = std::string(open_low ? "(" : "[") + CLI::detail::to_string(low) + ", " +
+                            CLI::detail::to_string(high) + (open_high ? ")" : "]");
+  return CLI::Validator(
+      [=](const std::string& text) -> std::string {
+        char* end = nullptr;
+        const double value = std::strtod(text.c_str(), &end);
+        if (text.empty() || end != text.c_str() + text.size()) return "'" + text + "' is not a number";
+        if (!std::isfinite(value)) return "must be finite, not " + text;
+        if (whole && value != std::floor(value)) return "must be a whole number, not " + text;
+        if (value < low || value > high || (open_low && value == low) || (open_high && value == high))
+          return "must be in " + range + ", not " + text;
+        return {};
+      },
+      (whole ? "INT in " : "NUMBER in ") + range);
+}
+
+}  // namespace
+
+CLI::Validator within(double low, double high, const std::string& open_ends) {
+  return bounded(low, high, open_ends.find('(') != std::string::npos, open_ends.find(')') != std::string::npos,
+                 false);
+}
+
+CLI::Validator count_within(double low, double high) { return bounded(low, high, false, false, true); }
+
+CLI::Option* add_force_flag(CLI::App& command, bool& force) {
+  return command.add_flag("--force", force,
+                          "replace an existing --out even if it is not what this command writes (a foreign file or "
+                          "folder); without it such a target is refused");
 }
 
 }  // namespace ile::cli

@@ -1,5 +1,8 @@
 #pragma once
+#include "ile/io/output.h"
+
 #include <CLI/CLI.hpp>
+#include <nlohmann/json_fwd.hpp>
 
 #include <chrono>
 #include <string>
@@ -30,14 +33,28 @@ inline double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+// A number in [low, high] (an end in `open_ends` "(" or ")" is excluded), finite, written in full: "-1" for a
+// count, "nan" for a rate or 2^64 for a size are refused naming the option, before anything runs.
+CLI::Validator within(double low, double high, const std::string& open_ends = "");
+// A whole number in [low, high].
+CLI::Validator count_within(double low, double high);
+
+// Adds --force to a command that writes --out: replace an existing target that is not what it writes.
+CLI::Option* add_force_flag(CLI::App& command, bool& force);
+// A benchmark's --out: JSON that names its benchmark ({"bench": "step", ...}), which a later --out replaces.
+io::OutputKind bench_json_output();
+// Writes `result` with its "bench" name into a staged --out and renames it into place.
+void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench);
+
 // Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores.
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name = "--threads");
 
 // The BLAS shared library actually mapped into this process, read from /proc/self/maps.
 std::string loaded_blas_library();
 
-// TOML config files whose [section] tables map onto the --section.key options of the subcommand given on
-// the command line (CLI11 reads config files for the root app only, so the root routes each key).
+// TOML config files (read by toml++; errors give file:line:column) whose [section] tables map onto the
+// --section.key options of the subcommand given on the command line (CLI11 reads config files for the root
+// app only, so the root routes each key).
 class SectionedConfig : public CLI::ConfigTOML {
  public:
   explicit SectionedConfig(const CLI::App& root) : root_(root) {}

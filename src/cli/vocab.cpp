@@ -1,4 +1,5 @@
 #include "commands.h"
+#include "runtime.h"
 
 #include "ile/data/stream.h"
 #include "ile/descriptors/bow_orb.h"
@@ -25,7 +26,17 @@ struct VocabBuildOptions {
   int side = descriptors::BowOrbDescriptor::kDefaultSide;
   unsigned seed = 0;
   std::string out;
+  bool force = false;
 };
+
+bool is_vocabulary(const fs::path& file) {
+  try {
+    descriptors::OrbVocabulary::load(file);
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
 
 bool has_image_extension(const fs::path& file) {
   std::string extension = file.extension().string();
@@ -54,6 +65,7 @@ std::vector<fs::path> collect_image_files(const std::vector<std::string>& inputs
 }
 
 void build_vocabulary(const VocabBuildOptions& options) {
+  io::StagedOutput out(options.out, {"an ORB vocabulary", false, is_vocabulary}, options.force);
   const std::vector<fs::path> files = collect_image_files(options.images);
   if (files.empty()) throw std::runtime_error("vocab build: no .png, .jpg, .jpeg or .bmp image found");
   spdlog::info("vocab build: extracting ORB features from {} images at {}x{}", files.size(), options.side,
@@ -75,7 +87,8 @@ void build_vocabulary(const VocabBuildOptions& options) {
                features.rows, images_without_keypoints, options.words);
 
   const auto vocabulary = descriptors::OrbVocabulary::from_features(features, options.words, options.seed);
-  vocabulary.save(options.out);
+  vocabulary.save(out.path());
+  out.commit();
   spdlog::info("vocab build: wrote {} words to {}", vocabulary.words(), options.out);
 }
 
@@ -102,6 +115,7 @@ void add_vocab_command(CLI::App& app) {
   build->add_option("--seed", options->seed, "Seed of the k-means initialisation")->capture_default_str();
   build->add_option("--out", options->out, "Vocabulary file to write (.yml, or .yml.gz to compress)")
       ->required();
+  add_force_flag(*build, options->force);
   build->callback([options] { build_vocabulary(*options); });
 }
 

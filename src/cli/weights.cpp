@@ -58,6 +58,7 @@ void print_weights(const std::string& file) {
   field("detected arch") << detected << '\n';
   field("head classes") << weights.num_classes << '\n';
   field("tensors") << weights.tensors.size() << '\n';
+  field("sha256") << weights.sha256 << " (of the tensors, verified)\n";
   field("parameters") << parameters << " (and " << statistics << " batch-norm statistics)\n\n";
   for (const encoders::TensorInfo& tensor : weights.tensors) {
     std::cout << std::left << std::setw(static_cast<int>(name_width) + 2) << tensor.name << std::setw(20)

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <map>
 #include <regex>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -30,7 +31,17 @@ std::string read_text(const fs::path& file) {
   if (!in) throw InputError(file, 0, is_file(file) ? "cannot open file" : "file not found");
   std::ostringstream text;
   text << in.rdbuf();
-  return text.str();
+  std::string bytes = text.str();
+  if (bytes.rfind("\xEF\xBB\xBF", 0) == 0) bytes.erase(0, 3);  // a UTF-8 byte order mark
+  return bytes;
+}
+
+// A number of the list, which no CORe50 list has above a few hundred: a huge one is an error, not an overflow.
+int small_number(const std::string& digits, const fs::path& file, std::size_t line, const std::string& what) {
+  constexpr int kLimit = 1'000'000;
+  if (digits.size() > 7 || std::stoi(digits) > kLimit)
+    throw InputError(file, line, what + " " + digits + " is out of range (at most " + std::to_string(kLimit) + ")");
+  return std::stoi(digits);
 }
 
 // Calls `on_line(line_number, text)` for every non-blank line, without its LF or CRLF.
@@ -62,9 +73,9 @@ Core50List read_core50_list(const fs::path& file, bool remapped_labels) {
     }
     Core50Line line;
     line.path = match[1];
-    line.session = std::stoi(match[2]);
-    line.object = std::stoi(match[3]);
-    line.label = std::stoi(match[6]);
+    line.session = small_number(match[2], file, number, "session");
+    line.object = small_number(match[3], file, number, "object");
+    line.label = small_number(match[6], file, number, "label");
     line.line = number;
     if (std::stoi(match[4]) != line.session || std::stoi(match[5]) != line.object) {
       throw InputError(file, number, "file name of " + line.path + " disagrees with its folders s" +
@@ -103,7 +114,8 @@ fs::path run_dir(const fs::path& scenario_folder, int run) {
 std::vector<std::string> read_class_names(const fs::path& file) {
   std::vector<std::string> names;
   for_each_line(read_text(file), [&](std::size_t, const std::string& line) {
-    names.push_back(line.substr(line.find_first_not_of(" \t"), line.find_last_not_of(" \t") + 1));
+    const std::size_t first = line.find_first_not_of(" \t"), last = line.find_last_not_of(" \t");
+    names.push_back(line.substr(first, last - first + 1));
   });
   return names;
 }
@@ -125,7 +137,7 @@ Core50Scenario core50_scenario(const std::string& name) {
   if (name == "ni") return {name, "NI_inc", 8, false};
   if (name == "nc") return {name, "NC_inc", 9, true};
   if (name == "nic") return {name, "NIC_inc", 79, false};
-  static const std::regex kNicV2(R"(nicv2_([1-9]\d*))");
+  static const std::regex kNicV2(R"(nicv2_([1-9]\d{0,5}))");  // at most 6 digits: no overflow
   std::smatch match;
   if (std::regex_match(name, match, kNicV2)) {
     const std::size_t batches = std::stoul(match[1]);
@@ -141,7 +153,7 @@ Core50Lists read_core50_lists(const fs::path& filelists, const std::string& scen
   const fs::path scenario_folder = scenario_dir(filelists, lists.scenario);
   lists.run_dir = run_dir(scenario_folder, run);
 
-  static const std::regex kTrainFile(R"(train_batch_(\d{2,})_filelist\.txt)");
+  static const std::regex kTrainFile(R"(train_batch_(\d{2,6})_filelist\.txt)");
   std::map<std::size_t, fs::path> train_files;
   for (const fs::directory_entry& entry : fs::directory_iterator(lists.run_dir)) {
     const std::string name = entry.path().filename().string();
@@ -207,6 +219,25 @@ Stream core50_stream(const Core50Config& config, std::size_t* skipped_missing) {
   const auto object_name = [&](int object) {
     return object <= static_cast<int>(object_names.size()) ? object_names[object - 1] : "o" + std::to_string(object);
   };
+
+  // NC renumbers the objects 0..N-1 by first appearance: a label beyond the objects present is damage (and
+  // would size the label tables by it).
+  std::set<int> objects;
+  for (const Core50List& list : lists.train_batches)
+    for (const Core50Line& line : list.lines) objects.insert(line.object);
+  for (const Core50Line& line : lists.test.lines) objects.insert(line.object);
+  const auto check_labels = [&](const Core50List& list) {
+    for (const Core50Line& line : list.lines)
+      if (line.label >= static_cast<int>(objects.size()))
+        throw InputError(list.file, line.line,
+                         "label " + std::to_string(line.label) + " is out of range: the lists name " +
+                             std::to_string(objects.size()) + " objects, so labels are 0.." +
+                             std::to_string(objects.size() - 1));
+  };
+  if (lists.scenario.remapped_labels) {
+    for (const Core50List& list : lists.train_batches) check_labels(list);
+    check_labels(lists.test);
+  }
 
   Stream stream;
   std::map<int, int> object_of_label;  // NC renumbers objects: one label must still mean one object

@@ -178,6 +178,8 @@ Stream fashion_mnist_stream(const FashionMnistConfig& config) {
       read_idx_pair(config.dir / train_images_name, config.dir / "train-labels-idx1-ubyte.gz");
   const IdxImages test =
       read_idx_pair(config.dir / test_images_name, config.dir / "t10k-labels-idx1-ubyte.gz");
+  if (train.images.empty()) throw InputError(config.dir / train_images_name, 0, "holds no images: nothing to learn");
+  if (test.images.empty()) throw InputError(config.dir / test_images_name, 0, "holds no images: nothing to test");
 
   Stream stream;
   stream.label_names = fashion_mnist_class_names();

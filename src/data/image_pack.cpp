@@ -19,10 +19,12 @@ namespace {
 namespace fs = std::filesystem;
 
 const std::string kFormat = "ile-image-pack";
-constexpr int kVersion = 1;
+// 2: a Fletcher-32 checksum on every dataset, paths as one newline-separated text.
+constexpr int kVersion = 2;
 // Reads bypass the chunk cache (see open_pixels), so a read costs only its own bytes whatever the chunk
 // size; 256 KiB keeps the chunk index small for 100k+ images while wasting little at the end of the file.
-constexpr hsize_t kChunkBytes = 256 * 1024;
+// A read checks whole chunks: small ones keep reading one image cheap.
+constexpr hsize_t kChunkBytes = 64 * 1024;
 
 // HDF5 prints its whole error stack to stderr by default. This handler replaces the printing and keeps the
 // innermost message, the actual cause (e.g. "truncated file: eof = ..."), for the InputError text.
@@ -135,6 +137,22 @@ class PixelAppender {
   std::uint64_t written_ = 0;
 };
 
+// A dataset with a Fletcher-32 checksum (which needs chunks; one chunk here, empty ones included).
+void write_checked(H5::H5File& pack, const std::string& name, const H5::PredType& file_type,
+                   const H5::PredType& memory_type, std::vector<hsize_t> dims, const void* data) {
+  std::vector<hsize_t> chunk = dims;
+  for (hsize_t& c : chunk) c = std::max<hsize_t>(1, c);
+  H5::DSetCreatPropList properties;
+  properties.setChunk(static_cast<int>(chunk.size()), chunk.data());
+  properties.setFletcher32();
+  std::vector<hsize_t> max_dims = dims;
+  max_dims[0] = H5S_UNLIMITED;
+  H5::DataSet dataset =
+      pack.createDataSet(name, file_type, H5::DataSpace(static_cast<int>(dims.size()), dims.data(), max_dims.data()),
+                         properties);
+  if (dims[0] > 0) dataset.write(data, memory_type);
+}
+
 void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file,
                      const PackProgress& progress) {
   H5::H5File pack(file.string(), H5F_ACC_TRUNC);
@@ -146,6 +164,7 @@ void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file
   H5::DSetCreatPropList layout;
   layout.setChunk(1, &kChunkBytes);
   layout.setFillTime(H5D_FILL_TIME_NEVER);  // every byte gets written
+  layout.setFletcher32();
   const hsize_t no_bytes = 0;
   const hsize_t unlimited = H5S_UNLIMITED;
   PixelAppender pixels(
@@ -153,27 +172,27 @@ void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file
 
   std::vector<std::int32_t> shapes;
   std::vector<std::uint64_t> offsets;
-  std::vector<const char*> paths;
+  std::string paths;
+  std::size_t packed = 0;
   for (const PackEntry& entry : entries) {
     Sample sample;
     sample.path = entry.file.string();
     sample.origin = sample.path;
+    if (entry.relative_path.find('\n') != std::string::npos)
+      throw InputError(entry.file, 0, "a file name with a line break cannot be packed");
     const cv::Mat image = load_image(sample);
     shapes.insert(shapes.end(), {image.rows, image.cols, image.channels()});
     offsets.push_back(pixels.size());
-    paths.push_back(entry.relative_path.c_str());
+    paths += entry.relative_path + '\n';
     pixels.append(image);
-    if (progress) progress(paths.size(), entries.size());
+    if (progress) progress(++packed, entries.size());
   }
   pixels.finish();
 
   const hsize_t count = entries.size();
-  const hsize_t shape_dims[] = {count, 3};
-  pack.createDataSet("paths", string_type, H5::DataSpace(1, &count)).write(paths.data(), string_type);
-  pack.createDataSet("shapes", H5::PredType::STD_I32LE, H5::DataSpace(2, shape_dims))
-      .write(shapes.data(), H5::PredType::NATIVE_INT32);
-  pack.createDataSet("offsets", H5::PredType::STD_U64LE, H5::DataSpace(1, &count))
-      .write(offsets.data(), H5::PredType::NATIVE_UINT64);
+  write_checked(pack, "paths", H5::PredType::STD_U8LE, H5::PredType::NATIVE_UINT8, {paths.size()}, paths.data());
+  write_checked(pack, "shapes", H5::PredType::STD_I32LE, H5::PredType::NATIVE_INT32, {count, 3}, shapes.data());
+  write_checked(pack, "offsets", H5::PredType::STD_U64LE, H5::PredType::NATIVE_UINT64, {count}, offsets.data());
 }
 
 std::vector<hsize_t> dimensions(const H5::DataSet& dataset) {
@@ -206,7 +225,9 @@ void check_format(const H5::H5File& pack, const fs::path& file) {
                          " is newer than this build of ILE reads (version " + std::to_string(kVersion) +
                          "); update ILE or pack the images again");
   }
-  if (version < 1) throw InputError(file, 0, "unknown image pack version " + std::to_string(version));
+  if (version < kVersion)
+    throw InputError(file, 0, "image pack version " + std::to_string(version) +
+                                  " carries no checksums; pack the images again with `ile data pack`");
 }
 
 H5::DataSet open_dataset(const H5::H5File& pack, const fs::path& file, const std::string& name,
@@ -224,13 +245,15 @@ H5::DataSet open_pixels(const H5::H5File& pack, const fs::path& file) {
 }
 
 std::vector<std::string> read_paths(const H5::DataSet& dataset) {
-  const H5::StrType type = utf8_string_type();
-  std::vector<char*> strings(dimensions(dataset)[0]);
-  dataset.read(strings.data(), type);
+  std::string text(dimensions(dataset)[0], '\0');
+  if (!text.empty()) dataset.read(text.data(), H5::PredType::NATIVE_UINT8);
   std::vector<std::string> paths;
-  paths.reserve(strings.size());
-  for (const char* path : strings) paths.emplace_back(path != nullptr ? path : "");
-  H5::DataSet::vlenReclaim(strings.data(), type, dataset.getSpace());
+  for (std::size_t start = 0; start < text.size();) {
+    const std::size_t end = text.find('\n', start);
+    if (end == std::string::npos) break;  // read_paths' caller checks the count
+    paths.push_back(text.substr(start, end - start));
+    start = end + 1;
+  }
   return paths;
 }
 
@@ -286,15 +309,14 @@ ImagePack::ImagePack(const fs::path& file) : file_(file) {
     const H5::DataSet offsets = open_dataset(storage->pack, file, "offsets");
     storage->pixels = open_pixels(storage->pack, file);
 
-    const std::vector<hsize_t> path_dims = dimensions(paths);
-    if (path_dims.size() != 1) throw corrupt(file, "'paths' is not a list");
-    const hsize_t count = path_dims[0];
+    if (dimensions(paths).size() != 1) throw corrupt(file, "'paths' is not a text");
+    paths_ = read_paths(paths);
+    const hsize_t count = paths_.size();
     if (dimensions(shapes) != std::vector<hsize_t>{count, 3}) throw corrupt(file, "'shapes' is not N x 3");
     if (dimensions(offsets) != std::vector<hsize_t>{count}) throw corrupt(file, "'offsets' is not N long");
     const std::vector<hsize_t> pixel_dims = dimensions(storage->pixels);
     if (pixel_dims.size() != 1) throw corrupt(file, "'pixels' is not a byte list");
 
-    paths_ = read_paths(paths);
     storage->shapes.resize(count * 3);
     shapes.read(storage->shapes.data(), H5::PredType::NATIVE_INT32);
     storage->offsets.resize(count);

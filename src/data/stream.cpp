@@ -37,8 +37,17 @@ cv::Mat load_image(const Sample& sample) {
   if (!sample.image.empty()) return sample.image;
   if (sample.pack) return sample.pack->read(sample.path);
   // IMREAD_UNCHANGED keeps gray images single-channel; IMREAD_COLOR would triple them.
-  cv::Mat image = cv::imread(sample.path, cv::IMREAD_UNCHANGED);
+  cv::Mat image;
+  try {
+    image = cv::imread(sample.path, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception& error) {  // OpenCV refuses some damaged or huge images by an assertion
+    throw origin_error(sample, "cannot decode image " + sample.path + ": " + error.err);
+  }
   if (image.empty()) throw origin_error(sample, "cannot decode image " + sample.path);
+  if (image.total() > kMaxImagePixels)
+    throw origin_error(sample, "image " + sample.path + " has " + std::to_string(image.cols) + " x " +
+                                   std::to_string(image.rows) + " pixels, more than ILE's limit of " +
+                                   std::to_string(kMaxImagePixels / (1 << 20)) + " Mpx");
   if (image.depth() != CV_8U) {
     throw origin_error(
         sample, "image " + sample.path + " is not 8-bit; 16-bit and floating-point images are not supported");

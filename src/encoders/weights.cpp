@@ -4,6 +4,10 @@
 #include <torch/csrc/jit/serialization/pickle.h>
 #include <torch/torch.h>
 
+#include "ile/data/sha256.h"
+
+#include <algorithm>
+
 #include <fstream>
 #include <map>
 #include <optional>
@@ -23,12 +27,28 @@ using NamedTensors = std::vector<std::pair<std::string, torch::Tensor>>;
 // The tensors of a weight file that passed the format checks.
 struct WeightsContents {
   std::string arch;
+  std::string sha256;
   std::vector<std::string> names;  // in file order
   std::unordered_map<std::string, torch::Tensor> tensors;
 };
 
 [[noreturn]] void fail(const fs::path& file, const std::string& what) {
   throw std::runtime_error(file.string() + ": " + what);
+}
+
+// As scripts/convert_torchvision.py's tensors_sha256: by name, each its name, NUL, shape "a,b", NUL, bytes.
+std::string tensors_sha256(const WeightsContents& contents) {
+  std::vector<std::string> names = contents.names;
+  std::sort(names.begin(), names.end());
+  data::Sha256 sha;
+  for (const std::string& name : names) {
+    const torch::Tensor tensor = contents.tensors.at(name).contiguous();
+    std::string shape;
+    for (const int64_t size : tensor.sizes()) shape += (shape.empty() ? "" : ",") + std::to_string(size);
+    sha.add(name + '\0' + shape + '\0');
+    sha.add(std::string_view(static_cast<const char*>(tensor.data_ptr()), tensor.nbytes()));
+  }
+  return sha.hex();
 }
 
 // c10::Error messages go on with a C++ backtrace.
@@ -123,6 +143,11 @@ WeightsContents read_weights(const fs::path& file) {
     contents.names.push_back(name);
     contents.tensors.emplace(name, entry.value().toTensor());
   }
+  const c10::IValue sha256 = dict_entry(file, dict, "sha256");
+  if (!sha256.isString()) fail(file, "\"sha256\" is a " + sha256.tagKind() + ", not a string");
+  contents.sha256 = sha256.toStringRef();
+  if (tensors_sha256(contents) != contents.sha256)
+    fail(file, "the SHA-256 of its tensors differs from the one recorded: the file is damaged (convert it again)");
   return contents;
 }
 
@@ -198,6 +223,7 @@ WeightsFile inspect_weights(const fs::path& file) {
   weights.detected_arch = detect_arch(contents);
   weights.num_classes =
       head_rows(contents, weights.detected_arch.empty() ? contents.arch : weights.detected_arch);
+  weights.sha256 = contents.sha256;
   for (const std::string& name : contents.names) {
     const torch::Tensor& tensor = contents.tensors.at(name);
     weights.tensors.push_back({name, tensor.sizes().vec(), dtype_name(tensor.scalar_type())});

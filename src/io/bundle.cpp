@@ -1,12 +1,17 @@
 #include "ile/io/bundle.h"
 
 #include "hdf5_file.h"
+#include "ile/data/sha256.h"
 #include "ile/encoders/preprocess.h"
 #include "ile/io/atomic_file.h"
+#include "ile/io/output.h"
 
 #include <torch/torch.h>
-#include <unistd.h>
 
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
 #include <stdexcept>
 
 namespace ile::io {
@@ -65,9 +70,19 @@ memory::MemoryConfig memory_config_from(const nlohmann::json& config, const std:
   return m;
 }
 
-void write_bundle_memory(const fs::path& file, const memory::MemoryState& memory,
-                         const std::vector<std::string>& label_names) {
-  const std::string image = hdf5::translate_errors(file, "cannot write the bundle memory", [&] {
+namespace {
+
+nlohmann::json file_entry(const fs::path& folder, const std::string& name) {
+  const fs::path file = folder / name;
+  return {{"name", name}, {"bytes", fs::file_size(file)}, {"sha256", data::sha256_of_file(file)}};
+}
+
+// The memory and labels files of teach generation `generation` (0 = as exported), with their manifest entries.
+void write_memory_files(const fs::path& folder, std::int64_t generation, const memory::MemoryState& memory,
+                        const std::vector<std::string>& label_names, nlohmann::json& files) {
+  const std::string suffix = generation == 0 ? "" : "-" + std::to_string(generation);
+  const std::string memory_name = "memory" + suffix + ".h5", labels_name = "labels" + suffix + ".json";
+  const std::string image = hdf5::translate_errors(folder / memory_name, "cannot write the bundle memory", [&] {
     hdf5::Writer out;
     out.attribute("/", "format", std::string(kBundleFormat) + "-memory");
     out.attribute("/", "version", std::int64_t{kBundleVersion});
@@ -75,80 +90,201 @@ void write_bundle_memory(const fs::path& file, const memory::MemoryState& memory
     out.text("/labels.json", nlohmann::json(label_names).dump());
     return out.bytes();
   });
-  write_file_atomically(file, image);
+  write_file_atomically(folder / memory_name, image);
+  write_file_atomically(folder / labels_name, nlohmann::json({{"labels", label_names}}).dump(2) + "\n");
+  files["memory"] = file_entry(folder, memory_name);
+  files["labels"] = file_entry(folder, labels_name);
 }
 
-nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, const TorchScriptMaker& make_torchscript) {
+[[noreturn]] void bad_manifest(const fs::path& file, const std::string& key, const std::string& what) {
+  throw std::runtime_error(file.string() + ": " + key + " " + what);
+}
+
+const nlohmann::json& field(const nlohmann::json& object, const fs::path& file, const std::string& key,
+                            const std::string& path) {
+  if (!object.is_object() || !object.contains(key)) bad_manifest(file, path, "is missing");
+  return object.at(key);
+}
+
+std::int64_t integer_in(const nlohmann::json& object, const fs::path& file, const std::string& key,
+                        const std::string& path, std::int64_t low, std::int64_t high) {
+  const nlohmann::json& v = field(object, file, key, path);
+  if (!v.is_number_integer() || (v.is_number_unsigned() && v.get<std::uint64_t>() > static_cast<std::uint64_t>(high)) ||
+      v.get<std::int64_t>() < low || v.get<std::int64_t>() > high)
+    bad_manifest(file, path, "must be an integer in [" + std::to_string(low) + ", " + std::to_string(high) + "], not " +
+                                 v.dump());
+  return v.get<std::int64_t>();
+}
+
+const std::string& text_of(const nlohmann::json& object, const fs::path& file, const std::string& key,
+                           const std::string& path) {
+  const nlohmann::json& v = field(object, file, key, path);
+  if (!v.is_string()) bad_manifest(file, path, "must be a string, not " + v.dump());
+  return v.get_ref<const std::string&>();
+}
+
+// A file entry names a file directly inside the bundle folder: no path, no "..", nothing hidden.
+void check_file_entry(const nlohmann::json& entry, const fs::path& file, const std::string& path) {
+  const std::string& name = text_of(entry, file, "name", path + ".name");
+  if (name.empty() || name == "." || name == ".." || name.front() == '.' ||
+      name.find_first_of("/\\") != std::string::npos || name.find('\0') != std::string::npos)
+    bad_manifest(file, path + ".name", "must be a plain file name inside the bundle, not \"" + name + "\"");
+  integer_in(entry, file, "bytes", path + ".bytes", 0, std::numeric_limits<std::int64_t>::max());
+  const std::string& sha = text_of(entry, file, "sha256", path + ".sha256");
+  if (sha.size() != 64 || sha.find_first_not_of("0123456789abcdef") != std::string::npos)
+    bad_manifest(file, path + ".sha256", "must be 64 lowercase hex digits");
+}
+
+}  // namespace
+
+nlohmann::json read_bundle_manifest(const fs::path& bundle) {
+  const fs::path file = bundle / "manifest.json";
+  std::ifstream in(file);
+  if (!in) throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
+  nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
+  if (manifest.is_discarded() || !manifest.is_object() || manifest.value("format", "") != kBundleFormat)
+    throw std::runtime_error(file.string() + ": not an ILE bundle manifest");
+  if (!manifest.contains("version") || manifest["version"] != kBundleVersion)
+    throw std::runtime_error(file.string() + ": bundle format version " + manifest.value("version", nlohmann::json()).dump() +
+                             "; this ile reads version " + std::to_string(kBundleVersion) +
+                             " (export it again with this ile)");
+  integer_in(manifest, file, "generation", "generation", 0, std::numeric_limits<std::int32_t>::max());
+
+  const nlohmann::json& files = field(manifest, file, "files", "files");
+  if (!files.is_object()) bad_manifest(file, "files", "must be an object");
+  for (const auto& [role, entry] : files.items()) check_file_entry(entry, file, "files." + role);
+  for (const char* role : {"memory", "labels"}) field(files, file, role, std::string("files.") + role);
+
+  const nlohmann::json& m = field(manifest, file, "memory", "memory");
+  try {
+    memory::parse_metric(text_of(m, file, "metric", "memory.metric"));
+    memory::parse_policy(text_of(m, file, "policy", "memory.policy"));
+  } catch (const std::invalid_argument& e) {
+    bad_manifest(file, "memory", e.what());
+  }
+  integer_in(m, file, "k", "memory.k", 1, 1'000'000);
+  integer_in(m, file, "cap", "memory.cap", 0, std::numeric_limits<std::int64_t>::max());
+  integer_in(m, file, "n_updates", "memory.n_updates", 1, std::numeric_limits<std::int32_t>::max());
+  const nlohmann::json& unknown = field(m, file, "unknown_distance", "memory.unknown_distance");
+  if (!unknown.is_number() || !std::isfinite(unknown.get<double>()) || unknown.get<double>() < 0)
+    bad_manifest(file, "memory.unknown_distance", "must be a finite number >= 0, not " + unknown.dump());
+  const nlohmann::json& seed = field(m, file, "seed", "memory.seed");
+  if (!seed.is_number_unsigned() && !(seed.is_number_integer() && seed.get<std::int64_t>() >= 0))
+    bad_manifest(file, "memory.seed", "must be a non-negative integer, not " + seed.dump());
+
+  const nlohmann::json& d = field(manifest, file, "descriptor", "descriptor");
+  const std::string& kind = text_of(d, file, "kind", "descriptor.kind");
+  const auto& kinds = descriptors::descriptor_kinds();
+  if (std::find(kinds.begin(), kinds.end(), kind) == kinds.end())
+    bad_manifest(file, "descriptor.kind", "\"" + kind + "\" is not a descriptor kind");
+  integer_in(d, file, "size", "descriptor.size", 0, 4096);
+  if (is_cnn(kind)) {
+    const nlohmann::json& e = field(d, file, "encoder", "descriptor.encoder");
+    text_of(e, file, "arch", "descriptor.encoder.arch");
+    integer_in(e, file, "input_size", "descriptor.encoder.input_size", 16, 1024);
+    if (!field(e, file, "channels_last", "descriptor.encoder.channels_last").is_boolean())
+      bad_manifest(file, "descriptor.encoder.channels_last", "must be true or false");
+    field(files, file, "encoder", "files.encoder (a " + kind + " bundle needs its encoder)");
+  } else if (d.contains("encoder") || files.contains("encoder")) {
+    bad_manifest(file, "descriptor.encoder", "is given for the static descriptor " + kind);
+  }
+  return manifest;
+}
+
+fs::path verified_bundle_file(const fs::path& bundle, const nlohmann::json& manifest, const std::string& role) {
+  const nlohmann::json& entry = manifest.at("files").at(role);
+  const fs::path file = bundle / entry.at("name").get<std::string>();
+  if (!fs::is_regular_file(file)) throw std::runtime_error(file.string() + ": missing from the bundle");
+  const std::uintmax_t bytes = fs::file_size(file);
+  if (bytes != entry.at("bytes").get<std::uintmax_t>())
+    throw std::runtime_error(file.string() + ": " + std::to_string(bytes) + " bytes, but the manifest records " +
+                             entry.at("bytes").dump() + ": the bundle is damaged (export it again)");
+  if (data::sha256_of_file(file) != entry.at("sha256").get<std::string>())
+    throw std::runtime_error(file.string() + ": its SHA-256 differs from the manifest's: the bundle is damaged "
+                             "(export it again)");
+  return file;
+}
+
+void write_bundle_memory(const fs::path& bundle, nlohmann::json& manifest, const memory::MemoryState& memory,
+                         const std::vector<std::string>& label_names) {
+  const std::string old_memory = manifest["files"]["memory"]["name"], old_labels = manifest["files"]["labels"]["name"];
+  const std::int64_t generation = manifest.value("generation", std::int64_t{0}) + 1;
+  write_memory_files(bundle, generation, memory, label_names, manifest["files"]);
+  manifest["generation"] = generation;
+  write_file_atomically(bundle / "manifest.json", manifest.dump(2) + "\n");
+  std::error_code ignored;  // leftovers of an interrupted teach are harmless: the manifest names the files in use
+  fs::remove(bundle / old_memory, ignored);
+  fs::remove(bundle / old_labels, ignored);
+}
+
+bool is_bundle(const fs::path& folder) {
+  std::ifstream in(folder / "manifest.json");
+  const nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
+  return manifest.is_object() && manifest.value("format", "") == kBundleFormat;
+}
+
+nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, const TorchScriptMaker& make_torchscript,
+                             bool force) {
   const descriptors::DescriptorConfig descriptor = descriptor_config_from(checkpoint.config);
   const memory::MemoryConfig memory = memory_config_from(checkpoint.config, checkpoint.variant);
   if (is_cnn(descriptor.kind) != !checkpoint.encoder_arch.empty())
     throw std::runtime_error("checkpoint: its config says descriptor " + descriptor.kind + " but its encoder disagrees");
 
-  const fs::path building = out.string() + ".tmp." + std::to_string(::getpid());
-  fs::remove_all(building);
-  fs::create_directories(building);
-  try {
-    nlohmann::json manifest = {
-        {"format", kBundleFormat},
-        {"version", kBundleVersion},
-        {"ile_version", ILE_VERSION},
-        {"libtorch_version", std::to_string(TORCH_VERSION_MAJOR) + "." + std::to_string(TORCH_VERSION_MINOR) + "." +
-                                 std::to_string(TORCH_VERSION_PATCH)},
-        {"variant", checkpoint.variant},
-        {"batches_learned", checkpoint.record.steps.size()},
-        {"descriptor", {{"kind", descriptor.kind}, {"size", descriptor.size}}},
-        {"memory",
-         {{"metric", memory::metric_name(memory.metric)},
-          {"k", memory.k},
-          {"cap", memory.cap},
-          {"policy", memory::policy_name(memory.policy)},
-          {"n_updates", memory.n_updates},
-          {"unknown_distance", memory.unknown_distance ? *memory.unknown_distance : 0.0f},
-          {"seed", memory.seed}}},
-        {"files", {{"memory", "memory.h5"}, {"labels", "labels.json"}}}};
-    if (!descriptor.vocabulary.empty()) {
-      fs::copy_file(descriptor.vocabulary, building / "vocabulary.yml");
-      manifest["descriptor"]["vocabulary"] = "vocabulary.yml";
-    }
-    if (is_cnn(descriptor.kind)) {
-      manifest["descriptor"]["encoder"] = {
-          {"arch", checkpoint.encoder_arch},
-          {"input_size", descriptor.encoder.input_size},
-          {"normalize", descriptor.encoder.normalize},
-          {"gap512", descriptor.encoder.gap512},
-          {"channels_last", descriptor.encoder.channels_last},
-          {"mean_rgb", encoders::kImageNetMean},
-          {"std_rgb", encoders::kImageNetStd},
-          {"input", "N x 3 x input_size x input_size float, RGB scaled to [0, 1], minus mean_rgb, over std_rgb"}};
-      manifest["files"]["encoder"] = "encoder.pt";
-      c10::Dict<std::string, at::Tensor> tensors;
-      for (const auto& [name, tensor] : checkpoint.encoder_tensors)
-        tensors.insert(name, tensor.dim() == 0 ? tensor : tensor.contiguous());
-      c10::impl::GenericDict contents(c10::StringType::get(), c10::AnyType::get());
-      contents.insert("arch", checkpoint.encoder_arch);
-      contents.insert("gap512", descriptor.encoder.gap512);
-      contents.insert("normalize", descriptor.encoder.normalize);
-      contents.insert("tensors", tensors);
-      const std::vector<char> pickled = torch::pickle_save(c10::IValue(contents));
-      const fs::path tensors_file = building / "encoder-tensors.pt";
-      write_file_atomically(tensors_file, std::string_view(pickled.data(), pickled.size()));
-      make_torchscript(tensors_file, building / "encoder.pt");
-      fs::remove(tensors_file);
-      if (!fs::exists(building / "encoder.pt")) throw std::runtime_error("the TorchScript export wrote no encoder.pt");
-    }
-    write_bundle_memory(building / "memory.h5", checkpoint.memory, checkpoint.label_names);
-    write_file_atomically(building / "labels.json", nlohmann::json({{"labels", checkpoint.label_names}}).dump(2) + "\n");
-    write_file_atomically(building / "manifest.json", manifest.dump(2) + "\n");
-
-    const fs::path previous = out.string() + ".old." + std::to_string(::getpid());
-    if (fs::exists(out)) fs::rename(out, previous);
-    fs::rename(building, out);
-    fs::remove_all(previous);
-    return manifest;
-  } catch (...) {
-    fs::remove_all(building);
-    throw;
+  StagedOutput staged(out, {"a bundle folder", true, is_bundle}, force);
+  const fs::path& building = staged.path();
+  nlohmann::json manifest = {
+      {"format", kBundleFormat},
+      {"version", kBundleVersion},
+      {"ile_version", ILE_VERSION},
+      {"libtorch_version", std::to_string(TORCH_VERSION_MAJOR) + "." + std::to_string(TORCH_VERSION_MINOR) + "." +
+                               std::to_string(TORCH_VERSION_PATCH)},
+      {"variant", checkpoint.variant},
+      {"batches_learned", checkpoint.record.steps.size()},
+      {"descriptor", {{"kind", descriptor.kind}, {"size", descriptor.size}}},
+      {"memory",
+       {{"metric", memory::metric_name(memory.metric)},
+        {"k", memory.k},
+        {"cap", memory.cap},
+        {"policy", memory::policy_name(memory.policy)},
+        {"n_updates", memory.n_updates},
+        {"unknown_distance", memory.unknown_distance ? *memory.unknown_distance : 0.0f},
+        {"seed", memory.seed}}},
+      {"generation", 0},
+      {"files", nlohmann::json::object()}};
+  if (!descriptor.vocabulary.empty()) {
+    fs::copy_file(descriptor.vocabulary, building / "vocabulary.yml");
+    manifest["files"]["vocabulary"] = file_entry(building, "vocabulary.yml");
   }
+  if (is_cnn(descriptor.kind)) {
+    manifest["descriptor"]["encoder"] = {
+        {"arch", checkpoint.encoder_arch},
+        {"input_size", descriptor.encoder.input_size},
+        {"normalize", descriptor.encoder.normalize},
+        {"gap512", descriptor.encoder.gap512},
+        {"channels_last", descriptor.encoder.channels_last},
+        {"mean_rgb", encoders::kImageNetMean},
+        {"std_rgb", encoders::kImageNetStd},
+        {"input", "N x 3 x input_size x input_size float, RGB scaled to [0, 1], minus mean_rgb, over std_rgb"}};
+    c10::Dict<std::string, at::Tensor> tensors;
+    for (const auto& [name, tensor] : checkpoint.encoder_tensors)
+      tensors.insert(name, tensor.dim() == 0 ? tensor : tensor.contiguous());
+    c10::impl::GenericDict contents(c10::StringType::get(), c10::AnyType::get());
+    contents.insert("arch", checkpoint.encoder_arch);
+    contents.insert("gap512", descriptor.encoder.gap512);
+    contents.insert("normalize", descriptor.encoder.normalize);
+    contents.insert("tensors", tensors);
+    const std::vector<char> pickled = torch::pickle_save(c10::IValue(contents));
+    const fs::path tensors_file = building / "encoder-tensors.pt";
+    write_file_atomically(tensors_file, std::string_view(pickled.data(), pickled.size()));
+    make_torchscript(tensors_file, building / "encoder.pt");
+    fs::remove(tensors_file);
+    if (!fs::exists(building / "encoder.pt")) throw std::runtime_error("the TorchScript export wrote no encoder.pt");
+    manifest["files"]["encoder"] = file_entry(building, "encoder.pt");
+  }
+  write_memory_files(building, 0, checkpoint.memory, checkpoint.label_names, manifest["files"]);
+  write_file_atomically(building / "manifest.json", manifest.dump(2) + "\n");
+  staged.commit();
+  return manifest;
 }
 
 }  // namespace ile::io

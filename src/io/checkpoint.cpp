@@ -285,7 +285,15 @@ Checkpoint read_checkpoint(const fs::path& file) {
     offset += bytes;
     c.views.emplace_back(ids[i], learner::ViewStore::View{image, view_labels[i]});
   }
-  c.next_view_id = static_cast<std::uint64_t>(in.int_attribute("/views", "next_id"));
+  const std::int64_t next_id = in.int_attribute("/views", "next_id");
+  // Ids count views; one near overflow can only be damage, and would wrap after a few more batches.
+  if (next_id < 0 || next_id > (std::int64_t{1} << 53))
+    throw std::runtime_error(file.string() + ": view id counter " + std::to_string(next_id) + " is out of range");
+  for (const auto& [id, view] : c.views)
+    if (id >= static_cast<std::uint64_t>(next_id))
+      throw std::runtime_error(file.string() + ": view id " + std::to_string(id) + " is not below the counter " +
+                               std::to_string(next_id));
+  c.next_view_id = static_cast<std::uint64_t>(next_id);
 
   if (in.exists("/encoder")) {
     c.encoder_arch = in.string_attribute("/encoder", "arch");
@@ -318,8 +326,8 @@ Checkpoint read_checkpoint(const fs::path& file) {
 
 CheckpointFolder::CheckpointFolder(fs::path dir, std::size_t keep) : dir_(std::move(dir)), keep_(std::max<std::size_t>(1, keep)) {}
 
-std::vector<fs::path> CheckpointFolder::files() const {
-  static const std::regex kName(R"(step-(\d{6,})\.h5)");
+std::vector<fs::path> CheckpointFolder::all() const {
+  static const std::regex kName(R"(step-(\d{6,18})\.h5)");  // 18 digits cannot overflow
   std::vector<std::pair<std::size_t, fs::path>> numbered;
   std::error_code error;
   if (!fs::is_directory(dir_, error)) return {};
@@ -340,15 +348,9 @@ fs::path CheckpointFolder::save(const Checkpoint& checkpoint) {
   std::snprintf(name, sizeof name, "step-%06zu.h5", checkpoint.record.steps.size());
   const fs::path file = dir_ / name;
   write_checkpoint(file, checkpoint);
-  std::vector<fs::path> all = files();
-  for (std::size_t i = 0; i + keep_ < all.size(); ++i) fs::remove(all[i]);
+  const std::vector<fs::path> files = all();
+  for (std::size_t i = 0; i + keep_ < files.size(); ++i) fs::remove(files[i]);
   return file;
-}
-
-std::size_t CheckpointFolder::clear() {
-  const std::vector<fs::path> all = files();
-  for (const fs::path& file : all) fs::remove(file);
-  return all.size();
 }
 
 std::optional<std::pair<fs::path, Checkpoint>> CheckpointFolder::newest_valid(
@@ -358,8 +360,8 @@ std::optional<std::pair<fs::path, Checkpoint>> CheckpointFolder::newest_valid(
     for (const fs::directory_entry& entry : fs::directory_iterator(dir_))
       if (entry.path().filename().string().find(".tmp.") != std::string::npos) fs::remove(entry.path());
   }
-  std::vector<fs::path> all = files();
-  for (auto file = all.rbegin(); file != all.rend(); ++file) {
+  const std::vector<fs::path> files = all();
+  for (auto file = files.rbegin(); file != files.rend(); ++file) {
     try {
       return std::make_pair(*file, read_checkpoint(*file));
     } catch (const std::exception& e) {

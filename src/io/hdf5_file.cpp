@@ -49,14 +49,19 @@ void Writer::text(const std::string& path, std::string_view text) {
 void Writer::attribute(const std::string& object, const std::string& name, const std::string& value) {
   const H5::StrType type(H5::PredType::C_S1, std::max<std::size_t>(1, value.size()));
   file_.openGroup(object).createAttribute(name, type, H5::DataSpace()).write(type, value);
+  attributes_[object + "\t" + name] = value;
 }
 
 void Writer::attribute(const std::string& object, const std::string& name, std::int64_t value) {
   H5::Attribute attribute = file_.openGroup(object).createAttribute(name, H5::PredType::NATIVE_INT64, H5::DataSpace());
   attribute.write(H5::PredType::NATIVE_INT64, &value);
+  attributes_[object + "\t" + name] = std::to_string(value);
 }
 
 std::string Writer::bytes() {
+  std::string listing;  // one "object<TAB>name<TAB>value" line each; values hold no line breaks
+  for (const auto& [key, value] : attributes_) listing += key + "\t" + value + "\n";
+  text("/attributes", listing);
   file_.flush(H5F_SCOPE_GLOBAL);
   const ssize_t size = H5Fget_file_image(file_.getId(), nullptr, 0);
   if (size < 0) throw std::runtime_error("cannot take the image of an in-memory HDF5 file");
@@ -70,7 +75,28 @@ Reader::Reader(const std::filesystem::path& file)
         H5::Exception::dontPrint();
         if (!std::filesystem::is_regular_file(file)) throw std::runtime_error(file.string() + ": file not found");
         return H5::H5File(file.string(), H5F_ACC_RDONLY);
-      })) {}
+      })) {
+  if (!exists("/attributes")) return;
+  attributes_.emplace();
+  const std::string listing = text("/attributes");
+  for (std::size_t start = 0; start < listing.size();) {
+    const std::size_t end = listing.find('\n', start);
+    const std::string line = listing.substr(start, end == std::string::npos ? std::string::npos : end - start);
+    const std::size_t tab = line.find('\t'), second = tab == std::string::npos ? tab : line.find('\t', tab + 1);
+    if (second == std::string::npos) throw std::runtime_error(path_.string() + ": corrupt /attributes listing");
+    (*attributes_)[line.substr(0, second)] = line.substr(second + 1);
+    if (end == std::string::npos) break;
+    start = end + 1;
+  }
+}
+
+void Reader::check_attribute(const std::string& object, const std::string& name, const std::string& value) const {
+  if (!attributes_) return;
+  const auto found = attributes_->find(object + "\t" + name);
+  if (found == attributes_->end() || found->second != value)
+    throw std::runtime_error(path_.string() + ": attribute " + name + " of " + object +
+                             " differs from its checksummed copy: the file is damaged");
+}
 
 bool Reader::exists(const std::string& path) const {
   return translate_errors(path_, "cannot read " + path, [&] { return file_.nameExists(path); });
@@ -115,20 +141,24 @@ bool Reader::has_attribute(const std::string& object, const std::string& name) c
 }
 
 std::string Reader::string_attribute(const std::string& object, const std::string& name) const {
-  return translate_errors(path_, "cannot read attribute " + name, [&] {
+  const std::string value = translate_errors(path_, "cannot read attribute " + name, [&] {
     const H5::Attribute attribute = file_.openGroup(object).openAttribute(name);
     std::string value;
     attribute.read(attribute.getStrType(), value);
     return value;
   });
+  check_attribute(object, name, value);
+  return value;
 }
 
 std::int64_t Reader::int_attribute(const std::string& object, const std::string& name) const {
-  return translate_errors(path_, "cannot read attribute " + name, [&] {
-    std::int64_t value = 0;
-    file_.openGroup(object).openAttribute(name).read(H5::PredType::NATIVE_INT64, &value);
-    return value;
+  const std::int64_t value = translate_errors(path_, "cannot read attribute " + name, [&] {
+    std::int64_t read = 0;
+    file_.openGroup(object).openAttribute(name).read(H5::PredType::NATIVE_INT64, &read);
+    return read;
   });
+  check_attribute(object, name, std::to_string(value));
+  return value;
 }
 
 }  // namespace ile::io::hdf5

@@ -1,13 +1,16 @@
 #pragma once
 // HDF5 files of the io stage (checkpoints, bundles): written in memory and then to disk atomically, every
 // dataset chunked with a Fletcher-32 checksum so that a flipped byte is an error on reading, not a silent
-// change. Private to src/io.
+// change. HDF5 has no checksum for attributes, so the writer also stores every attribute in the checksummed
+// dataset /attributes, and the reader checks each attribute it reads against that copy. Private to src/io.
 #include "ile/memory/cluster_memory.h"
 
 #include <H5Cpp.h>
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <type_traits>
@@ -43,6 +46,7 @@ class Writer {
   void write(const std::string& path, std::vector<hsize_t> dims, const H5::PredType& type, const void* data,
              std::size_t element_size);
   H5::H5File file_;
+  std::map<std::string, std::string> attributes_;  // "object\tname" -> value, for /attributes
 };
 
 // A file read from disk; every error names the file.
@@ -71,8 +75,11 @@ class Reader {
 
  private:
   void read(const std::string& path, const H5::PredType& type, void* data) const;
+  // Throws unless `value` is the checksummed copy of the attribute (files without /attributes: no check).
+  void check_attribute(const std::string& object, const std::string& name, const std::string& value) const;
   std::filesystem::path path_;
   H5::H5File file_;
+  std::optional<std::map<std::string, std::string>> attributes_;
 };
 
 // Runs `work`, turning HDF5's exceptions into std::runtime_error("<file>: <what>: <HDF5's reason>").

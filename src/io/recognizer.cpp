@@ -20,32 +20,11 @@ namespace {
 
 namespace fs = std::filesystem;
 
-nlohmann::json read_manifest(const fs::path& bundle) {
-  const fs::path file = bundle / "manifest.json";
-  std::ifstream in(file);
-  if (!in) throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
-  nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
-  if (manifest.is_discarded() || !manifest.is_object() || manifest.value("format", "") != io::kBundleFormat)
-    throw std::runtime_error(file.string() + ": not an ILE bundle manifest");
-  if (manifest.value("version", -1) != io::kBundleVersion) {
-    throw std::runtime_error(file.string() + ": bundle format version " + manifest["version"].dump() +
-                             "; this ile reads version " + std::to_string(io::kBundleVersion) +
-                             " (export it again with this ile)");
-  }
-  return manifest;
-}
-
-fs::path bundle_file(const fs::path& bundle, const nlohmann::json& manifest, const std::string& role) {
-  const fs::path file = bundle / manifest.at("files").at(role).get<std::string>();
-  if (!fs::is_regular_file(file)) throw std::runtime_error(file.string() + ": missing from the bundle");
-  return file;
-}
-
 }  // namespace
 
 struct Recognizer::State {
   fs::path bundle;
-  fs::path memory_file;
+  nlohmann::json manifest;
   std::vector<std::string> labels;
   std::unique_ptr<memory::ClusterMemory> memory;
   std::uint64_t next_view_id = 0;
@@ -71,16 +50,18 @@ Recognizer& Recognizer::operator=(Recognizer&&) noexcept = default;
 Recognizer::~Recognizer() = default;
 
 Recognizer Recognizer::open(const fs::path& bundle) {
-  const nlohmann::json manifest = read_manifest(bundle);
   auto state = std::make_unique<State>();
   state->bundle = bundle;
-  state->memory_file = bundle_file(bundle, manifest, "memory");
+  state->manifest = io::read_bundle_manifest(bundle);
+  const nlohmann::json& manifest = state->manifest;
+  for (const auto& file : manifest.at("files").items()) io::verified_bundle_file(bundle, manifest, file.key());
+  const fs::path memory_file = bundle / manifest.at("files").at("memory").at("name").get<std::string>();
 
-  const io::hdf5::Reader in(state->memory_file);
+  const io::hdf5::Reader in(memory_file);
   if (!in.has_attribute("/", "format") || in.string_attribute("/", "format") != std::string(io::kBundleFormat) + "-memory")
-    throw std::runtime_error(state->memory_file.string() + ": not an ILE bundle memory");
+    throw std::runtime_error(memory_file.string() + ": not an ILE bundle memory");
   if (in.int_attribute("/", "version") != io::kBundleVersion)
-    throw std::runtime_error(state->memory_file.string() + ": bundle memory of another format version");
+    throw std::runtime_error(memory_file.string() + ": bundle memory of another format version");
   state->labels = nlohmann::json::parse(in.text("/labels.json")).get<std::vector<std::string>>();
 
   const nlohmann::json& m = manifest.at("memory");
@@ -99,7 +80,7 @@ Recognizer Recognizer::open(const fs::path& bundle) {
 
   const nlohmann::json& d = manifest.at("descriptor");
   if (d.contains("encoder")) {
-    const fs::path encoder_file = bundle_file(bundle, manifest, "encoder");
+    const fs::path encoder_file = bundle / manifest.at("files").at("encoder").at("name").get<std::string>();
     // The profiling executor would re-optimise the module during its first calls; the plain interpreter runs
     // every call alike, with the same kernels as LibTorch's eager mode (what the tests compare against).
     torch::jit::setGraphExecutorOptimize(false);
@@ -115,7 +96,8 @@ Recognizer Recognizer::open(const fs::path& bundle) {
     descriptors::DescriptorConfig descriptor;
     descriptor.kind = d.at("kind");
     descriptor.size = d.at("size");
-    if (d.contains("vocabulary")) descriptor.vocabulary = bundle / d.at("vocabulary").get<std::string>();
+    if (manifest.at("files").contains("vocabulary"))
+      descriptor.vocabulary = bundle / manifest.at("files").at("vocabulary").at("name").get<std::string>();
     state->static_descriptor = descriptors::make_descriptor(descriptor);
   }
   return Recognizer(std::move(state));
@@ -141,7 +123,7 @@ std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images
 Recognition Recognizer::classify(const cv::Mat& image) { return classify(std::vector<cv::Mat>{image}).front(); }
 
 void Recognizer::teach(const cv::Mat& image, const std::string& label) {
-  if (label.empty()) throw std::invalid_argument("teach: the label is empty");
+  check_label(label);
   auto known = std::find(state_->labels.begin(), state_->labels.end(), label);
   const int id = static_cast<int>(known - state_->labels.begin());
   if (known == state_->labels.end()) state_->labels.push_back(label);
@@ -150,9 +132,17 @@ void Recognizer::teach(const cv::Mat& image, const std::string& label) {
 }
 
 void Recognizer::save() const {
-  io::write_bundle_memory(state_->memory_file, state_->memory->state(), state_->labels);
-  const std::string labels = nlohmann::json({{"labels", state_->labels}}).dump(2) + "\n";
-  io::write_file_atomically(state_->bundle / "labels.json", labels);
+  io::write_bundle_memory(state_->bundle, state_->manifest, state_->memory->state(), state_->labels);
+}
+
+void check_label(const std::string& label) {
+  const auto space = [](unsigned char c) { return c == ' ' || c == '\t'; };
+  if (std::all_of(label.begin(), label.end(), space)) throw std::invalid_argument("the label is empty");
+  if (space(label.front()) || space(label.back()))
+    throw std::invalid_argument("the label \"" + label + "\" starts or ends with white space");
+  for (const unsigned char c : label)
+    if (c < 0x20 || c == 0x7f)
+      throw std::invalid_argument("the label contains a control character (code " + std::to_string(c) + ")");
 }
 
 const std::vector<std::string>& Recognizer::labels() const { return state_->labels; }

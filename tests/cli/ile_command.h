@@ -19,10 +19,12 @@ struct Command {
   std::string output;  // stdout and stderr together
 };
 
-inline Command run_ile(const std::string& arguments) {
+// `environment`: assignments ("NAME=value ...") for this command only.
+inline Command run_ile(const std::string& arguments, const std::string& environment = "") {
   const char* binary = std::getenv("ILE_BINARY");
   if (binary == nullptr) throw std::runtime_error("ILE_BINARY is not set: run through ctest");
-  const std::string command = std::string(binary) + " " + arguments + " 2>&1";
+  const std::string command =
+      (environment.empty() ? "" : "env " + environment + " ") + std::string(binary) + " " + arguments + " 2>&1";
   FILE* pipe = popen(command.c_str(), "r");
   std::string output;
   std::array<char, 4096> buffer{};

@@ -11,6 +11,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <fstream>
+#include <functional>
 #include <set>
 
 namespace {
@@ -115,7 +116,12 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoTorchScriptAndLearnsNewLabels) {
   ASSERT_EQ(taught.status, 0) << taught.output;
   const auto classified = run_ile("classify --bundle " + bundle.string() + " " + image.string());
   ASSERT_EQ(classified.status, 0) << classified.output;
-  EXPECT_NE(classified.output.find(image.string() + " checkerboard 1.000"), std::string::npos) << classified.output;
+  EXPECT_NE(classified.output.find("path,label,confidence,distance\n" + image.string() + ",checkerboard,1.000,"),
+            std::string::npos)
+      << classified.output;
+  // teach wrote the memory under a new name with the manifest's hashes, and removed the exported one
+  EXPECT_FALSE(fs::exists(bundle / "memory.h5"));
+  EXPECT_TRUE(fs::exists(bundle / "memory-1.h5"));
   ile::Recognizer reopened = ile::Recognizer::open(bundle);
   EXPECT_EQ(reopened.labels().back(), "checkerboard");
   EXPECT_EQ(reopened.classify(checker).label, "checkerboard");
@@ -123,6 +129,113 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoTorchScriptAndLearnsNewLabels) {
   const auto bench = run_ile("bench classify --bundle " + bundle.string() + " --repeats 20 " + image.string());
   ASSERT_EQ(bench.status, 0) << bench.output;
   EXPECT_NE(bench.output.find("| p50 ms | p99 ms | images/s |"), std::string::npos) << bench.output;
+}
+
+// Labels that would break classify's output, or are not names at all, are refused; any other label comes out of
+// classify's CSV as it went in.
+TEST_F(Bundle, TeachRefusesBadLabelsAndClassifyQuotesTheRest) {
+  const fs::path bundle = export_bundle(run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc"));
+  const fs::path image = dir_.path() / "gray.png";
+  cv::imwrite(image.string(), cv::Mat(28, 28, CV_8UC1, cv::Scalar(90)));
+  for (const std::string& label : {std::string("''"), std::string("'   '"), std::string("\"$(printf 'two\\nlines')\""),
+                                   std::string("' padded'")}) {
+    const auto taught = run_ile("teach --bundle " + bundle.string() + " --label " + label + " " + image.string());
+    EXPECT_NE(taught.status, 0) << label;
+    EXPECT_NE(taught.output.find("label"), std::string::npos) << taught.output;
+  }
+  std::string five;  // enough views to take all k = 5 votes
+  for (int i = 0; i < 5; ++i) five += " " + image.string();
+  const auto taught = run_ile("teach --bundle " + bundle.string() + " --label '\"mug\", blue'" + five);
+  ASSERT_EQ(taught.status, 0) << taught.output;
+  const auto classified =
+      run_ile("classify --bundle " + bundle.string() + " " + image.string() + " " + (dir_.path() / "none.png").string());
+  EXPECT_EQ(classified.status, 1) << "a bad image fails the command, after the others are classified";
+  EXPECT_NE(classified.output.find(image.string() + ",\"\"\"mug\"\", blue\",1.000,"), std::string::npos)
+      << classified.output;
+  EXPECT_NE(classified.output.find("none.png"), std::string::npos) << classified.output;
+}
+
+// Every file's size and SHA-256 are in the manifest: a damaged file is refused, naming it; so are manifests
+// whose entries point outside the bundle or whose values no reader could use.
+TEST_F(Bundle, DamagedFilesAndInvalidManifestsAreRefused) {
+  const fs::path bundle = export_bundle(run(" --descriptor.kind mobilenet_v2 --encoder.input_size 32 --learner.variant inc"));
+  const auto expect_open_error = [&](const std::string& fragment) {
+    try {
+      ile::Recognizer::open(bundle);
+      ADD_FAILURE() << "opened; expected an error with " << fragment;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  const auto flip_bytes = [](const fs::path& file, std::size_t at, int count) {
+    std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
+    for (int i = 0; i < count; ++i) {
+      f.seekg(static_cast<std::streamoff>(at + i));
+      const char c = static_cast<char>(f.get() ^ 0x5a);
+      f.seekp(static_cast<std::streamoff>(at + i));
+      f.put(c);
+    }
+  };
+  const fs::path pristine = dir_.path() / "pristine";
+  fs::copy(bundle, pristine);
+  const auto restore = [&] {
+    fs::remove_all(bundle);
+    fs::copy(pristine, bundle);
+  };
+  ile::Recognizer::open(bundle);
+
+  flip_bytes(bundle / "encoder.pt", fs::file_size(bundle / "encoder.pt") / 2, 4);
+  expect_open_error("encoder.pt: its SHA-256 differs from the manifest's");
+  restore();
+  flip_bytes(bundle / "memory.h5", fs::file_size(bundle / "memory.h5") - 64, 1);
+  expect_open_error("memory.h5: its SHA-256 differs");
+  restore();
+  std::ofstream(bundle / "labels.json", std::ios::app) << " ";
+  expect_open_error("labels.json: ");
+  restore();
+
+  std::ifstream in(bundle / "manifest.json");
+  const nlohmann::json manifest = nlohmann::json::parse(in);
+  const auto expect_refused = [&](const std::function<void(nlohmann::json&)>& change, const std::string& fragment) {
+    nlohmann::json changed = manifest;
+    change(changed);
+    std::ofstream(bundle / "manifest.json") << changed.dump();
+    expect_open_error(fragment);
+  };
+  expect_refused([](nlohmann::json& m) { m["files"]["memory"]["name"] = "../run/memory.h5"; },
+                 "files.memory.name must be a plain file name");
+  expect_refused([](nlohmann::json& m) { m["files"]["encoder"]["name"] = "/etc/passwd"; }, "files.encoder.name");
+  expect_refused([](nlohmann::json& m) { m["files"].erase("encoder"); }, "needs its encoder");
+  expect_refused([](nlohmann::json& m) { m["memory"]["k"] = 0; }, "memory.k must be an integer in [1,");
+  expect_refused([](nlohmann::json& m) { m["memory"]["k"] = 2.5; }, "memory.k");
+  expect_refused([](nlohmann::json& m) { m["memory"]["k"] = "5"; }, "memory.k");
+  expect_refused([](nlohmann::json& m) { m["descriptor"]["encoder"]["input_size"] = 8; },
+                 "descriptor.encoder.input_size must be an integer in [16, 1024]");
+  expect_refused([](nlohmann::json& m) { m["descriptor"]["encoder"]["input_size"] = 4096; }, "input_size");
+  expect_refused([](nlohmann::json& m) { m["memory"]["unknown_distance"] = -1; }, "memory.unknown_distance");
+}
+
+TEST_F(Bundle, ExportReplacesOnlyABundle) {
+  const fs::path checkpoint = run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc");
+  const fs::path out = dir_.path() / "photos";
+  fs::create_directories(out);
+  std::ofstream(out / "holiday.jpg") << "precious";
+  const auto refused = run_ile("export --checkpoint " + checkpoint.string() + " --out " + out.string());
+  EXPECT_NE(refused.status, 0);
+  EXPECT_NE(refused.output.find("is not a bundle folder written by ile"), std::string::npos) << refused.output;
+  EXPECT_NE(refused.output.find("--force"), std::string::npos) << refused.output;
+  EXPECT_TRUE(fs::exists(out / "holiday.jpg"));
+  const fs::path bundle = export_bundle(checkpoint);
+  export_bundle(checkpoint);  // a bundle is replaced
+  EXPECT_TRUE(ile::io::is_bundle(bundle));
+  const auto forced = run_ile("export --force --checkpoint " + checkpoint.string() + " --out " + out.string());
+  ASSERT_EQ(forced.status, 0) << forced.output;
+  EXPECT_TRUE(ile::io::is_bundle(out));
+  EXPECT_FALSE(fs::exists(out / "holiday.jpg"));
+  std::vector<fs::path> leftovers;
+  for (const auto& entry : fs::directory_iterator(dir_.path()))
+    if (entry.path().filename().string().find("tmp") != std::string::npos) leftovers.push_back(entry.path());
+  EXPECT_TRUE(leftovers.empty()) << leftovers.front();
 }
 
 TEST_F(Bundle, MissingFilesAndOtherVersionsFailClearly) {

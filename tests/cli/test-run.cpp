@@ -101,8 +101,6 @@ TEST_F(RunCommand, AnUnknownConfigKeyIsRejected) {
 
 TEST_F(RunCommand, AFailedRunNamesTheLineAndLeavesNoResults) {
   const auto out = dir / "out";
-  std::filesystem::create_directories(out);
-  std::ofstream(out / "results.json") << "{}";  // from an earlier run
   std::ofstream(dir / "manifest.csv", std::ios::app) << "images/nowhere.png,red,train,0\n";
   const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
                                   " --output.dir " + out.string());
@@ -111,12 +109,76 @@ TEST_F(RunCommand, AFailedRunNamesTheLineAndLeavesNoResults) {
   EXPECT_FALSE(std::filesystem::exists(out / "results.json"));
 }
 
+// Every value is checked when the command starts, naming the key: nothing runs on a count of -1 (once "all"),
+// a negative learning rate or a NaN momentum (once a LibTorch backtrace at the first finetune).
+TEST_F(RunCommand, OutOfRangeValuesAreRefusedNamingTheKey) {
+  const std::string run = "run --descriptor.kind raw --output.dir " + (dir / "out").string();
+  for (const std::string& bad :
+       {"--data.train_per_class -1", "--data.train_per_class 18446744073709551616", "--train.all_lr -0.1",
+        "--train.head_lr 0", "--train.momentum nan", "--train.momentum 1", "--train.weight_decay -1",
+        "--memory.k 0", "--memory.k 2.5", "--memory.unknown_distance inf", "--run.threads -2"}) {
+    const Command command = run_ile(run + " " + bad);
+    EXPECT_NE(command.status, 0) << bad;
+    const std::string key = bad.substr(2, bad.find(' ') - 2);
+    EXPECT_NE(command.output.find(key), std::string::npos) << bad << ": " << command.output;
+    EXPECT_EQ(command.output.find("step 1/"), std::string::npos) << bad << " ran: " << command.output;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir / "out" / "results.json"));
+}
+
+// memory.cap = 0 means unlimited, as bench step's --cap does.
+TEST_F(RunCommand, AZeroCapMeansUnlimited) {
+  const auto out = dir / "out";
+  const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                                  " --descriptor.kind hc_rgb --learner.variant inc+d --memory.cap 0 --output.dir " +
+                                  out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_EQ(read_json(out / "results.json")["final"]["clusters"], 18);
+}
+
+// Config files are TOML (toml++): a key without a value or a table given twice is an error at file:line:column;
+// a UTF-8 byte order mark is fine.
+TEST_F(RunCommand, ConfigFileErrorsGiveFileLineAndColumn) {
+  const auto expect_config_error = [&](const std::string& text, const std::string& fragment) {
+    std::ofstream(dir / "bad.toml", std::ios::binary) << text;
+    const Command command = run_ile("run --config " + (dir / "bad.toml").string());
+    EXPECT_NE(command.status, 0) << text;
+    EXPECT_NE(command.output.find(fragment), std::string::npos) << text << ": " << command.output;
+  };
+  expect_config_error("[run]\nseed =\n", "bad.toml:2:");
+  expect_config_error("[memory]\ncap = 2\n[data]\nsource = \"manifest\"\n[memory]\nk = 1\n", "bad.toml:5:");
+  expect_config_error("[memory]\ncap = 2\ncap = 3\n", "bad.toml:3:");
+  expect_config_error("seed = 1\n", "must be a [section]");
+
+  const auto out = dir / "out";
+  std::ofstream(dir / "bom.toml", std::ios::binary)
+      << "\xEF\xBB\xBF[data]\nsource = \"manifest\"\nmanifest = \"" << (dir / "manifest.csv").string()
+      << "\"\n[descriptor]\nkind = \"hc_rgb\"\n[output]\ndir = \"" << out.string() << "\"\n";
+  const Command command = run_ile("run --config " + (dir / "bom.toml").string());
+  ASSERT_EQ(command.status, 0) << command.output;
+}
+
 TEST(InfoCommand, ReportsThreadsAndTheLoadedBlas) {
   const Command command = run_ile("info --threads 2");
   ASSERT_EQ(command.status, 0) << command.output;
   EXPECT_NE(command.output.find("compute threads 2"), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("blas /"), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("libtorch 1."), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("onednn available, kernels for "), std::string::npos) << command.output;
+}
+
+// oneDNN's kernels, and so the last bits of results, depend on the ISA: info and results.json name it, and
+// DNNL_MAX_CPU_ISA caps it (what the -avx2 CTest passes rely on).
+TEST_F(RunCommand, InfoAndResultsNameTheOneDnnIsa) {
+  const Command capped = run_ile("info", "DNNL_MAX_CPU_ISA=AVX2");
+  ASSERT_EQ(capped.status, 0) << capped.output;
+  EXPECT_NE(capped.output.find("kernels for avx2\n"), std::string::npos) << capped.output;
+  const auto out = dir / "out";
+  const Command run = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                                  " --descriptor.kind hc_rgb --output.dir " + out.string(),
+                              "DNNL_MAX_CPU_ISA=AVX2");
+  ASSERT_EQ(run.status, 0) << run.output;
+  EXPECT_EQ(read_json(out / "results.json")["runtime"]["onednn_isa"], "avx2");
 }
 
 TEST(BenchKnnCommand, PrintsTheRatioToGemm) {

@@ -251,6 +251,39 @@ TEST_F(Core50Tree, NcListsMayRenumberObjectsButOneLabelIsOneObject) {
   EXPECT_NE(message.find("label 0 names object o2 here but o6 elsewhere"), std::string::npos) << message;
 }
 
+// An NC label must name one of the objects present (label 1e8 once sized the label table by it), and numbers
+// too large for an int are errors with their line, not a bare "stoi".
+TEST_F(Core50Tree, OutOfRangeLabelsAndHugeNumbersNameTheirLine) {
+  const fs::path run = lists() / "NC_inc" / "run0";
+  for (int b = 0; b < 9; ++b)
+    write(run / ("train_batch_0" + std::to_string(b) + "_filelist.txt"), line(1 + b % 2, 6, 0, 0));
+  write(run / "test_filelist.txt", line(3, 6, 0, 0) + image(3, 2, 0) + " 7\n");
+  Core50Config c = config();
+  c.scenario = "nc";
+  std::string message = input_error([&] { core50_stream(c); });
+  EXPECT_NE(message.find("test_filelist.txt:2: label 7 is out of range: the lists name 2 objects"),
+            std::string::npos)
+      << message;
+
+  write(run / "test_filelist.txt", line(3, 6, 0, 0) + image(3, 2, 0) + " 99999999999999999999\n");
+  message = input_error([&] { core50_stream(c); });
+  EXPECT_NE(message.find("test_filelist.txt:2: label 99999999999999999999 is out of range"), std::string::npos)
+      << message;
+  write(run / "test_filelist.txt", "s99999999999/o6/C_03_06_000.png 0\n");
+  message = input_error([&] { core50_stream(c); });
+  EXPECT_NE(message.find("test_filelist.txt:1: session 99999999999 is out of range"), std::string::npos) << message;
+}
+
+TEST_F(Core50Tree, AByteOrderMarkIsSkippedAndClassNamesAreTrimmed) {
+  write_run("\xEF\xBB\xBF" + line(1, 1, 0, 0) + line(1, 6, 1, 5), line(2, 2, 0, 1), line(3, 1, 0, 0));
+  write(dir_.path() / "core50_class_names.txt", "\xEF\xBB\xBF  plug_adapter1  \n plug_adapter2\t\nplug_adapter3\n"
+                                                   "plug_adapter4\nplug_adapter5\n\tmobile_phone1 \n");
+  const Stream stream = core50_stream(config());
+  EXPECT_EQ(stream.label_names.at(0), "plug_adapter1");
+  EXPECT_EQ(stream.label_names.at(1), "plug_adapter2");
+  EXPECT_EQ(stream.label_names.at(5), "mobile_phone1");
+}
+
 TEST_F(Core50Tree, PackedImagesGiveTheSameStreamAndPixels) {
   write_run(line(1, 1, 0, 0) + line(1, 6, 1, 5), line(2, 2, 0, 1), line(3, 1, 0, 0) + line(3, 6, 0, 5));
   const fs::path pack_file = dir_.path() / "core50.h5";

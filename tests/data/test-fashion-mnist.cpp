@@ -259,6 +259,24 @@ TEST(FashionMnistStream, EndsWithAPartialBatch) {
       "fashion-mnist class_incremental: 4 batches of 3 classes (the last of 1 class), 10 train, 10 test");
 }
 
+// An IDX training set without images is refused, as a manifest without train rows is.
+TEST(FashionMnistStream, RejectsATrainingSetWithoutImages) {
+  TempDir dir("ile-test-fashion-mnist");
+  write_gzip(dir.path() / "train-images-idx3-ubyte.gz", idx_images(kImagesMagic, 0));
+  write_gzip(dir.path() / "train-labels-idx1-ubyte.gz", idx_labels(kLabelsMagic, {}));
+  write_gzip(dir.path() / "t10k-images-idx3-ubyte.gz", idx_images(kImagesMagic, 1));
+  write_gzip(dir.path() / "t10k-labels-idx1-ubyte.gz", idx_labels(kLabelsMagic, {0}));
+  FashionMnistConfig config;
+  config.dir = dir.path();
+  try {
+    fashion_mnist_stream(config);
+    FAIL() << "an empty training set was accepted";
+  } catch (const InputError& error) {
+    EXPECT_EQ(error.file(), dir.path() / "train-images-idx3-ubyte.gz");
+    EXPECT_NE(std::string(error.what()).find("holds no images"), std::string::npos) << error.what();
+  }
+}
+
 TEST(FashionMnistStream, RejectsInvalidConfig) {
   FashionMnistConfig config;
   config.classes_per_batch = 0;

@@ -233,14 +233,33 @@ TEST_F(ImagePackTest, RejectsFilesThatAreNotPacks) {
   expect_input_error([&] { ImagePack{foreign}; }, foreign, "not an ILE image pack");
 }
 
-TEST_F(ImagePackTest, RejectsANewerVersion) {
+TEST_F(ImagePackTest, RejectsANewerVersionAndAnOlderOneWithoutChecksums) {
   write_image_pack(root(), pack_file());
-  {
+  const auto set_version = [&](int version) {
     H5::H5File file(pack_file().string(), H5F_ACC_RDWR);
-    const int version = 2;
     file.openAttribute("version").write(H5::PredType::NATIVE_INT, &version);
-  }
-  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 2 is newer");
+  };
+  set_version(3);
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 3 is newer");
+  set_version(1);
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 1 carries no checksums");
+}
+
+// Every dataset carries a Fletcher-32 checksum: a flipped pixel fails the read of its image, naming the pack and
+// the image, instead of silently changing what is learned.
+TEST_F(ImagePackTest, AFlippedByteFailsTheReadNamingTheImage) {
+  write_image_pack(root(), pack_file());
+  const ImagePack pristine(pack_file());
+  const cv::Mat photo = pristine.read("s2/photo.jpg");
+  std::string bytes = read_file(pack_file());
+  // The photo's pixels, found in the file by their first 32 bytes.
+  const std::string signature(reinterpret_cast<const char*>(photo.data), 32);
+  const std::size_t at = bytes.find(signature);
+  ASSERT_NE(at, std::string::npos);
+  bytes[at + 40] = static_cast<char>(bytes[at + 40] ^ 0x01);
+  write_file(pack_file(), bytes);
+  const ImagePack damaged(pack_file());
+  expect_input_error([&] { damaged.read("s2/photo.jpg"); }, pack_file(), "cannot read image s2/photo.jpg");
 }
 
 }  // namespace

@@ -135,6 +135,20 @@ TEST_F(ManifestTest, ReportsUndecodableImagesWhenLoaded) {
   }
 }
 
+// One pixel over ILE's limit (64 Mpx) is an error naming the image, not an allocation of gigabytes later.
+TEST_F(ManifestTest, RefusesAnImageOverThePixelLimit) {
+  cv::imwrite(path("huge.png"), cv::Mat(8192, 8193, CV_8UC1, cv::Scalar(0)));
+  const Stream stream = manifest_stream(write_csv("path,label,split,batch\nhuge.png,cat,train,0\nhuge.png,cat,test,\n"));
+  try {
+    load_image(stream.train_batches[0][0]);
+    FAIL() << "a 67 Mpx image was accepted";
+  } catch (const InputError& error) {
+    EXPECT_NE(std::string(error.what()).find("manifest.csv:2: image " + path("huge.png") + " has 8193 x 8192 pixels"),
+              std::string::npos)
+        << error.what();
+  }
+}
+
 TEST_F(ManifestTest, ReportsAMissingFile) {
   try {
     manifest_stream(path("manifest.csv"));

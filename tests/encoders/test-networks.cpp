@@ -1,5 +1,6 @@
 #include "ile/encoders/encoder.h"
 #include "ile/encoders/vgg.h"
+#include "numeric.h"
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -174,11 +175,11 @@ TEST_P(ArchTest, EmbedsAndClassifiesContiguousAndChannelsLastImages) {
   const torch::Tensor logits = encoder->forward(batch);
   EXPECT_EQ(logits.sizes(), torch::IntArrayRef({2, 10}));
   // In eval mode the head's dropout is the identity.
-  EXPECT_TRUE(torch::allclose(logits, encoder->head()->forward(encoder->head_input(batch))));
+  EXPECT_TRUE(testing::equal_up_to_rounding(logits, encoder->head()->forward(encoder->head_input(batch))));
 
   const torch::Tensor channels_last = batch.contiguous(torch::MemoryFormat::ChannelsLast);
-  EXPECT_TRUE(torch::allclose(encoder->embed(channels_last), embedding, 1e-4, 1e-5));
-  EXPECT_TRUE(torch::allclose(encoder->forward(channels_last), logits, 1e-4, 1e-5));
+  EXPECT_TRUE(testing::equal_up_to_rounding(encoder->embed(channels_last), embedding));
+  EXPECT_TRUE(testing::equal_up_to_rounding(encoder->forward(channels_last), logits));
 }
 
 TEST_P(ArchTest, ResizingTheHeadKeepsOldRowsAndInitialisesNewOnesAsTorchvision) {
@@ -243,10 +244,10 @@ TEST_F(Vgg16Gap512Test, EmbedsPooledConvFeaturesButClassifiesThroughFc7) {
   EXPECT_EQ(encoder->embedding_dim(), 512);
   const torch::Tensor pooled_features = torch::adaptive_avg_pool2d(
       std::dynamic_pointer_cast<Vgg16Impl>(encoder)->features->forward(batch), {1, 1});
-  EXPECT_TRUE(torch::allclose(encoder->embed(batch), pooled_features.flatten(1)));
+  EXPECT_TRUE(testing::equal_up_to_rounding(encoder->embed(batch), pooled_features.flatten(1)));
   const torch::Tensor fc7 = encoder->head_input(batch);
   EXPECT_EQ(fc7.sizes(), torch::IntArrayRef({1, 4096}));
-  EXPECT_TRUE(torch::allclose(encoder->forward(batch), encoder->head()->forward(fc7)));
+  EXPECT_TRUE(testing::equal_up_to_rounding(encoder->forward(batch), encoder->head()->forward(fc7)));
 }
 
 using EncoderFactoryTest = SeededTest;
@@ -284,14 +285,9 @@ TEST_F(EncoderFactoryTest, RejectsEmptyHeadsAndNonImageInput) {
 }  // namespace ile::encoders
 
 // The graph optimised for inference equals the eval embedding, for each network that has one.
-class OptimizedEmbedding : public ::testing::TestWithParam<std::string> {
- protected:
-  // Equal up to float rounding: the folded BatchNorms and fused post-ops round differently.
-  static void expect_equal_up_to_rounding(const torch::Tensor& actual, const torch::Tensor& expected) {
-    ASSERT_EQ(actual.sizes(), expected.sizes());
-    EXPECT_LE((actual - expected).abs().max().item<float>(), 1e-4 * expected.abs().max().item<float>());
-  }
-};
+// The folded BatchNorms and fused post-ops round differently from the eager network.
+using OptimizedEmbedding = ::testing::TestWithParam<std::string>;
+using ile::testing::equal_up_to_rounding;
 
 TEST_P(OptimizedEmbedding, EqualsTheEvalEmbeddingOfACalibratedNetwork) {
   torch::manual_seed(0);
@@ -309,7 +305,7 @@ TEST_P(OptimizedEmbedding, EqualsTheEvalEmbeddingOfACalibratedNetwork) {
   const auto optimized = encoder->optimized_embedding();
   ASSERT_TRUE(optimized);
   for (const torch::Tensor& input : {images, images.contiguous(at::MemoryFormat::ChannelsLast)})
-    expect_equal_up_to_rounding(optimized(input), expected);
+    EXPECT_TRUE(equal_up_to_rounding(optimized(input), expected));
 }
 
 // Every input shape gets its own oneDNN primitives, of which only the most recent few are kept.
@@ -324,10 +320,10 @@ TEST_P(OptimizedEmbedding, HandlesManyInputShapes) {
   for (const int64_t count : {6, 1, 5, 2, 4, 3, 6}) {
     SCOPED_TRACE(std::to_string(count) + " images");
     const torch::Tensor batch = images.slice(0, 0, count);
-    expect_equal_up_to_rounding(optimized(batch), encoder->embed(batch));
+    EXPECT_TRUE(equal_up_to_rounding(optimized(batch), encoder->embed(batch)));
   }
   const torch::Tensor larger = torch::rand({2, 3, 80, 64});
-  expect_equal_up_to_rounding(optimized(larger), encoder->embed(larger));
+  EXPECT_TRUE(equal_up_to_rounding(optimized(larger), encoder->embed(larger)));
 }
 
 INSTANTIATE_TEST_SUITE_P(Networks, OptimizedEmbedding, ::testing::Values("mobilenet_v2", "resnet50"));

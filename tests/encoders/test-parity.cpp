@@ -24,7 +24,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-constexpr double kTolerance = 1e-4;
+constexpr double kTolerance = 1e-4;  // relative to the largest |torchvision| value (tests/numeric.h says why)
 const std::vector<int> kSizes = {64, 224};
 // channels_last is checked at the small size only: the layout, not the size, changes the kernels.
 constexpr int kChannelsLastSize = 64;
@@ -46,7 +46,7 @@ void expect_close(const std::string& what, const torch::Tensor& actual, const c1
   const double difference = (actual - expected).abs().max().item<double>();
   std::cout << "[ parity   ] " << what << ": max |difference| " << difference << ", max |torchvision| "
             << expected.abs().max().item<double>() << '\n';
-  EXPECT_LE(difference, kTolerance) << what;
+  EXPECT_LE(difference, kTolerance * expected.abs().max().item<double>()) << what;
 }
 
 // Backward through the network in train mode (batch statistics), as finetuning runs it: the gradient of

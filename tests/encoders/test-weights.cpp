@@ -32,7 +32,7 @@ using ile::testing::run_python;
 
 // Writes the files the tests read from `converted`, a random mobilenet_v2 written by the converter:
 // sums.txt with every tensor's sum as Python computes it, foreign files, and ILE files with a tensor
-// too few or too many or of a later version.
+// too few or too many, of a later version, or with a tensor changed after its SHA-256 was taken.
 constexpr const char* kMakeVariantsScript = R"(
 import sys
 from pathlib import Path
@@ -51,7 +51,10 @@ with open(directory / "sums.txt", "w") as sums:
 torch.save(torch.zeros(3), directory / "plain-tensor.pt")
 torch.save({"arch": "mobilenet_v2", "tensors": tensors}, directory / "no-format.pt")
 torch.save(convert_torchvision.build_model("mobilenet_v2", 0).state_dict(), directory / "state-dict.pt")
-torch.save(dict(original, version=2), directory / "version-2.pt")
+torch.save(dict(original, version=3), directory / "version-3.pt")
+(directory / "sha256.txt").write_text(original["sha256"])
+changed = dict(original, tensors=dict(tensors, **{"features.0.0.weight": tensors["features.0.0.weight"] + 1e-3}))
+torch.save(changed, directory / "changed-tensor.pt")
 missing = dict(tensors)
 del missing["features.1.conv.1.weight"]
 convert_torchvision.write_weights("mobilenet_v2", missing, directory / "missing-tensor.pt")
@@ -213,8 +216,33 @@ TEST_F(WeightFiles, ForeignTorchFiles) {
   expect_error_mentioning([&] { inspect_weights(file("no-format.pt")); },
                           {file("no-format.pt").string(), "format"});
   expect_unreadable(file("state-dict.pt"));
-  expect_error_mentioning([&] { inspect_weights(file("version-2.pt")); },
-                          {file("version-2.pt").string(), "2"});
+  expect_error_mentioning([&] { inspect_weights(file("version-3.pt")); },
+                          {file("version-3.pt").string(), "3"});
+}
+
+// The converter records the SHA-256 of the tensors; ILE recomputes it and refuses a file whose tensors
+// changed, whether by a flipped byte or by an edit that kept the file readable.
+TEST_F(WeightFiles, DamagedTensorsAreRefused) {
+  std::ifstream recorded(file("sha256.txt"));
+  std::string sha256;
+  recorded >> sha256;
+  EXPECT_EQ(inspect_weights(file("mobilenet_v2.pt")).sha256, sha256);
+  expect_error_mentioning([&] { inspect_weights(file("changed-tensor.pt")); },
+                          {file("changed-tensor.pt").string(), "SHA-256"});
+
+  const fs::path flipped = file("flipped.pt");
+  fs::copy_file(file("mobilenet_v2.pt"), flipped, fs::copy_options::overwrite_existing);
+  {
+    std::fstream bytes(flipped, std::ios::in | std::ios::out | std::ios::binary);
+    const auto middle = static_cast<std::streamoff>(fs::file_size(flipped) * 6 / 10);  // inside the tensor data
+    for (std::streamoff i = 0; i < 4; ++i) {
+      bytes.seekg(middle + i);
+      const char c = static_cast<char>(bytes.get() ^ 0x20);
+      bytes.seekp(middle + i);
+      bytes.put(c);
+    }
+  }
+  expect_error_mentioning([&] { load_encoder(flipped); }, {flipped.string(), "SHA-256"});
 }
 
 TEST_F(WeightFiles, ShapeMismatchNamesTheTensor) {

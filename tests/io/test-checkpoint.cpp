@@ -159,10 +159,44 @@ TEST(CheckpointFolder, KeepsTheNewestAndSkipsUnreadableOnes) {
   EXPECT_EQ(skipped[0].filename(), "step-000003.h5");
   EXPECT_FALSE(fs::exists(folder.dir() / "step-000004.h5.tmp.123"));
 
-  EXPECT_EQ(folder.clear(), 2u);  // step-000002 and the unreadable step-000003
+  const std::vector<fs::path> left = folder.all();  // step-000002 and the unreadable step-000003
+  ASSERT_EQ(left.size(), 2u);
+  for (const fs::path& file : left) fs::remove(file);
   record.steps.resize(1);
   folder.save(capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, record));
   EXPECT_TRUE(fs::exists(folder.dir() / "step-000001.h5"));  // not pruned against an older run's higher steps
+}
+
+// HDF5 checksums datasets but not attributes: those are checked against their checksummed copy, so that a
+// changed counter makes the checkpoint unreadable (and skipped for an older one) instead of refusing the resume.
+TEST(CheckpointFolder, ATamperedAttributeIsSkippedForTheNextOlderCheckpoint) {
+  TempDir dir("ile-test-checkpoint");
+  Fixture fixture;
+  CheckpointFolder folder(dir.path() / "checkpoints", 2);
+  eval::RunRecord record = two_steps();
+  for (int steps = 1; steps <= 2; ++steps) {
+    record.steps.resize(static_cast<std::size_t>(steps), record.steps.front());
+    folder.save(capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, record));
+  }
+  const fs::path newest = folder.dir() / "step-000002.h5";
+  const auto set_next_id = [&](std::int64_t value) {
+    H5::H5File file(newest.string(), H5F_ACC_RDWR);
+    file.openGroup("/views").openAttribute("next_id").write(H5::PredType::NATIVE_INT64, &value);
+  };
+  set_next_id(7);
+  try {
+    read_checkpoint(newest);
+    ADD_FAILURE() << "read a tampered checkpoint";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("attribute next_id of /views differs from its checksummed copy"),
+              std::string::npos)
+        << e.what();
+  }
+  std::vector<std::string> reasons;
+  const auto found = folder.newest_valid([&](const fs::path&, const std::string& why) { reasons.push_back(why); });
+  ASSERT_TRUE(found.has_value());
+  EXPECT_EQ(found->first.filename(), "step-000001.h5");
+  ASSERT_EQ(reasons.size(), 1u);
 }
 
 TEST(CheckpointConfig, OnlyResultChangingDifferencesCount) {

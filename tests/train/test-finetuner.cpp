@@ -1,6 +1,7 @@
 #include "ile/encoders/preprocess.h"
 #include "ile/eval/evaluator.h"
 #include "ile/train/finetuner.h"
+#include "numeric.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -92,9 +93,8 @@ TEST_F(Finetuner, PhaseOneOnCachedFeaturesEqualsTheNaiveLoop) {
       optimizer.step();
     }
 
-  const at::Tensor difference = (cached.encoder().head()->weight - naive.encoder().head()->weight).abs().max();
-  EXPECT_LE(difference.item<float>(), 1e-5);
-  EXPECT_LE((cached.encoder().head()->bias - naive.encoder().head()->bias).abs().max().item<float>(), 1e-5);
+  EXPECT_TRUE(ile::testing::equal_up_to_rounding(cached.encoder().head()->weight, naive.encoder().head()->weight));
+  EXPECT_TRUE(ile::testing::equal_up_to_rounding(cached.encoder().head()->bias, naive.encoder().head()->bias));
 }
 
 // Phase 2 drops gradients between steps (train::clear_gradients) instead of zeroing them: the same weights.
@@ -193,7 +193,9 @@ TEST_F(Finetuner, TheLearnerReembedsEveryCentroidAfterAnUpdate) {
     const std::uint64_t view = learner.memory().clusters()[i].view_id;
     // views are stored in batch order, so view id i is image i
     const Eigen::RowVectorXf centroid = learner.memory().centroids().row(i);
-    EXPECT_LE((centroid - after.row(view)).cwiseAbs().maxCoeff(), 1e-5) << "centroid " << i;
+    // up to float rounding, which scales with the embedding's largest component
+    EXPECT_LE((centroid - after.row(view)).cwiseAbs().maxCoeff(), 1e-4 * after.row(view).cwiseAbs().maxCoeff())
+        << "centroid " << i;
     EXPECT_GT((centroid - before.row(view)).cwiseAbs().maxCoeff(), 1e-6) << "centroid " << i << " was not re-embedded";
   }
 }

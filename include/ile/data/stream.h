@@ -45,8 +45,11 @@ struct Stream {
   std::string description;  // one line for logs and results
 };
 
+// Larger images are refused: no view of an object needs them, and decoding one would take gigabytes.
+inline constexpr std::size_t kMaxImagePixels = std::size_t{64} << 20;
+
 // Returns the sample's image, decoding `path` (or reading it from `pack`) when needed; throws InputError
-// naming `origin` on failure.
+// naming `origin` on failure (undecodable, not 8-bit, or over kMaxImagePixels).
 cv::Mat load_image(const Sample& sample);
 
 // Decodes every image of the batch that is not in memory yet.

@@ -12,7 +12,7 @@ namespace ile::encoders {
 // {"format": "ile-weights", "version": 1, "arch": ARCH, "tensors": {torchvision name: tensor}}, readable with
 // torch::pickle_load (which cannot read an OrderedDict state_dict directly).
 inline constexpr const char* kWeightsFormat = "ile-weights";
-inline constexpr int64_t kWeightsVersion = 1;
+inline constexpr int64_t kWeightsVersion = 2;  // 2: the SHA-256 of the tensors
 
 struct TensorInfo {
   std::string name;
@@ -24,11 +24,12 @@ struct WeightsFile {
   std::string arch;           // as recorded by the converter
   std::string detected_arch;  // the architecture whose names and shapes match, or "" if none
   int64_t num_classes = 0;    // rows of the head
+  std::string sha256;         // of the tensors, as recorded and verified
   std::vector<TensorInfo> tensors;  // in file order
 };
 
-// Reads and validates a weight file without loading it into a module; a truncated or foreign file throws
-// std::runtime_error naming the file.
+// Reads and validates a weight file without loading it into a module; a truncated, foreign or damaged (SHA-256
+// of the tensors not as recorded) file throws std::runtime_error naming the file.
 WeightsFile inspect_weights(const std::filesystem::path& file);
 
 // Copies every tensor into `encoder`'s parameters and buffers. Every name and shape must match (the head too:

@@ -15,23 +15,37 @@
 namespace ile::io {
 
 inline constexpr const char* kBundleFormat = "ile-bundle";
-inline constexpr int kBundleVersion = 1;
+// 2: every file's size and SHA-256 in the manifest; the memory and labels files renamed at each teach.
+inline constexpr int kBundleVersion = 2;
 
 // The descriptor and memory a run's effective config describes (what `ile run` built).
 descriptors::DescriptorConfig descriptor_config_from(const nlohmann::json& config);
 memory::MemoryConfig memory_config_from(const nlohmann::json& config, const std::string& variant);
 
-// Writes the memory state and label names of a bundle atomically.
-void write_bundle_memory(const std::filesystem::path& file, const memory::MemoryState& memory,
-                         const std::vector<std::string>& label_names);
+// Reads `bundle`/manifest.json and checks every field a reader uses (format, version, types and ranges, that
+// file entries are plain names inside the folder); throws std::runtime_error naming the file and the key.
+nlohmann::json read_bundle_manifest(const std::filesystem::path& bundle);
+// The bundle's file of `role` ("memory", "labels", "encoder", "vocabulary"), after checking that its size and
+// SHA-256 are those the manifest records; throws naming the file otherwise.
+std::filesystem::path verified_bundle_file(const std::filesystem::path& bundle, const nlohmann::json& manifest,
+                                           const std::string& role);
+
+// Writes the memory state and label names of a bundle as new files, then the manifest that names them and
+// their hashes (atomically: that rename is the commit), then removes the files they replace. `manifest` is
+// updated to what was written.
+void write_bundle_memory(const std::filesystem::path& bundle, nlohmann::json& manifest,
+                         const memory::MemoryState& memory, const std::vector<std::string>& label_names);
 
 // Turns a file of encoder tensors (torch::pickle_save of {"arch", "gap512", "normalize", "tensors"}) into a
 // TorchScript embedder at the second path; `ile export` runs scripts/export_torchscript.py for it.
 using TorchScriptMaker = std::function<void(const std::filesystem::path&, const std::filesystem::path&)>;
 
-// Writes the bundle of `checkpoint` into `out` (a new folder; an existing bundle there is replaced only once
-// the new one is complete). Returns the manifest.
+// Whether `folder` holds a bundle manifest (so that `ile export` may replace it).
+bool is_bundle(const std::filesystem::path& folder);
+
+// Writes the bundle of `checkpoint` into `out`: a new folder, or one holding a bundle, which is replaced only
+// once the new one is complete. Anything else at `out` is refused unless `force`. Returns the manifest.
 nlohmann::json export_bundle(const Checkpoint& checkpoint, const std::filesystem::path& out,
-                             const TorchScriptMaker& make_torchscript);
+                             const TorchScriptMaker& make_torchscript, bool force = false);
 
 }  // namespace ile::io

@@ -19,7 +19,8 @@
 namespace ile::io {
 
 inline constexpr const char* kCheckpointFormat = "ile-checkpoint";
-inline constexpr int kCheckpointVersion = 1;
+// 2: attributes checksummed (hdf5_file.h).
+inline constexpr int kCheckpointVersion = 2;
 
 struct Checkpoint {
   nlohmann::json config;   // the run's effective config
@@ -59,12 +60,10 @@ class CheckpointFolder {
   // passed over. Leftover temporary files of an interrupted write are removed. nullopt if none is valid.
   std::optional<std::pair<std::filesystem::path, Checkpoint>> newest_valid(
       const std::function<void(const std::filesystem::path&, const std::string&)>& skipped) const;
-  // Removes every checkpoint (a new run in this folder must not keep, or prune against, an older run's);
-  // returns how many there were.
-  std::size_t clear();
+  // The checkpoint files, oldest first.
+  std::vector<std::filesystem::path> all() const;
 
  private:
-  std::vector<std::filesystem::path> files() const;  // oldest first
   std::filesystem::path dir_;
   std::size_t keep_;
 };

@@ -17,10 +17,14 @@ struct Recognition {
   bool unknown = false;  // nothing learned yet, or nearest centroid beyond the bundle's unknown threshold
 };
 
+// A label is a non-empty name without control characters (which would break classify's output) and without
+// white space at either end; throws std::invalid_argument saying which rule it breaks.
+void check_label(const std::string& label);
+
 class Recognizer {
  public:
-  // Reads a bundle written by `ile export`; throws std::runtime_error naming a missing, foreign or
-  // other-version file.
+  // Reads a bundle written by `ile export`; throws std::runtime_error naming a missing, foreign, damaged (size
+  // or SHA-256 not as the manifest records) or other-version file, or an invalid manifest key.
   static Recognizer open(const std::filesystem::path& bundle);
   Recognizer(Recognizer&&) noexcept;
   Recognizer& operator=(Recognizer&&) noexcept;
@@ -29,8 +33,9 @@ class Recognizer {
   Recognition classify(const cv::Mat& image);  // BGR or gray uint8, any size
   std::vector<Recognition> classify(const std::vector<cv::Mat>& images);
   // Inserts the view as a cluster of `label` (new labels are added) with the memory's policy; no retraining.
+  // Throws std::invalid_argument for a label that check_label refuses.
   void teach(const cv::Mat& image, const std::string& label);
-  // Writes the taught memory back into the bundle, atomically.
+  // Writes the taught memory back into the bundle, atomically with the manifest's hashes of it.
   void save() const;
 
   const std::vector<std::string>& labels() const;

@@ -1,0 +1,42 @@
+#pragma once
+#include <filesystem>
+#include <functional>
+#include <string>
+
+// Every `--out` of ILE: an existing target is replaced only when it is what the command writes (or --force
+// says so), and the new one is written beside it under a temporary name and renamed into place once complete,
+// so that a failed or interrupted command leaves the old target as it was.
+namespace ile::io {
+
+struct OutputKind {
+  std::string what;  // "a bundle folder", "an image pack", ... for messages
+  bool folder = false;
+  // Whether an existing target is one this command wrote (and so may be replaced). An empty folder always is.
+  std::function<bool(const std::filesystem::path&)> recognises;
+};
+
+class StagedOutput {
+ public:
+  // Checks `target` before any work is done: throws std::runtime_error naming it when it exists and is not
+  // `kind` (unless `force`), when it is a folder where a file is wanted or the reverse, or when its parent
+  // folder is missing or cannot be written. A device or FIFO given with `force` gets a copy of the output.
+  StagedOutput(std::filesystem::path target, OutputKind kind, bool force);
+  ~StagedOutput();  // removes the temporary sibling unless committed
+  StagedOutput(const StagedOutput&) = delete;
+  StagedOutput& operator=(const StagedOutput&) = delete;
+
+  const std::filesystem::path& target() const { return target_; }
+  // Where the command writes: a fresh temporary sibling of the target (a folder is created empty).
+  const std::filesystem::path& path() const { return staging_; }
+  // Renames the written output over the target (an old folder is moved aside first, then removed).
+  void commit();
+
+ private:
+  std::filesystem::path target_;
+  std::filesystem::path staging_;
+  bool folder_ = false;
+  bool device_ = false;
+  bool committed_ = false;
+};
+
+}  // namespace ile::io
