@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <iterator>
 #include <iomanip>
 #include <sstream>
 #include <thread>
@@ -116,11 +117,23 @@ std::vector<CLI::ConfigItem> SectionedConfig::from_config(std::istream& input) c
   const std::vector<CLI::App*> given = root_.get_subcommands();
   if (given.empty()) throw CLI::ConfigError("--config needs a subcommand that takes it, e.g. `ile run --config F`");
   const std::string file = root_.get_option("--config")->as<std::string>();
+  const std::string text{std::istreambuf_iterator<char>(input), std::istreambuf_iterator<char>()};
   toml::table table;
   try {
-    table = toml::parse(input, file);  // a UTF-8 BOM is skipped; duplicate keys and tables are errors
+    table = toml::parse(text, file);  // a UTF-8 BOM is skipped; duplicate keys and tables are errors
   } catch (const toml::parse_error& error) {
     throw CLI::ConfigError(where(file, error.source()) + ": " + std::string(error.description()));
+  }
+  // toml++ 3.3 takes some non-ASCII characters outside strings for white space (marzer/tomlplusplus#295), so
+  // such a file parses to nothing: a file with content but no keys is refused rather than run on defaults.
+  if (table.empty()) {
+    std::istringstream lines(text.rfind("\xEF\xBB\xBF", 0) == 0 ? text.substr(3) : text);
+    std::string line;
+    for (std::size_t number = 1; std::getline(lines, line); ++number) {
+      const std::size_t first = line.find_first_not_of(" \t\r");
+      if (first != std::string::npos && line[first] != '#')
+        throw CLI::ConfigError(file + ":" + std::to_string(number) + ": not a TOML [section] or key = value line");
+    }
   }
   std::vector<CLI::ConfigItem> flat;
   for (const auto& [section, keys] : table) {

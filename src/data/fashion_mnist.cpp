@@ -63,7 +63,10 @@ class IdxReader {
   void expect_end(std::size_t items) {
     unsigned char extra;
     const int got = gzread(gz_.get(), &extra, 1);
-    if (got < 0) fail("after the " + std::to_string(items) + " items");
+    int code = Z_OK;
+    gzerror(gz_.get(), &code);
+    // zlib reports a gzip stream cut short (even in its trailer) as Z_BUF_ERROR at the end.
+    if (got < 0 || code == Z_BUF_ERROR) fail("after the " + std::to_string(items) + " items");
     if (got > 0) throw InputError(file_, 0, "unexpected data after the " + std::to_string(items) + " items");
   }
 

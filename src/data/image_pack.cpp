@@ -71,11 +71,6 @@ std::string reason(const H5::Exception& error) {
   return last_hdf5_error().empty() ? error.getDetailMsg() : last_hdf5_error();
 }
 
-H5::StrType utf8_string_type() {
-  H5::StrType type(H5::PredType::C_S1, H5T_VARIABLE);
-  type.setCset(H5T_CSET_UTF8);
-  return type;
-}
 
 struct PackEntry {
   std::string relative_path;  // '/'-separated, as stored and looked up
@@ -157,7 +152,8 @@ void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file
                      const PackProgress& progress) {
   H5::H5File pack(file.string(), H5F_ACC_TRUNC);
   const H5::DataSpace scalar(H5S_SCALAR);
-  const H5::StrType string_type = utf8_string_type();
+  // Fixed-length: reading a variable-length string follows a heap pointer that a damaged file can aim anywhere.
+  const H5::StrType string_type(H5::PredType::C_S1, kFormat.size());
   pack.createAttribute("format", string_type, scalar).write(string_type, kFormat);
   pack.createAttribute("version", H5::PredType::STD_I32LE, scalar).write(H5::PredType::NATIVE_INT, &kVersion);
 
@@ -205,7 +201,7 @@ std::vector<hsize_t> dimensions(const H5::DataSet& dataset) {
 std::string read_string_attribute(const H5::H5File& pack, const std::string& name) {
   if (!pack.attrExists(name)) return {};
   const H5::Attribute attribute = pack.openAttribute(name);
-  if (attribute.getTypeClass() != H5T_STRING) return {};
+  if (attribute.getTypeClass() != H5T_STRING || attribute.getStrType().isVariableStr()) return {};
   std::string value;
   attribute.read(attribute.getStrType(), value);
   return value;
@@ -310,6 +306,7 @@ ImagePack::ImagePack(const fs::path& file) : file_(file) {
     storage->pixels = open_pixels(storage->pack, file);
 
     if (dimensions(paths).size() != 1) throw corrupt(file, "'paths' is not a text");
+    if (dimensions(paths)[0] > paths.getStorageSize()) throw corrupt(file, "'paths' is longer than the file stores");
     paths_ = read_paths(paths);
     const hsize_t count = paths_.size();
     if (dimensions(shapes) != std::vector<hsize_t>{count, 3}) throw corrupt(file, "'shapes' is not N x 3");

@@ -142,7 +142,8 @@ nlohmann::json read_bundle_manifest(const fs::path& bundle) {
   std::ifstream in(file);
   if (!in) throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
   nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
-  if (manifest.is_discarded() || !manifest.is_object() || manifest.value("format", "") != kBundleFormat)
+  if (manifest.is_discarded() || !manifest.is_object() || !manifest.contains("format") ||
+      manifest["format"] != kBundleFormat)
     throw std::runtime_error(file.string() + ": not an ILE bundle manifest");
   if (!manifest.contains("version") || manifest["version"] != kBundleVersion)
     throw std::runtime_error(file.string() + ": bundle format version " + manifest.value("version", nlohmann::json()).dump() +
@@ -220,7 +221,7 @@ void write_bundle_memory(const fs::path& bundle, nlohmann::json& manifest, const
 bool is_bundle(const fs::path& folder) {
   std::ifstream in(folder / "manifest.json");
   const nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
-  return manifest.is_object() && manifest.value("format", "") == kBundleFormat;
+  return manifest.is_object() && manifest.contains("format") && manifest["format"] == kBundleFormat;
 }
 
 nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, const TorchScriptMaker& make_torchscript,

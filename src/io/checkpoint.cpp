@@ -124,16 +124,18 @@ void write_memory_state(Writer& out, const std::string& group, const memory::Mem
 
 memory::MemoryState read_memory_state(const Reader& in, const std::string& group) {
   memory::MemoryState m;
+  if (in.dims(group + "/centroids").size() != 2)
+    throw std::runtime_error(in.file().string() + ": " + group + "/centroids is not a matrix");
   std::vector<hsize_t> dims;
   const std::vector<float> centroids = in.array<float>(group + "/centroids", &dims);
   const std::vector<std::int32_t> labels = in.array<std::int32_t>(group + "/labels");
   const std::vector<std::int32_t> scores = in.array<std::int32_t>(group + "/scores");
   const std::vector<std::uint64_t> view_ids = in.array<std::uint64_t>(group + "/view_ids");
   const std::vector<std::uint64_t> orders = in.array<std::uint64_t>(group + "/orders");
-  const std::size_t n = dims.at(0);
+  const std::size_t n = dims[0];
   if (labels.size() != n || scores.size() != n || view_ids.size() != n || orders.size() != n)
     throw std::runtime_error(in.file().string() + ": memory arrays of different lengths");
-  m.centroids = memory::Matrix(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(dims.at(1)));
+  m.centroids = memory::Matrix(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(dims[1]));
   if (!centroids.empty()) std::memcpy(m.centroids.data(), centroids.data(), centroids.size() * sizeof(float));
   for (std::size_t i = 0; i < n; ++i) m.clusters.push_back({labels[i], scores[i], view_ids[i], orders[i]});
   m.next_order = static_cast<std::uint64_t>(in.int_attribute(group, "next_order"));

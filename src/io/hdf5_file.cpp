@@ -1,6 +1,7 @@
 #include "hdf5_file.h"
 
 #include <algorithm>
+#include <limits>
 #include <stdexcept>
 
 namespace ile::io::hdf5 {
@@ -110,6 +111,29 @@ std::vector<hsize_t> Reader::dims(const std::string& path) const {
     space.getSimpleExtentDims(dims.data());
     return dims;
   });
+}
+
+std::size_t Reader::elements(const std::string& path, const std::vector<hsize_t>& shape,
+                             std::size_t element_size) const {
+  std::size_t count = 1;
+  for (const hsize_t d : shape) {
+    if (d != 0 && count > std::numeric_limits<std::size_t>::max() / element_size / d)
+      throw std::runtime_error(path_.string() + ": " + path + " has an impossible shape (corrupt?)");
+    count *= d;
+  }
+  const hsize_t stored = translate_errors(path_, "cannot read " + path, [&] {
+    const H5::DataSet dataset = file_.openDataSet(path);
+    // ILE stores every array in its memory type: another element size would make HDF5 convert through a
+    // buffer sized by the file's (possibly damaged) type.
+    if (dataset.getDataType().getSize() != element_size)
+      throw std::runtime_error(path_.string() + ": " + path + " has " + std::to_string(dataset.getDataType().getSize()) +
+                               "-byte elements, not " + std::to_string(element_size) + " (corrupt?)");
+    return dataset.getStorageSize();
+  });
+  if (count * element_size > stored)
+    throw std::runtime_error(path_.string() + ": " + path + " claims " + std::to_string(count * element_size) +
+                             " bytes but the file stores " + std::to_string(stored) + " (corrupt or truncated?)");
+  return count;
 }
 
 void Reader::read(const std::string& path, const H5::PredType& type, void* data) const {

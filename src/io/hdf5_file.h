@@ -58,10 +58,8 @@ class Reader {
   template <typename T>
   std::vector<T> array(const std::string& path, std::vector<hsize_t>* dims = nullptr) const {
     std::vector<hsize_t> shape = this->dims(path);
-    std::size_t count = 1;
-    for (hsize_t d : shape) count *= d;
-    std::vector<T> values(count);
-    if (count > 0) read(path, type_of<T>(), values.data());
+    std::vector<T> values(elements(path, shape, sizeof(T)));
+    if (!values.empty()) read(path, type_of<T>(), values.data());
     if (dims != nullptr) *dims = shape;
     return values;
   }
@@ -75,6 +73,9 @@ class Reader {
 
  private:
   void read(const std::string& path, const H5::PredType& type, void* data) const;
+  // The number of elements of `shape`, refused when it overflows or exceeds what the file stores (a damaged
+  // shape would otherwise size an allocation of gigabytes).
+  std::size_t elements(const std::string& path, const std::vector<hsize_t>& shape, std::size_t element_size) const;
   // Throws unless `value` is the checksummed copy of the attribute (files without /attributes: no check).
   void check_attribute(const std::string& object, const std::string& name, const std::string& value) const;
   std::filesystem::path path_;

@@ -202,6 +202,7 @@ TEST_F(Bundle, DamagedFilesAndInvalidManifestsAreRefused) {
     std::ofstream(bundle / "manifest.json") << changed.dump();
     expect_open_error(fragment);
   };
+  expect_refused([](nlohmann::json& m) { m["format"] = 1; }, "not an ILE bundle manifest");  // found by fuzzing
   expect_refused([](nlohmann::json& m) { m["files"]["memory"]["name"] = "../run/memory.h5"; },
                  "files.memory.name must be a plain file name");
   expect_refused([](nlohmann::json& m) { m["files"]["encoder"]["name"] = "/etc/passwd"; }, "files.encoder.name");

@@ -149,6 +149,7 @@ TEST_F(RunCommand, ConfigFileErrorsGiveFileLineAndColumn) {
   expect_config_error("[memory]\ncap = 2\n[data]\nsource = \"manifest\"\n[memory]\nk = 1\n", "bad.toml:5:");
   expect_config_error("[memory]\ncap = 2\ncap = 3\n", "bad.toml:3:");
   expect_config_error("seed = 1\n", "must be a [section]");
+  expect_config_error("\xC2\xA1\n", "bad.toml:1:");  // found by fuzzing: toml++ took it for white space
 
   const auto out = dir / "out";
   std::ofstream(dir / "bom.toml", std::ios::binary)

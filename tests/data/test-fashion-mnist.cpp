@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <random>
 #include <set>
 #include <string>
@@ -127,6 +128,19 @@ TEST(ReadIdxPair, RejectsTruncatedFiles) {
   const fs::path cut = write_plain(dir.path() / "cut.gz", compressed.substr(0, compressed.size() - 12));
   const std::string message = idx_error(cut, labels);
   EXPECT_NE(message.find(cut.string() + ": truncated file"), std::string::npos) << message;
+}
+
+// Found by tests/fuzz: gzread reports a stream cut in its 8-byte trailer only through gzerror.
+TEST(ReadIdxPair, RejectsAGzipFileCutInItsTrailer) {
+  TempDir dir("ile-test-fashion-mnist");
+  const fs::path whole = write_gzip(dir.path() / "whole.gz", idx_images(kImagesMagic, 2));
+  std::ifstream in(whole, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const fs::path labels = write_gzip(dir.path() / "labels.gz", idx_labels(kLabelsMagic, {1, 2}));
+  for (const std::size_t cut : {1, 4, 8}) {
+    const fs::path images = write_plain(dir.path() / ("cut-" + std::to_string(cut) + ".gz"), bytes.substr(0, bytes.size() - cut));
+    EXPECT_NE(idx_error(images, labels).find(images.string()), std::string::npos) << cut << " bytes cut";
+  }
 }
 
 TEST(ReadIdxPair, RejectsCountMismatch) {

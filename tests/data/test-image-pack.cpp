@@ -245,6 +245,19 @@ TEST_F(ImagePackTest, RejectsANewerVersionAndAnOlderOneWithoutChecksums) {
   expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 1 carries no checksums");
 }
 
+// Found by tests/fuzz: reading a variable-length string attribute follows a heap pointer from the file, which a
+// damaged pack aimed at a crash or an endless loop inside HDF5. ILE writes and reads only a fixed-length one.
+TEST_F(ImagePackTest, AVariableLengthFormatAttributeIsNotAPack) {
+  write_image_pack(root(), pack_file());
+  {
+    H5::H5File file(pack_file().string(), H5F_ACC_RDWR);
+    file.removeAttr("format");
+    const H5::StrType variable(H5::PredType::C_S1, H5T_VARIABLE);
+    file.createAttribute("format", variable, H5::DataSpace(H5S_SCALAR)).write(variable, std::string("ile-image-pack"));
+  }
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "not an ILE image pack");
+}
+
 // Every dataset carries a Fletcher-32 checksum: a flipped pixel fails the read of its image, naming the pack and
 // the image, instead of silently changing what is learned.
 TEST_F(ImagePackTest, AFlippedByteFailsTheReadNamingTheImage) {

@@ -199,6 +199,39 @@ TEST(CheckpointFolder, ATamperedAttributeIsSkippedForTheNextOlderCheckpoint) {
   ASSERT_EQ(reasons.size(), 1u);
 }
 
+// Found by tests/fuzz: a damaged shape once overflowed a buffer (3-D centroids) or sized an allocation of 16 GiB.
+TEST(Checkpoint, ADamagedShapeIsANamedErrorNotAnAllocation) {
+  TempDir dir("ile-test-checkpoint");
+  Fixture fixture;
+  const fs::path file = dir.path() / "step.h5";
+  const auto replace_centroids = [&](const std::vector<hsize_t>& dims, bool write) {
+    write_checkpoint(file, capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, two_steps()));
+    H5::H5File h5(file.string(), H5F_ACC_RDWR);
+    h5.unlink("/memory/centroids");
+    H5::DSetCreatPropList properties;
+    std::vector<hsize_t> chunk(dims.size(), 1);
+    properties.setChunk(static_cast<int>(chunk.size()), chunk.data());
+    const H5::DataSet dataset = h5.createDataSet("/memory/centroids", H5::PredType::NATIVE_FLOAT,
+                                                 H5::DataSpace(static_cast<int>(dims.size()), dims.data()), properties);
+    if (write) {
+      std::vector<float> zeros(dims[0] * dims[1] * dims[2]);
+      dataset.write(zeros.data(), H5::PredType::NATIVE_FLOAT);
+    }
+  };
+  const auto expect_error = [&](const std::string& fragment) {
+    try {
+      read_checkpoint(file);
+      ADD_FAILURE() << "read a damaged checkpoint";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  replace_centroids({2, 3, 4}, true);
+  expect_error("/memory/centroids is not a matrix");
+  replace_centroids({hsize_t{1} << 26, 64}, false);
+  expect_error("/memory/centroids claims 17179869184 bytes but the file stores");
+}
+
 TEST(CheckpointConfig, OnlyResultChangingDifferencesCount) {
   const nlohmann::json stored = {{"memory", {{"cap", 20}, {"k", 5}}}, {"output", {{"dir", "a"}}}};
   const nlohmann::json given = {{"memory", {{"cap", 20}, {"k", 3}}}, {"output", {{"dir", "b"}}},
