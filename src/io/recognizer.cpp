@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <optional>
 #include <stdexcept>
 
@@ -54,8 +55,10 @@ Recognizer Recognizer::open(const fs::path& bundle) {
   state->bundle = bundle;
   state->manifest = io::read_bundle_manifest(bundle);
   const nlohmann::json& manifest = state->manifest;
-  for (const auto& file : manifest.at("files").items()) io::verified_bundle_file(bundle, manifest, file.key());
-  const fs::path memory_file = bundle / manifest.at("files").at("memory").at("name").get<std::string>();
+  std::map<std::string, fs::path> files;  // by role, each checked against its recorded size and SHA-256
+  for (const auto& file : manifest.at("files").items())
+    files[file.key()] = io::verified_bundle_file(bundle, manifest, file.key());
+  const fs::path& memory_file = files.at("memory");
 
   const io::hdf5::Reader in(memory_file);
   if (!in.has_attribute("/", "format") || in.string_attribute("/", "format") != std::string(io::kBundleFormat) + "-memory")
@@ -80,7 +83,7 @@ Recognizer Recognizer::open(const fs::path& bundle) {
 
   const nlohmann::json& d = manifest.at("descriptor");
   if (d.contains("encoder")) {
-    const fs::path encoder_file = bundle / manifest.at("files").at("encoder").at("name").get<std::string>();
+    const fs::path& encoder_file = files.at("encoder");
     // The profiling executor would re-optimise the module during its first calls; the plain interpreter runs
     // every call alike, with the same kernels as LibTorch's eager mode (what the tests compare against).
     torch::jit::setGraphExecutorOptimize(false);
@@ -96,8 +99,7 @@ Recognizer Recognizer::open(const fs::path& bundle) {
     descriptors::DescriptorConfig descriptor;
     descriptor.kind = d.at("kind");
     descriptor.size = d.at("size");
-    if (manifest.at("files").contains("vocabulary"))
-      descriptor.vocabulary = bundle / manifest.at("files").at("vocabulary").at("name").get<std::string>();
+    if (files.count("vocabulary") > 0) descriptor.vocabulary = files.at("vocabulary");
     state->static_descriptor = descriptors::make_descriptor(descriptor);
   }
   return Recognizer(std::move(state));
