@@ -11,4 +11,6 @@ cmake -S . -B build/sanitize -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined"
 cmake --build build/sanitize -j "$(nproc)"
 export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-ctest --test-dir build/sanitize --output-on-failure -j2
+# fuzz-parsers is left out: it builds the clang fuzz targets, which carry ASan and UBSan themselves
+# (scripts/fuzz.sh), into the shared build/fuzz.
+ctest --test-dir build/sanitize --output-on-failure -j2 -E '^fuzz-parsers$'
