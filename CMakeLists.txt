@@ -46,6 +46,7 @@ endfunction()
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
           src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/synth_core50.cpp src/data/sha256.cpp
+          src/data/utf8.cpp
   DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5 OpenSSL::Crypto)
 ile_add_stage(vision
   SOURCES src/vision/image.cpp
@@ -77,10 +78,11 @@ ile_add_stage(learner
   SOURCES src/learner/view_store.cpp src/learner/learner.cpp
   DEPS ile_train)
 ile_add_stage(eval
-  SOURCES src/eval/evaluator.cpp src/eval/chart.cpp
+  SOURCES src/eval/metrics.cpp src/eval/evaluator.cpp src/eval/chart.cpp
   DEPS ile_learner)
 ile_add_stage(io
-  SOURCES src/io/atomic_file.cpp src/io/output.cpp src/io/run_folder.cpp src/io/results.cpp src/io/report.cpp src/io/hdf5_file.cpp src/io/checkpoint.cpp
+  SOURCES src/io/atomic_file.cpp src/io/csv.cpp src/io/output.cpp src/io/run_folder.cpp src/io/results.cpp
+          src/io/report.cpp src/io/hdf5_file.cpp src/io/checkpoint.cpp
           src/io/bundle.cpp src/io/recognizer.cpp
   DEPS ile_eval nlohmann_json::nlohmann_json)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)
@@ -135,6 +137,7 @@ ile_add_test(memory metric LIBS ile_memory)
 ile_add_test(memory cluster-memory LIBS ile_memory)
 ile_add_test(train finetuner LIBS ile_train ile_eval AVX2_PASS)
 ile_add_test(learner learner LIBS ile_eval AVX2_PASS)
+ile_add_test(eval metrics LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
 ile_add_test(io checkpoint LIBS ile_io)
 ile_add_test(cli run LIBS ile_io)

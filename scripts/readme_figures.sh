@@ -5,6 +5,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 build/ile run --config configs/default.toml --output.dir runs/readme-default --overwrite
 cp runs/readme-default/accuracy.png scripts/figures/default-accuracy.png
+for picture in accuracy_matrix confusion per_class; do
+  cp runs/readme-default/$picture.png scripts/figures/default-$picture.png
+done
 build/ile ablate --config configs/ablation-fashion.toml --output.dir runs/readme-ablation
 cp runs/readme-ablation/accuracy.png scripts/figures/ablation-accuracy.png
 cp runs/readme-ablation/time.png scripts/figures/ablation-time.png

@@ -54,6 +54,12 @@ struct KnnBench {
 };
 
 void bench_knn(const KnnBench& b) {
+  // Queries, centroids and the query x centroid product, as floats.
+  const double gigabytes =
+      4.0 * (double(b.queries) * b.dim + double(b.centroids) * b.dim + double(b.queries) * b.centroids) / 1e9;
+  if (gigabytes > 8)
+    throw CLI::ValidationError("bench knn", "--queries, --centroids and --dim need " + std::to_string(gigabytes) +
+                                                " GB of floats; at most 8 GB is allowed");
   const int threads = configure_threads(b.threads);
   std::mt19937 random(0);
   const memory::Matrix queries = random_unit_rows(b.queries, b.dim, random);
@@ -113,7 +119,16 @@ std::map<std::string, double> python_figures(const EncoderBench& b, int threads)
   }
   const nlohmann::json figures = nlohmann::json::parse(output, nullptr, false);
   if (!figures.is_object()) return {};
-  return figures.get<std::map<std::string, double>>();
+  std::map<std::string, double> parsed;
+  for (const auto& [name, value] : figures.items()) {
+    if (!value.is_number()) {
+      spdlog::warn("the PyTorch side ({}) printed {} = {}, not a number: its figures are left out", command, name,
+                   value.dump());
+      return {};
+    }
+    parsed[name] = value.get<double>();
+  }
+  return parsed;
 }
 
 std::map<std::string, double> ile_figures(const EncoderBench& b, encoders::EncoderImpl& encoder,
@@ -208,14 +223,15 @@ void bench_encoder(const EncoderBench& b) {
 
 void add_bench_command(CLI::App& app) {
   auto* bench = app.add_subcommand("bench", "benchmarks that print figures");
+  bench->fallthrough();  // `ile bench core50 --config F`: --config is the top level's
   bench->require_subcommand(1);
   auto* knn = bench->add_subcommand("knn", "k-NN prediction against a plain GEMM of the same shape");
   auto b = std::make_shared<KnnBench>();
-  knn->add_option("--queries", b->queries, "query vectors")->check(CLI::PositiveNumber)->capture_default_str();
-  knn->add_option("--centroids", b->centroids, "centroids in memory")->check(CLI::PositiveNumber)->capture_default_str();
-  knn->add_option("--dim", b->dim, "dimension")->check(CLI::PositiveNumber)->capture_default_str();
-  knn->add_option("--k", b->k, "neighbours")->check(CLI::PositiveNumber)->capture_default_str();
-  knn->add_option("--repeats", b->repeats, "timed runs (best is reported)")->check(CLI::PositiveNumber)->capture_default_str();
+  knn->add_option("--queries", b->queries, "query vectors")->check(count_within(1, 1e6))->capture_default_str();
+  knn->add_option("--centroids", b->centroids, "centroids in memory")->check(count_within(1, 1e6))->capture_default_str();
+  knn->add_option("--dim", b->dim, "dimension")->check(count_within(1, 65536))->capture_default_str();
+  knn->add_option("--k", b->k, "neighbours")->check(count_within(1, 1000))->capture_default_str();
+  knn->add_option("--repeats", b->repeats, "timed runs (best is reported)")->check(count_within(1, 1e9))->capture_default_str();
   knn->add_option("--metric", b->metric, "euclidean, cosine or bhattacharyya")
       ->check(CLI::IsMember(memory::metric_names()))
       ->capture_default_str();
@@ -228,12 +244,12 @@ void add_bench_command(CLI::App& app) {
       ->check(CLI::IsMember(encoders::encoder_archs()))
       ->capture_default_str();
   encoder->add_option("--size", e->size, "input side in pixels")->check(CLI::Range(32, 1024))->capture_default_str();
-  encoder->add_option("--batch", e->batch, "images per step")->check(CLI::PositiveNumber)->capture_default_str();
+  encoder->add_option("--batch", e->batch, "images per step")->check(count_within(1, 1e9))->capture_default_str();
   encoder->add_option("--iterations", e->iterations, "timed steps per measure and round")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   encoder->add_option("--rounds", e->rounds, "rounds, ILE then PyTorch in each (the best round is reported)")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   encoder->add_option("--python", e->python, "also time torchvision in /usr/bin/python3 (scripts/bench_encoder.py)")
       ->capture_default_str();

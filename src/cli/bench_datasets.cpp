@@ -42,8 +42,15 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
                                     {"runtime", runtime_json(threads)}};
     io::write_run_outputs(c.output_dir / ("fold-" + user), run.record, context, c.variant + " - " + fold.description);
     runs.push_back({user, run.record});
+    const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
+    const auto or_null = [](const std::optional<double>& v) -> nlohmann::json {
+      return v ? nlohmann::json(*v) : nlohmann::json();
+    };
     fold_results.push_back({{"fold", user},
                             {"accuracy", run.record.steps.back().evaluation.accuracy},
+                            {"average_accuracy", or_null(figures.average_accuracy)},
+                            {"forgetting", or_null(figures.forgetting)},
+                            {"bwt", or_null(figures.bwt)},
                             {"steps", run.record.steps.size()}});
     spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds.size(), user,
                  100 * run.record.steps.back().evaluation.accuracy);
@@ -51,10 +58,18 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
   std::vector<double> finals;
   for (const io::FoldRun& run : runs) finals.push_back(run.record.steps.back().evaluation.accuracy);
   const io::MeanStd summary = io::mean_std(finals);
-  const nlohmann::json results = {{"config", effective_config(command)},
-                                  {"folds", fold_results},
-                                  {"accuracy_mean", summary.mean},
-                                  {"accuracy_std", summary.std}};
+  nlohmann::json results = {{"config", effective_config(command)},
+                            {"folds", fold_results},
+                            {"accuracy_mean", summary.mean},
+                            {"accuracy_std", summary.std}};
+  for (const char* figure : {"average_accuracy", "forgetting", "bwt"}) {
+    std::vector<double> values;
+    for (const nlohmann::json& fold : fold_results)
+      if (!fold.at(figure).is_null()) values.push_back(fold.at(figure).get<double>());
+    const io::MeanStd m = io::mean_std(values);
+    results[std::string(figure) + "_mean"] = m.mean;
+    results[std::string(figure) + "_std"] = m.std;
+  }
   io::write_file_atomically(c.output_dir / "mhri.json", results.dump(2) + "\n");
   io::write_folds(c.output_dir, "mhri", runs, "MHRI leave-one-user-out: " + c.variant);
   spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} folds; wrote {}", c.variant, 100 * summary.mean, 100 * summary.std,

@@ -9,6 +9,7 @@
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
 #include "ile/eval/evaluator.h"
+#include "ile/io/atomic_file.h"
 #include "ile/learner/learner.h"
 #include "ile/train/finetuner.h"
 
@@ -240,13 +241,16 @@ Seconds ile_step(const StepBench& b, const Workload& w) {
                learner.memory().size(), seconds_since(start), w.batch.size(), b.views, b.epochs_head, b.epochs_all,
                w.test.size());
   updater.enabled = true;
-  eval::Evaluator evaluator(w.test);
+  data::Stream stream;  // the two batches as a stream, for the test's experiences
+  stream.train_batches = {w.fill, w.batch};
+  stream.test = w.test;
+  eval::Evaluator evaluator(w.test, eval::label_experiences(stream));
   const learner::StepTimings t = learner.learn(w.batch);
   if (learner.memory().size() != b.views)
     throw std::logic_error("bench step: the memory holds " + std::to_string(learner.memory().size()) +
                            " views after the batch, not " + std::to_string(b.views));
   const train::FinetuneTimings f = finetuner.last_timings();
-  const eval::Evaluation e = evaluator.evaluate(learner);
+  const eval::Evaluation e = evaluator.evaluate(learner, stream.train_batches.size());
   Seconds s = {{"describe", t.describe},
                {"insert", t.insert},
                {"preprocess", f.preprocess},
@@ -493,22 +497,54 @@ std::vector<std::size_t> stored_trajectory(const data::Core50Lists& lists, std::
   return stored;
 }
 
-double cost(const nlohmann::json& costs, const char* key) {
-  if (!costs.contains(key)) throw std::runtime_error(std::string("costs: missing ") + key);
-  return costs[key].get<double>();
+// One of kCostKeys, which check_costs has checked.
+double cost(const nlohmann::json& costs, const char* key) { return costs.at(key).get<double>(); }
+
+// The costs a projection needs, each a non-negative number of seconds.
+constexpr const char* kCostKeys[] = {"describe_per_view",      "insert_per_view",         "preprocess_per_stored",
+                                     "features_per_stored",    "head_per_stored_epoch",   "phase2_per_stored_epoch",
+                                     "update_other_per_step",  "reembed_per_stored",      "test_describe_per_view",
+                                     "test_predict_per_view_centroid"};
+
+void check_costs(const nlohmann::json& measurement) {
+  if (!measurement.is_object() || !measurement.contains("costs") || !measurement["costs"].is_object())
+    throw std::invalid_argument("no \"costs\" object");
+  if (measurement.contains("config") && !measurement["config"].is_object())
+    throw std::invalid_argument("\"config\" is not an object");
+  for (const char* key : kCostKeys) {
+    const nlohmann::json& costs = measurement["costs"];
+    if (!costs.contains(key)) throw std::invalid_argument(std::string("costs.") + key + " is missing");
+    if (!costs[key].is_number() || !(costs[key].get<double>() >= 0))
+      throw std::invalid_argument(std::string("costs.") + key + " must be a non-negative number of seconds");
+  }
 }
 
+// config.section.key of a results.json, in [low, high] (a number, or its text as older runs wrote it), else
+// `fallback` when the key is absent.
 template <typename T>
-T config_value(const nlohmann::json& config, const char* section, const char* key, T fallback) {
-  if (!config.contains(section) || !config[section].contains(key)) return fallback;
+T config_value(const nlohmann::json& config, const char* section, const char* key, T fallback, double low,
+               double high) {
+  if (!config.is_object() || !config.contains(section) || !config[section].contains(key)) return fallback;
   const nlohmann::json& v = config[section][key];
-  if (v.is_string()) {
+  const std::string name = std::string(section) + "." + key;
+  double value = 0;
+  if (v.is_boolean()) {
+    value = v.get<bool>();
+  } else if (v.is_number()) {
+    value = v.get<double>();
+  } else if (v.is_string()) {
     const std::string text = v.get<std::string>();
-    if constexpr (std::is_same_v<T, bool>) return text == "true" || text == "1";
-    else return static_cast<T>(std::stod(text));
+    char* end = nullptr;
+    value = text == "true" ? 1 : text == "false" ? 0 : std::strtod(text.c_str(), &end);
+    if (end != nullptr && (text.empty() || *end != '\0'))
+      throw std::invalid_argument("config." + name + " is \"" + text + "\", not a number");
+  } else {
+    throw std::invalid_argument("config." + name + " is not a number");
   }
-  if constexpr (std::is_same_v<T, bool>) return v.is_boolean() ? v.get<bool>() : v.get<double>() != 0;
-  else return static_cast<T>(v.get<double>());
+  if (!(value >= low && value <= high))
+    throw std::invalid_argument("config." + name + " = " + v.dump() + " is outside [" + std::to_string(low) + ", " +
+                                std::to_string(high) + "]");
+  return static_cast<T>(value);
 }
 
 void bench_project(ProjectBench p) {
@@ -517,15 +553,18 @@ void bench_project(ProjectBench p) {
   if (!p.out.empty()) staged.emplace(p.out, bench_json_output(), p.force);
   nlohmann::json measured_run;
   if (!p.against.empty()) {
-    std::ifstream in(p.against);
-    if (!in) throw std::runtime_error("cannot read " + p.against.string());
-    measured_run = nlohmann::json::parse(in);
-    const nlohmann::json& config = measured_run["config"];
-    p.epochs_all = config_value<int>(config, "train", "all_epochs", p.epochs_all);
-    p.epochs_head = config_value<int>(config, "train", "head_epochs", p.epochs_head);
-    p.cap = config_value<std::size_t>(config, "memory", "cap", p.cap);
-    p.test_subsample = config_value<std::size_t>(config, "data", "test_subsample", p.test_subsample);
-    p.full_test_at_end = config_value<bool>(config, "data", "full_test_at_end", p.full_test_at_end);
+    measured_run = io::read_json_file(p.against);
+    try {
+      const nlohmann::json& config = measured_run.at("config");
+      if (!config.is_object()) throw std::invalid_argument("\"config\" is not an object");
+      p.epochs_all = config_value<int>(config, "train", "all_epochs", p.epochs_all, 0, 1e6);
+      p.epochs_head = config_value<int>(config, "train", "head_epochs", p.epochs_head, 0, 1e6);
+      p.cap = config_value<std::size_t>(config, "memory", "cap", p.cap, 0, 1e9);
+      p.test_subsample = config_value<std::size_t>(config, "data", "test_subsample", p.test_subsample, 1, 1e9);
+      p.full_test_at_end = config_value<bool>(config, "data", "full_test_at_end", p.full_test_at_end, 0, 1);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(p.against.string() + ": not the results.json of an ile run (" + e.what() + ")");
+    }
     spdlog::info("projecting with the settings of {}: {} + {} epochs, S = {}, test subsample {}", p.against.string(),
                  p.epochs_head, p.epochs_all, p.cap, p.test_subsample);
   }
@@ -534,9 +573,12 @@ void bench_project(ProjectBench p) {
 
   nlohmann::json measurement;
   if (!p.costs.empty()) {
-    std::ifstream in(p.costs);
-    if (!in) throw std::runtime_error("cannot read " + p.costs.string());
-    measurement = nlohmann::json::parse(in);
+    measurement = io::read_json_file(p.costs);
+    try {
+      check_costs(measurement);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(p.costs.string() + ": not the JSON of `ile bench step` (" + e.what() + ")");
+    }
   } else {
     spdlog::info("measuring per-view costs with a short bench step ({} views, {} + {} epochs)", p.measure.views,
                  p.measure.epochs_head, p.measure.epochs_all);
@@ -609,7 +651,11 @@ void bench_project(ProjectBench p) {
   double total = 0;
   for (const auto& [key, value] : projected) total += value;
 
-  const nlohmann::json& mc = measurement["config"];
+  const nlohmann::json mc = measurement.value("config", nlohmann::json::object());
+  const auto shown = [&](const char* key) {
+    if (!mc.contains(key)) return std::string("?");
+    return mc[key].is_string() ? mc[key].get<std::string>() : mc[key].dump();
+  };
   std::printf("projection: CORe50 %s run %d (%s), inc+d+r, S = %zu, %d + %d epochs, test every %zu%s\n",
               p.scenario.c_str(), p.run, lists.run_dir.string().c_str(), p.cap, p.epochs_head, p.epochs_all,
               subsample, p.full_test_at_end ? " (all at the last step, and the subsample)" : "");
@@ -623,15 +669,16 @@ void bench_project(ProjectBench p) {
   for (std::size_t t = 0; t < steps; ++t) std::printf("%s%zu", t == 0 ? " " : ",", stored[t]);
   std::printf("\n");
   std::printf("measurement (%s): %s at %s px, %s stored views, %s + %s epochs, %s thread(s), %s\n",
-              p.costs.empty() ? "made now" : p.costs.string().c_str(), mc.value("arch", std::string("?")).c_str(),
-              mc.contains("size") ? mc["size"].dump().c_str() : "?",
-              mc.contains("views") ? mc["views"].dump().c_str() : "?",
-              mc.contains("epochs_head") ? mc["epochs_head"].dump().c_str() : "?",
-              mc.contains("epochs_all") ? mc["epochs_all"].dump().c_str() : "?",
-              mc.contains("threads") ? mc["threads"].dump().c_str() : "?",
-              mc.value("allocator", std::string("?")).c_str());
+              p.costs.empty() ? "made now" : p.costs.string().c_str(), shown("arch").c_str(),
+              shown("size").c_str(),
+              shown("views").c_str(),
+              shown("epochs_head").c_str(),
+              shown("epochs_all").c_str(),
+              shown("threads").c_str(),
+              shown("allocator").c_str());
   std::printf("| per-view cost | ms | img/s |\n|---|---:|---:|\n");
   for (const auto& [key, value] : c.items()) {
+    if (std::find(std::begin(kCostKeys), std::end(kCostKeys), key) == std::end(kCostKeys)) continue;
     const double v = value.get<double>();
     const bool per_image = key != "update_other_per_step" && key != "test_predict_per_view_centroid";
     if (key == "test_predict_per_view_centroid")
@@ -718,27 +765,27 @@ void add_step_options(CLI::App& command, StepBench& b, bool measurement_only) {
   const std::string prefix = measurement_only ? "measurement: " : "";
   command.add_option(measurement_only ? "--measure-views" : "--views", b.views,
                      prefix + "stored views the update trains on (after the new batch is inserted)")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   command.add_option(measurement_only ? "--measure-batch-views" : "--batch-views", b.batch_views,
                      prefix + "views of the new batch (one new label)")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   command.add_option(measurement_only ? "--measure-epochs-all" : "--epochs-all", b.epochs_all, prefix + "phase 2 epochs")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 1e9))
       ->capture_default_str();
   command.add_option(measurement_only ? "--measure-epochs-head" : "--epochs-head", b.epochs_head,
                      prefix + "phase 1 epochs")
-      ->check(CLI::NonNegativeNumber)
+      ->check(count_within(0, 1e9))
       ->capture_default_str();
   command.add_option(measurement_only ? "--measure-test" : "--test", b.test, prefix + "test views")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   command.add_option("--train-batch", b.train_batch, "views per SGD step (changes results)")
       ->check(CLI::Range(2, 4096))
       ->capture_default_str();
   command.add_option("--encoder-batch", b.encoder_batch, "images per inference forward pass")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   command.add_option("--channels-last", b.channels_last, "channels_last layout")->capture_default_str();
   command.add_option("--optimize-inference", b.optimize_inference,
@@ -746,7 +793,9 @@ void add_step_options(CLI::App& command, StepBench& b, bool measurement_only) {
       ->capture_default_str();
   command.add_option("--in-memory", b.in_memory, "batch and test views decoded up front (no PNG decode timed)")
       ->capture_default_str();
-  command.add_option("--seed", b.seed, "seed of the views, the network and the minibatch order")->capture_default_str();
+  command.add_option("--seed", b.seed, "seed of the views, the network and the minibatch order")
+      ->check(count_within(0, kMaxSeed))
+      ->capture_default_str();
   add_threads_option(command, b.threads);
 }
 
@@ -761,7 +810,7 @@ void add_step_benchmarks(CLI::App& bench) {
   step->add_option("--compare", b->compare, "also run scripts/reference_step.py (PyTorch eager) and print the ratios")
       ->capture_default_str();
   step->add_option("--repeats", b->repeats, "ile and PyTorch alternately this many times; best per stage reported")
-      ->check(CLI::PositiveNumber)
+      ->check(count_within(1, 1e9))
       ->capture_default_str();
   step->add_option("--out", b->out, "write the measurement and per-view costs as JSON (for bench project-core50)");
   add_force_flag(*step, b->force);

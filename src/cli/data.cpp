@@ -149,7 +149,7 @@ void add_data_command(CLI::App& app) {
   describe_command->add_option("--filelists", d->filelists, "the official batches_filelists folder")->required();
   describe_command->add_option("--scenario", d->scenario, "ni, nc, nic, nicv2_79, nicv2_196, nicv2_391 or nicv2_<N>")
       ->capture_default_str();
-  describe_command->add_option("--run", d->run, "run number")->check(CLI::NonNegativeNumber)->capture_default_str();
+  describe_command->add_option("--run", d->run, "run number")->check(count_within(0, 1e9))->capture_default_str();
   describe_command->add_option("--root", d->root, "also count missing images under this CORe50 root");
   describe_command->callback([d] { describe(*d); });
 
@@ -173,9 +173,13 @@ void add_data_command(CLI::App& app) {
   synth_command->add_option("--objects", s->objects, "objects o1..oN")->capture_default_str();
   synth_command->add_option("--sessions", s->sessions, "sessions s1..sN (s3, s7, s10 are test)")->capture_default_str();
   synth_command->add_option("--frames", s->frames, "frames per object and session")->capture_default_str();
-  synth_command->add_option("--size", s->size, "image side in pixels")->capture_default_str();
+  synth_command->add_option("--size", s->size, "image side in pixels")
+      ->check(count_within(8, 1024))
+      ->capture_default_str();
   synth_command->add_option("--batches", s->batches, "training batches (folder NIC_v2_<batches>)")->capture_default_str();
-  synth_command->add_option("--seed", s->seed, "seed of the batch order")->capture_default_str();
+  synth_command->add_option("--seed", s->seed, "seed of the batch order")
+      ->check(count_within(0, kMaxSeed))
+      ->capture_default_str();
   synth_command->callback([s, synth_force] { synthesize(*s, *synth_force); });
 }
 

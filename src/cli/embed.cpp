@@ -98,8 +98,10 @@ void add_embed_command(CLI::App& app) {
   command->add_option("--size", o->encoder.input_size, "input side in pixels")->check(CLI::Range(32, 1024))->capture_default_str();
   command->add_option("--normalize", o->encoder.normalize, "L2-normalise embeddings")->capture_default_str();
   command->add_option("--gap512", o->encoder.gap512, "vgg16: pooled conv features instead of fc7")->capture_default_str();
-  command->add_option("--batch", o->encoder.batch_size, "images per forward pass")->check(CLI::PositiveNumber)->capture_default_str();
-  command->add_option("--seed", o->encoder.seed, "seed of the random init when no weights are given")->capture_default_str();
+  command->add_option("--batch", o->encoder.batch_size, "images per forward pass")->check(count_within(1, 4096))->capture_default_str();
+  command->add_option("--seed", o->encoder.seed, "seed of the random init when no weights are given")
+      ->check(count_within(0, kMaxSeed))
+      ->capture_default_str();
   command->add_option("--manifest", o->manifest, "embed every row of a manifest CSV (train rows, then test rows)");
   command->add_option("--out", o->out, "CSV file to write")->required();
   add_force_flag(*command, o->force);

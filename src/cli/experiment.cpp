@@ -5,6 +5,7 @@
 #include "ile/data/image_pack.h"
 #include "ile/data/manifest.h"
 #include "ile/data/mhri.h"
+#include "ile/data/utf8.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/cpu_isa.h"
 #include "ile/io/results.h"
@@ -27,6 +28,8 @@ const std::vector<std::string>& variant_names() {
 
 void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases aliases) {
   const bool core50 = aliases == DataAliases::core50;
+  // Every setting must be recordable before anything runs, not only when the first results are written.
+  run.parse_complete_callback([&run] { effective_config(run); });
   const auto name = [](const std::string& option, bool alias) {
     return "--data." + option + (alias ? ",--" + option : "");
   };
@@ -82,7 +85,9 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option("--data.test_per_class", c.fashion.test_per_class, "fashion_mnist: test images per class (0 = all)")
       ->check(count_within(0, 1e7))
       ->capture_default_str();
-  run.add_option("--data.seed", c.fashion.seed, "fashion_mnist: seed of the in-batch shuffle")->capture_default_str();
+  run.add_option("--data.seed", c.fashion.seed, "fashion_mnist: seed of the in-batch shuffle")
+      ->check(count_within(0, kMaxSeed))
+      ->capture_default_str();
   run.add_option("--descriptor.kind", c.descriptor.kind, "raw, hc_rgb, hog, bow_orb, mobilenet_v2, resnet50 or vgg16")
       ->check(CLI::IsMember(descriptors::descriptor_kinds()))
       ->capture_default_str();
@@ -145,6 +150,7 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       ->check(within(0, 1e3))
       ->capture_default_str();
   run.add_option("--train.seed", c.finetune.seed, "seed of the minibatch order and of augmentation")
+      ->check(count_within(0, kMaxSeed))
       ->capture_default_str();
   run.add_option("--train.augment", c.finetune.augment, "random horizontal flips in phase 2")->capture_default_str();
   run.add_option("--memory.cap", c.cap, "clusters kept per label, S, for the +d variants (0 = unlimited)")
@@ -166,7 +172,9 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
                  "predict `unknown` when the nearest centroid is farther than this (0 = off)")
       ->check(within(0, 1e30))
       ->capture_default_str();
-  run.add_option("--run.seed", c.seed, "seed of the random memory policy and of a CNN's random init")->capture_default_str();
+  run.add_option("--run.seed", c.seed, "seed of the random memory policy and of a CNN's random init")
+      ->check(count_within(0, kMaxSeed))
+      ->capture_default_str();
   add_threads_option(run, c.threads, "--run.threads");
   run.add_option("--checkpoint.every", c.checkpoint_every,
                  "ile run / bench core50: write a checkpoint after every n batches and after the last (0 = never)")
@@ -226,6 +234,8 @@ nlohmann::json effective_config(const CLI::App& command) {
     const auto dot = name.find('.');
     if (dot == std::string::npos) continue;
     const std::string value = option->count() > 0 ? option->as<std::string>() : option->get_default_str();
+    if (!data::is_valid_utf8(value))
+      throw CLI::ValidationError("--" + name, "is not valid UTF-8: results.json and checkpoints record it as text");
     config[name.substr(0, dot)][name.substr(dot + 1)] = typed(value);
   }
   return config;
@@ -447,8 +457,14 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
                                   {"memory", memory_table(run)},
                                   {"runtime", runtime_json(threads)}};
   io::write_run_outputs(c.output_dir, run.record, context, c.variant + " - " + stream.description);
-  spdlog::info("final accuracy {:.2f}% after {} steps in {:.1f} s; wrote {}",
+  const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
+  const auto percent = [](const std::optional<double>& v) -> std::string {
+    return v ? fmt::format("{:.2f}%", 100 * *v) : "–";
+  };
+  spdlog::info("final accuracy {:.2f}% (average over experiences {}, forgetting {}, BWT {}) after {} steps in "
+               "{:.1f} s; wrote {}",
                run.record.steps.empty() ? 0.0 : 100 * run.record.steps.back().evaluation.accuracy,
+               percent(figures.average_accuracy), percent(figures.forgetting), percent(figures.bwt),
                run.record.steps.size(), run.record.seconds, (c.output_dir / "results.json").string());
 }
 

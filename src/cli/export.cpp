@@ -3,6 +3,7 @@
 
 #include "ile/data/stream.h"
 #include "ile/io/bundle.h"
+#include "ile/io/csv.h"
 #include "ile/io/recognizer.h"
 
 #include <opencv2/core.hpp>
@@ -20,23 +21,22 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// One shell word, whatever `text` holds: single-quoted, each ' written as '\''.
+std::string shell_word(const std::string& text) {
+  std::string word = "'";
+  for (const char c : text) word += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return word + "'";
+}
+
 // scripts/export_torchscript.py with Debian's python, which has torch and torchvision.
 void make_torchscript(const fs::path& tensors, const fs::path& out) {
   const char* source_dir = std::getenv("ILE_SOURCE_DIR");
   const std::string script =
       (source_dir ? std::string(source_dir) + "/scripts" : std::string(ILE_SCRIPTS_DIR)) + "/export_torchscript.py";
-  const std::string command =
-      "/usr/bin/python3 '" + script + "' --tensors '" + tensors.string() + "' --out '" + out.string() + "'";
+  const std::string command = "/usr/bin/python3 " + shell_word(script) + " --tensors " + shell_word(tensors.string()) +
+                              " --out " + shell_word(out.string());
   if (std::system(command.c_str()) != 0)
     throw std::runtime_error("the TorchScript export failed: " + command);
-}
-
-// RFC 4180: a field with a comma, quote or line break is quoted, its quotes doubled.
-std::string csv_field(const std::string& text) {
-  if (text.find_first_of(",\"\r\n") == std::string::npos) return text;
-  std::string quoted = "\"";
-  for (const char c : text) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return quoted + "\"";
 }
 
 // Decoded as training decodes images (gray stays gray), so that descriptors see the same input.
@@ -45,6 +45,17 @@ cv::Mat read_image(const std::string& path) {
   sample.path = path;
   sample.origin = path;
   return data::load_image(sample);
+}
+
+// Runs `use` on the image at `path`; its errors then name the path too.
+template <typename Use>
+auto with_image(const std::string& path, Use&& use) {
+  const cv::Mat image = read_image(path);  // names the path itself
+  try {
+    return use(image);
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + ": " + e.what());
+  }
 }
 
 struct ClassifyBench {
@@ -116,8 +127,8 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
     std::size_t failed = 0;
     for (const std::string& path : *images) {
       try {
-        const Recognition r = recognizer.classify(read_image(path));
-        std::printf("%s,%s,%.3f,%.6f\n", csv_field(path).c_str(), csv_field(r.label).c_str(), r.confidence,
+        const Recognition r = with_image(path, [&](const cv::Mat& image) { return recognizer.classify(image); });
+        std::printf("%s,%s,%.3f,%.6f\n", io::csv_field(path).c_str(), io::csv_field(r.label).c_str(), r.confidence,
                     r.distance);
       } catch (const std::exception& e) {  // the other images are still classified
         spdlog::error("{}", e.what());
@@ -142,7 +153,8 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
     }
     configure_threads(*threads);
     Recognizer recognizer = Recognizer::open(*bundle);
-    for (const std::string& path : *images) recognizer.teach(read_image(path), *label);
+    for (const std::string& path : *images)
+      with_image(path, [&](const cv::Mat& image) { recognizer.teach(image, *label); });
     recognizer.save();
     spdlog::info("taught {} view(s) of '{}'; {} labels; saved {}", images->size(), *label, recognizer.labels().size(),
                  bundle->string());
@@ -152,7 +164,7 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
   auto b = std::make_shared<ClassifyBench>();
   bench_command->add_option("--bundle", b->bundle, "bundle folder from `ile export`")->required();
   bench_command->add_option("images", b->images, "images to classify in turn (default: one random 128 px view)");
-  bench_command->add_option("--repeats", b->repeats, "timed calls")->check(CLI::PositiveNumber)->capture_default_str();
+  bench_command->add_option("--repeats", b->repeats, "timed calls")->check(count_within(1, 1e9))->capture_default_str();
   add_threads_option(*bench_command, b->threads);
   bench_command->callback([b] { bench_classify(*b); });
 }

@@ -1,6 +1,8 @@
 #include "commands.h"
 #include "runtime.h"
 
+#include <opencv2/core/utils/logger.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include <exception>
@@ -8,6 +10,10 @@
 int main(int argc, char** argv) {
   ile::cli::configure_allocator();
   ile::cli::configure_numerics();
+  // Logs and errors go to stderr, so that stdout carries only results (classify's CSV, bench figures).
+  spdlog::set_default_logger(spdlog::stderr_color_mt("ile"));
+  // ILE reports unreadable images itself, naming where they were listed; OpenCV's own warnings would repeat it.
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
   CLI::App app{"ILE: incrementally learned embeddings, continual object learning on CPUs", "ile"};
   app.set_version_flag("--version", std::string("ile ") + ILE_VERSION);
   app.require_subcommand(1);

@@ -114,8 +114,16 @@ std::string option_text(const toml::node& value, const std::string& file, const 
 }  // namespace
 
 std::vector<CLI::ConfigItem> SectionedConfig::from_config(std::istream& input) const {
-  const std::vector<CLI::App*> given = root_.get_subcommands();
-  if (given.empty()) throw CLI::ConfigError("--config needs a subcommand that takes it, e.g. `ile run --config F`");
+  // The keys belong to the innermost subcommand given ("bench core50" as well as "run").
+  std::vector<std::string> parents;
+  const CLI::App* command = &root_;
+  while (!command->get_subcommands().empty()) {
+    command = command->get_subcommands().front();
+    parents.push_back(command->get_name());
+  }
+  if (parents.empty()) throw CLI::ConfigError("--config needs a subcommand that takes it, e.g. `ile run --config F`");
+  std::string command_name = parents.front();
+  for (std::size_t i = 1; i < parents.size(); ++i) command_name += " " + parents[i];
   const std::string file = root_.get_option("--config")->as<std::string>();
   const std::string text{std::istreambuf_iterator<char>(input), std::istreambuf_iterator<char>()};
   toml::table table;
@@ -144,8 +152,11 @@ std::vector<CLI::ConfigItem> SectionedConfig::from_config(std::istream& input) c
     for (const auto& [key, value] : *entries) {
       CLI::ConfigItem item;
       item.name = std::string(section.str()) + "." + std::string(key.str());
-      item.parents = {given.front()->get_name()};
+      item.parents = parents;
       if (value.is_table()) throw CLI::ConfigError(where(file, value.source()) + ": " + item.name + " is a table");
+      if (command->get_option_no_throw("--" + item.name) == nullptr)
+        throw CLI::ConfigError(where(file, value.source()) + ": unknown key " + item.name + " for `ile " +
+                               command_name + "` (`ile " + command_name + " --help` lists the keys)");
       if (const toml::array* values = value.as_array()) {
         for (const toml::node& element : *values) item.inputs.push_back(option_text(element, file, item.name));
       } else {
@@ -165,9 +176,12 @@ void add_config_option(CLI::App& root) {
 
 io::OutputKind bench_json_output() {
   return {"a benchmark JSON", false, [](const std::filesystem::path& file) {
-            std::ifstream in(file);
-            const nlohmann::json json = nlohmann::json::parse(in, nullptr, false);
-            return json.is_object() && json.contains("bench");
+            try {
+              const nlohmann::json json = io::read_json_file(file);
+              return json.is_object() && json.contains("bench");
+            } catch (const std::runtime_error&) {  // not JSON, or not a regular file: not a benchmark JSON
+              return false;
+            }
           }};
 }
 

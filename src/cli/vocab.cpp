@@ -109,10 +109,13 @@ void add_vocab_command(CLI::App& app) {
       ->check(CLI::ExistingPath);
   build->add_option("--words", options->words, "Number of visual words")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(count_within(1, 1e9));
   build->add_option("--size", options->side, "Side images are resized to before ORB; give bow_orb the same")
+      ->check(count_within(16, 4096))
       ->capture_default_str();
-  build->add_option("--seed", options->seed, "Seed of the k-means initialisation")->capture_default_str();
+  build->add_option("--seed", options->seed, "Seed of the k-means initialisation")
+      ->check(count_within(0, kMaxSeed))
+      ->capture_default_str();
   build->add_option("--out", options->out, "Vocabulary file to write (.yml, or .yml.gz to compress)")
       ->required();
   add_force_flag(*build, options->force);

@@ -2,6 +2,7 @@
 
 #include "ile/data/error.h"
 #include "ile/data/image_pack.h"
+#include "ile/data/utf8.h"
 
 #include <algorithm>
 #include <fstream>
@@ -27,8 +28,11 @@ bool is_file(const fs::path& path) {
 }
 
 std::string read_text(const fs::path& file) {
+  std::error_code error;
+  if (!fs::exists(file, error)) throw InputError(file, 0, "file not found");
+  if (!is_file(file)) throw InputError(file, 0, is_dir(file) ? "a folder, not a file" : "not a regular file");
   std::ifstream in(file, std::ios::binary);
-  if (!in) throw InputError(file, 0, is_file(file) ? "cannot open file" : "file not found");
+  if (!in) throw InputError(file, 0, "cannot open file");
   std::ostringstream text;
   text << in.rdbuf();
   std::string bytes = text.str();
@@ -113,7 +117,8 @@ fs::path run_dir(const fs::path& scenario_folder, int run) {
 
 std::vector<std::string> read_class_names(const fs::path& file) {
   std::vector<std::string> names;
-  for_each_line(read_text(file), [&](std::size_t, const std::string& line) {
+  for_each_line(read_text(file), [&](std::size_t number, const std::string& line) {
+    if (!is_valid_utf8(line)) throw InputError(file, number, "the class name is not valid UTF-8");
     const std::size_t first = line.find_first_not_of(" \t"), last = line.find_last_not_of(" \t");
     names.push_back(line.substr(first, last - first + 1));
   });

@@ -125,7 +125,7 @@ void validate(const FashionMnistConfig& config) {
                                 std::to_string(config.classes_per_batch));
   }
   if (!fs::is_directory(config.dir)) {
-    throw std::invalid_argument("fashion-mnist: directory " + config.dir.string() + " not found");
+    throw std::invalid_argument("fashion-mnist: directory '" + config.dir.string() + "' (data.dir) not found");
   }
 }
 

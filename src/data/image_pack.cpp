@@ -257,6 +257,18 @@ InputError corrupt(const fs::path& file, const std::string& what) {
   return InputError(file, 0, "corrupt image pack: " + what);
 }
 
+// libhdf5 reads a dataset's stored bytes by its file type: a damaged type or storage size makes it read past its
+// own buffers (found by fuzzing), so both are checked against what ILE wrote before any read.
+void require_stored(const H5::DataSet& dataset, const fs::path& file, const std::string& name,
+                    std::size_t element_bytes) {
+  if (dataset.getDataType().getSize() != element_bytes)
+    throw corrupt(file, "'" + name + "' does not hold " + std::to_string(element_bytes) + "-byte values");
+  hsize_t elements = 1;
+  for (hsize_t extent : dimensions(dataset)) elements *= extent;
+  if (elements * element_bytes > dataset.getStorageSize())
+    throw corrupt(file, "'" + name + "' is longer than the file stores");
+}
+
 }  // namespace
 
 struct ImagePack::Storage {
@@ -306,13 +318,16 @@ ImagePack::ImagePack(const fs::path& file) : file_(file) {
     storage->pixels = open_pixels(storage->pack, file);
 
     if (dimensions(paths).size() != 1) throw corrupt(file, "'paths' is not a text");
-    if (dimensions(paths)[0] > paths.getStorageSize()) throw corrupt(file, "'paths' is longer than the file stores");
+    require_stored(paths, file, "paths", 1);
     paths_ = read_paths(paths);
     const hsize_t count = paths_.size();
     if (dimensions(shapes) != std::vector<hsize_t>{count, 3}) throw corrupt(file, "'shapes' is not N x 3");
     if (dimensions(offsets) != std::vector<hsize_t>{count}) throw corrupt(file, "'offsets' is not N long");
+    require_stored(shapes, file, "shapes", 4);
+    require_stored(offsets, file, "offsets", 8);
     const std::vector<hsize_t> pixel_dims = dimensions(storage->pixels);
     if (pixel_dims.size() != 1) throw corrupt(file, "'pixels' is not a byte list");
+    require_stored(storage->pixels, file, "pixels", 1);
 
     storage->shapes.resize(count * 3);
     shapes.read(storage->shapes.data(), H5::PredType::NATIVE_INT32);

@@ -2,6 +2,7 @@
 
 #include "ile/data/error.h"
 #include "ile/data/image_pack.h"
+#include "ile/data/utf8.h"
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -193,6 +194,7 @@ Stream manifest_stream(const fs::path& csv_file, const std::shared_ptr<const Ima
     const std::string& split = fields[columns.split];
     if (path.empty()) throw row_error("empty path");
     if (label.empty()) throw row_error("label-free row: the label is empty");
+    if (!is_valid_utf8(label)) throw row_error("the label is not valid UTF-8");
     const bool train = split == "train";
     if (!train && split != "test") throw row_error("split must be train or test, got '" + split + "'");
     std::optional<long long> batch;
@@ -210,7 +212,9 @@ Stream manifest_stream(const fs::path& csv_file, const std::shared_ptr<const Ima
     } else {
       const fs::path image_path = csv_file.parent_path() / path;
       std::error_code error;
-      if (!fs::exists(image_path, error)) throw row_error("image not found: " + image_path.string());
+      if (!fs::is_regular_file(image_path, error))
+        throw row_error((fs::exists(image_path, error) ? "not a regular file: " : "image not found: ") +
+                        image_path.string());
       if (!cv::haveImageReader(image_path.string())) {
         throw row_error("unknown image format: " + image_path.string());
       }

@@ -8,6 +8,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <filesystem>
+#include <system_error>
 
 namespace ile::data {
 namespace {
@@ -36,6 +38,12 @@ int LabelSet::id(const std::string& name) {
 cv::Mat load_image(const Sample& sample) {
   if (!sample.image.empty()) return sample.image;
   if (sample.pack) return sample.pack->read(sample.path);
+  // A FIFO or device would block or never end: only regular files are read.
+  std::error_code error_code;
+  const auto status = std::filesystem::status(sample.path, error_code);
+  if (!std::filesystem::exists(status)) throw origin_error(sample, "image " + sample.path + " not found");
+  if (!std::filesystem::is_regular_file(status))
+    throw origin_error(sample, "image " + sample.path + " is not a regular file");
   // IMREAD_UNCHANGED keeps gray images single-channel; IMREAD_COLOR would triple them.
   cv::Mat image;
   try {

@@ -1,12 +1,16 @@
 #include "ile/io/atomic_file.h"
 
 #include <fcntl.h>
+#include <nlohmann/json.hpp>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstring>
+#include <fstream>
+#include <iterator>
 #include <stdexcept>
 #include <string>
+#include <system_error>
 
 namespace ile::io {
 
@@ -56,6 +60,23 @@ void write_file_atomically(const std::filesystem::path& path, std::string_view b
     fail(path, "cannot rename into place");
   }
   fsync_folder(path.parent_path());
+}
+
+nlohmann::json read_json_file(const std::filesystem::path& path) {
+  std::error_code error;
+  const auto status = std::filesystem::status(path, error);
+  if (!std::filesystem::exists(status)) throw std::runtime_error(path.string() + ": file not found");
+  if (!std::filesystem::is_regular_file(status)) throw std::runtime_error(path.string() + ": not a regular file");
+  std::ifstream in(path, std::ios::binary);
+  const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  if (in.bad()) throw std::runtime_error(path.string() + ": cannot be read");
+  try {
+    return nlohmann::json::parse(text);
+  } catch (const nlohmann::json::parse_error& e) {
+    throw std::runtime_error(path.string() + ": not JSON (byte " + std::to_string(e.byte) + ")");
+  } catch (const nlohmann::json::exception& e) {  // e.g. a number beyond double's range
+    throw std::runtime_error(path.string() + ": not JSON that ILE can read: " + e.what());
+  }
 }
 
 }  // namespace ile::io

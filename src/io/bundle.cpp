@@ -139,11 +139,10 @@ void check_file_entry(const nlohmann::json& entry, const fs::path& file, const s
 
 nlohmann::json read_bundle_manifest(const fs::path& bundle) {
   const fs::path file = bundle / "manifest.json";
-  std::ifstream in(file);
-  if (!in) throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
-  nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
-  if (manifest.is_discarded() || !manifest.is_object() || !manifest.contains("format") ||
-      manifest["format"] != kBundleFormat)
+  if (!fs::exists(file))
+    throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
+  nlohmann::json manifest = read_json_file(file);
+  if (!manifest.is_object() || !manifest.contains("format") || manifest["format"] != kBundleFormat)
     throw std::runtime_error(file.string() + ": not an ILE bundle manifest");
   if (!manifest.contains("version") || manifest["version"] != kBundleVersion)
     throw std::runtime_error(file.string() + ": bundle format version " + manifest.value("version", nlohmann::json()).dump() +
@@ -219,9 +218,12 @@ void write_bundle_memory(const fs::path& bundle, nlohmann::json& manifest, const
 }
 
 bool is_bundle(const fs::path& folder) {
-  std::ifstream in(folder / "manifest.json");
-  const nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
-  return manifest.is_object() && manifest.contains("format") && manifest["format"] == kBundleFormat;
+  try {
+    const nlohmann::json manifest = read_json_file(folder / "manifest.json");
+    return manifest.is_object() && manifest.contains("format") && manifest["format"] == kBundleFormat;
+  } catch (const std::runtime_error&) {  // no manifest, or not JSON: not a bundle
+    return false;
+  }
 }
 
 nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, const TorchScriptMaker& make_torchscript,

@@ -17,9 +17,44 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// A tally as [correct, total].
+eval::Tally tally_from(const nlohmann::json& j) {
+  eval::Tally t{j.at(0), j.at(1)};
+  if (t.correct > t.total) throw std::invalid_argument("a score has more correct answers than tested samples");
+  return t;
+}
+
+// Tallies by index, sparse: most experiences of a CORe50 NIC stream have no test samples, and the record grows
+// by a step's scores per batch. {"size": n, "tested": [[index, correct, total], ...]}.
+nlohmann::json tallies_json(const std::vector<eval::Tally>& tallies) {
+  nlohmann::json tested = nlohmann::json::array();
+  for (std::size_t i = 0; i < tallies.size(); ++i)
+    if (tallies[i].total > 0) tested.push_back({i, tallies[i].correct, tallies[i].total});
+  return {{"size", tallies.size()}, {"tested", tested}};
+}
+
+std::vector<eval::Tally> tallies_from(const nlohmann::json& j) {
+  const std::size_t size = j.at("size");
+  if (size > (std::size_t{1} << 24)) throw std::invalid_argument("a score list of " + std::to_string(size) + " entries");
+  std::vector<eval::Tally> tallies(size);
+  for (const nlohmann::json& entry : j.at("tested")) {
+    const std::size_t index = entry.at(0);
+    if (index >= size) throw std::invalid_argument("a score index beyond its list");
+    tallies[index] = tally_from({entry.at(1), entry.at(2)});
+  }
+  return tallies;
+}
+
 nlohmann::json evaluation_json(const eval::Evaluation& e) {
-  return {{"accuracy", e.accuracy}, {"correct", e.correct},   {"total", e.total},
-          {"unknown", e.unknown},   {"describe", e.describe_seconds}, {"predict", e.predict_seconds}};
+  return {{"accuracy", e.accuracy},
+          {"correct", e.correct},
+          {"total", e.total},
+          {"unknown", e.unknown},
+          {"describe", e.describe_seconds},
+          {"predict", e.predict_seconds},
+          {"per_experience", tallies_json(e.scores.per_experience)},
+          {"per_label", tallies_json(e.scores.per_label)},
+          {"seen", {e.scores.seen.correct, e.scores.seen.total}}};
 }
 
 eval::Evaluation evaluation_from(const nlohmann::json& j) {
@@ -30,6 +65,9 @@ eval::Evaluation evaluation_from(const nlohmann::json& j) {
   e.unknown = j.at("unknown");
   e.describe_seconds = j.at("describe");
   e.predict_seconds = j.at("predict");
+  e.scores.per_experience = tallies_from(j.at("per_experience"));
+  e.scores.per_label = tallies_from(j.at("per_label"));
+  e.scores.seen = tally_from(j.at("seen"));
   return e;
 }
 
@@ -48,7 +86,9 @@ nlohmann::json record_json(const eval::RunRecord& record) {
     if (s.subsampled) step["subsampled"] = evaluation_json(*s.subsampled);
     steps.push_back(step);
   }
-  return {{"seconds", record.seconds}, {"steps", steps}};
+  return {{"seconds", record.seconds},
+          {"steps", steps},
+          {"confusion", {{"labels", record.confusion.labels()}, {"counts", record.confusion.counts()}}}};
 }
 
 eval::RunRecord record_from(const nlohmann::json& j) {
@@ -68,6 +108,8 @@ eval::RunRecord record_from(const nlohmann::json& j) {
     if (step.contains("subsampled")) s.subsampled = evaluation_from(step.at("subsampled"));
     record.steps.push_back(s);
   }
+  const nlohmann::json& confusion = j.at("confusion");
+  record.confusion = eval::ConfusionMatrix::from_counts(confusion.at("labels"), confusion.at("counts"));
   return record;
 }
 

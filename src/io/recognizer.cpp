@@ -1,9 +1,11 @@
 #include "ile/io/recognizer.h"
 
 #include "hdf5_file.h"
+#include "ile/data/utf8.h"
 #include "ile/encoders/preprocess.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/bundle.h"
+#include "ile/learner/learner.h"
 
 #include <torch/csrc/jit/runtime/graph_executor.h>
 #include <torch/script.h>
@@ -65,7 +67,11 @@ Recognizer Recognizer::open(const fs::path& bundle) {
     throw std::runtime_error(memory_file.string() + ": not an ILE bundle memory");
   if (in.int_attribute("/", "version") != io::kBundleVersion)
     throw std::runtime_error(memory_file.string() + ": bundle memory of another format version");
-  state->labels = nlohmann::json::parse(in.text("/labels.json")).get<std::vector<std::string>>();
+  try {
+    state->labels = nlohmann::json::parse(in.text("/labels.json")).get<std::vector<std::string>>();
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(memory_file.string() + ": /labels.json is not a JSON list of names: " + e.what());
+  }
 
   const nlohmann::json& m = manifest.at("memory");
   memory::MemoryConfig config;
@@ -77,7 +83,11 @@ Recognizer Recognizer::open(const fs::path& bundle) {
   if (m.at("unknown_distance").get<float>() > 0) config.unknown_distance = m.at("unknown_distance").get<float>();
   config.seed = m.at("seed");
   state->memory = std::make_unique<memory::ClusterMemory>(config);
-  state->memory->restore(io::hdf5::read_memory_state(in, "/memory"));
+  try {
+    state->memory->restore(io::hdf5::read_memory_state(in, "/memory"));
+  } catch (const std::invalid_argument& e) {  // a consistent file whose state breaks the manifest's settings
+    throw std::runtime_error(memory_file.string() + ": its memory does not fit the manifest's: " + e.what());
+  }
   for (const memory::Cluster& cluster : state->memory->clusters())
     state->next_view_id = std::max(state->next_view_id, cluster.view_id + 1);
 
@@ -108,7 +118,9 @@ Recognizer Recognizer::open(const fs::path& bundle) {
 std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images) {
   std::vector<Recognition> results;
   if (images.empty()) return results;
-  for (const memory::Prediction& p : state_->memory->predict(state_->describe(images))) {
+  const descriptors::Matrix described = state_->describe(images);
+  learner::require_memory_width(*state_->memory, described, "the image(s)");
+  for (const memory::Prediction& p : state_->memory->predict(described)) {
     Recognition r;
     r.unknown = p.unknown();
     r.label_id = p.label;
@@ -130,6 +142,7 @@ void Recognizer::teach(const cv::Mat& image, const std::string& label) {
   const int id = static_cast<int>(known - state_->labels.begin());
   if (known == state_->labels.end()) state_->labels.push_back(label);
   const descriptors::Matrix described = state_->describe({image});
+  learner::require_memory_width(*state_->memory, described, "the image");
   state_->memory->insert(described.row(0), id, state_->next_view_id++);
 }
 
@@ -142,6 +155,7 @@ void check_label(const std::string& label) {
   if (std::all_of(label.begin(), label.end(), space)) throw std::invalid_argument("the label is empty");
   if (space(label.front()) || space(label.back()))
     throw std::invalid_argument("the label \"" + label + "\" starts or ends with white space");
+  if (!data::is_valid_utf8(label)) throw std::invalid_argument("the label is not valid UTF-8");
   for (const unsigned char c : label)
     if (c < 0x20 || c == 0x7f)
       throw std::invalid_argument("the label contains a control character (code " + std::to_string(c) + ")");

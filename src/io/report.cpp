@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 #include <sstream>
 
 namespace ile::io {
@@ -41,6 +42,30 @@ std::string fixed(double value, int decimals) {
 
 double train_seconds(const eval::RunRecord& record) { return totals(record).train_seconds; }
 
+eval::ContinualSummary continual(const eval::RunRecord& record) {
+  return eval::summarize(eval::accuracy_matrix(record));
+}
+
+// A percentage, or "–" where the figure is undefined (a one-step run has no forgetting).
+std::string percent_or_dash(const std::optional<double>& fraction) {
+  return fraction ? fixed(100 * *fraction, 2) : "–";
+}
+
+std::string value_or_empty(const std::optional<double>& value) {
+  if (!value) return "";
+  std::ostringstream text;
+  text << *value;
+  return text.str();
+}
+
+// Mean and std over the runs where the figure is defined.
+MeanStd defined_mean_std(const std::vector<std::optional<double>>& values) {
+  std::vector<double> defined;
+  for (const std::optional<double>& v : values)
+    if (v) defined.push_back(*v);
+  return mean_std(defined);
+}
+
 std::size_t most_steps(const std::vector<FoldRun>& folds) {
   std::size_t steps = 0;
   for (const FoldRun& fold : folds) steps = std::max(steps, fold.record.steps.size());
@@ -66,25 +91,32 @@ std::size_t longest(const std::vector<ComparedRun>& runs) {
 std::string comparison_markdown(const std::vector<ComparedRun>& runs, const std::string& title) {
   std::ostringstream md;
   md << "# " << title << "\n\n"
-     << "| variant | acc (%) | std | T train (s) | T test (s) | stored (MB) | network (MB) | peak RSS (MB) |\n"
-     << "|---|---:|---:|---:|---:|---:|---:|---:|\n";
+     << "| variant | acc (%) | std | forgetting (%) | BWT (%) | T train (s) | T test (s) | stored (MB) | network (MB) | "
+        "peak RSS (MB) |\n"
+     << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (const ComparedRun& run : runs) {
     const Totals t = totals(run.record);
-    md << "| " << run.name << " | " << fixed(100 * t.accuracy, 2) << " | – | " << fixed(t.train_seconds, 1) << " | "
+    const eval::ContinualSummary summary = continual(run.record);
+    md << "| " << run.name << " | " << fixed(100 * t.accuracy, 2) << " | – | " << percent_or_dash(summary.forgetting)
+       << " | " << percent_or_dash(summary.bwt) << " | " << fixed(t.train_seconds, 1) << " | "
        << fixed(t.test_seconds, 1) << " | " << fixed(t.stored_mb, 2) << " | " << fixed(run.network_mb, 1) << " | "
        << fixed(run.peak_rss_mb, 0) << " |\n";
   }
-  md << "\nOne run per variant, so no standard deviation (–). T train: describing, memory updates, finetuning "
-        "and re-embedding; T test: evaluation after every step.\n";
+  md << "\nOne run per variant, so no standard deviation (–). forgetting: mean over the earlier experiences of "
+        "their best accuracy minus their last (Chaudhry et al. 2018); BWT: mean of their last accuracy minus the "
+        "one just after they were learned (Lopez-Paz & Ranzato 2017); – for a one-step run. T train: describing, "
+        "memory updates, finetuning and re-embedding; T test: evaluation after every step.\n";
   return md.str();
 }
 
 std::string comparison_csv(const std::vector<ComparedRun>& runs) {
   std::ostringstream csv;
-  csv << "variant,accuracy,std,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb\n";
+  csv << "variant,accuracy,std,forgetting,bwt,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb\n";
   for (const ComparedRun& run : runs) {
     const Totals t = totals(run.record);
-    csv << run.name << ',' << t.accuracy << ",," << t.train_seconds << ',' << t.test_seconds << ',' << t.stored_mb
+    const eval::ContinualSummary summary = continual(run.record);
+    csv << run.name << ',' << t.accuracy << ",," << value_or_empty(summary.forgetting) << ','
+        << value_or_empty(summary.bwt) << ',' << t.train_seconds << ',' << t.test_seconds << ',' << t.stored_mb
         << ',' << run.network_mb << ',' << run.peak_rss_mb << '\n';
   }
   return csv.str();
@@ -180,6 +212,25 @@ std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string&
      << fixed(100 * final_accuracy.std, 1) << " | " << fixed(mean_std(seconds).mean, 1) << " |\n\n"
      << folds.size() << " folds. acc: mean final accuracy over folds; std: their sample standard deviation; "
         "T train: mean training seconds per fold (describing, memory updates, finetuning, re-embedding).\n";
+  md << "\nContinual-learning figures per fold (%): average accuracy over the experiences, forgetting and BWT "
+        "(README, \"Continual-learning metrics\").\n\n| fold | avg acc | forgetting | BWT |\n|---|---:|---:|---:|\n";
+  std::vector<std::optional<double>> averages, forgettings, transfers;
+  for (const FoldRun& fold : folds) {
+    const eval::ContinualSummary summary = continual(fold.record);
+    averages.push_back(summary.average_accuracy);
+    forgettings.push_back(summary.forgetting);
+    transfers.push_back(summary.bwt);
+    md << "| " << fold.name << " | " << percent_or_dash(summary.average_accuracy) << " | "
+       << percent_or_dash(summary.forgetting) << " | " << percent_or_dash(summary.bwt) << " |\n";
+  }
+  for (const bool average : {true, false}) {
+    md << (average ? "| Avg |" : "| Std |");
+    for (const auto* values : {&averages, &forgettings, &transfers}) {
+      const MeanStd m = defined_mean_std(*values);
+      md << ' ' << fixed(100 * (average ? m.mean : m.std), 2) << " |";
+    }
+    md << '\n';
+  }
   return md.str();
 }
 

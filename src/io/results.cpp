@@ -2,10 +2,13 @@
 
 #include "ile/eval/chart.h"
 #include "ile/io/atomic_file.h"
+#include "ile/io/csv.h"
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include <cstdio>
+#include <optional>
 #include <sstream>
 
 namespace ile::io {
@@ -20,7 +23,82 @@ double test_seconds(const eval::StepRecord& step) {
   return step.evaluation.describe_seconds + step.evaluation.predict_seconds;
 }
 
-nlohmann::json step_json(const eval::StepRecord& step) {
+nlohmann::json optional_json(const std::optional<double>& value) {
+  return value ? nlohmann::json(*value) : nlohmann::json(nullptr);
+}
+
+nlohmann::json tally_json(const eval::Tally& tally) {
+  return {{"accuracy", optional_json(tally.accuracy())}, {"correct", tally.correct}, {"tested", tally.total}};
+}
+
+// Experiences are numbered from 1, as steps are; only those with test samples are listed.
+nlohmann::json per_experience_json(const eval::StepScores& scores) {
+  nlohmann::json list = nlohmann::json::array();
+  for (std::size_t j = 0; j < scores.per_experience.size(); ++j) {
+    if (scores.per_experience[j].total == 0) continue;
+    nlohmann::json entry = tally_json(scores.per_experience[j]);
+    entry["experience"] = j + 1;
+    list.push_back(entry);
+  }
+  return list;
+}
+
+nlohmann::json per_label_json(const eval::StepScores& scores, const std::vector<std::string>& names) {
+  nlohmann::json list = nlohmann::json::array();
+  for (std::size_t label = 0; label < scores.per_label.size(); ++label) {
+    if (scores.per_label[label].total == 0) continue;
+    nlohmann::json entry = tally_json(scores.per_label[label]);
+    entry["label"] = label < names.size() ? names[label] : "label " + std::to_string(label);
+    list.push_back(entry);
+  }
+  return list;
+}
+
+nlohmann::json confusion_json(const eval::RunRecord& record) {
+  const eval::ConfusionMatrix& confusion = record.confusion;
+  nlohmann::json counts = nlohmann::json::array();
+  for (std::size_t truth = 0; truth < confusion.labels(); ++truth) {
+    nlohmann::json row = nlohmann::json::array();
+    for (std::size_t predicted = 0; predicted <= confusion.labels(); ++predicted)
+      row.push_back(confusion.count(truth, predicted));
+    counts.push_back(row);
+  }
+  nlohmann::json columns = record.label_names;
+  columns.push_back("unknown");
+  return {{"rows", record.label_names}, {"columns", columns}, {"counts", counts}};
+}
+
+// Which labels each experience first taught.
+nlohmann::json experiences_json(const eval::RunRecord& record) {
+  std::vector<std::vector<std::string>> taught;
+  for (std::size_t label = 0; label < record.experience_of_label.size(); ++label) {
+    const int experience = record.experience_of_label[label];
+    if (experience < 0) continue;
+    if (taught.size() <= static_cast<std::size_t>(experience)) taught.resize(experience + 1);
+    taught[experience].push_back(record.label_names.at(label));
+  }
+  nlohmann::json list = nlohmann::json::array();
+  for (std::size_t j = 0; j < taught.size(); ++j)
+    if (!taught[j].empty()) list.push_back({{"experience", j + 1}, {"labels", taught[j]}});
+  return list;
+}
+
+// The columns of R worth showing: experiences with test samples in the last row (so in every row from theirs).
+std::vector<std::size_t> scored_experiences(const eval::AccuracyMatrix& R) {
+  std::vector<std::size_t> columns;
+  if (R.empty()) return columns;
+  for (std::size_t j = 0; j < R.back().size(); ++j)
+    if (R.back()[j]) columns.push_back(j);
+  return columns;
+}
+
+std::string percent(double fraction) {
+  char text[16];
+  std::snprintf(text, sizeof text, "%.0f", 100 * fraction);
+  return text;
+}
+
+nlohmann::json step_json(const eval::StepRecord& step, const std::vector<std::string>& label_names) {
   nlohmann::json json = {{"step", step.step},
           {"seen_samples", step.seen_samples},
           {"seen_labels", step.seen_labels},
@@ -37,7 +115,12 @@ nlohmann::json step_json(const eval::StepRecord& step) {
             {"reembed", step.train.reembed},
             {"test_describe", step.evaluation.describe_seconds},
             {"test_predict", step.evaluation.predict_seconds}}},
-          {"test_subsample", step.test_subsample}};
+          {"test_subsample", step.test_subsample},
+          {"seen_accuracy", optional_json(step.evaluation.scores.seen.accuracy())},
+          {"unknown_rate",
+           step.evaluation.total ? double(step.evaluation.unknown) / double(step.evaluation.total) : 0.0},
+          {"per_experience", per_experience_json(step.evaluation.scores)},
+          {"per_label", per_label_json(step.evaluation.scores, label_names)}};
   if (step.subsampled) json["accuracy_subsampled"] = step.subsampled->accuracy;
   return json;
 }
@@ -48,7 +131,7 @@ nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json&
   nlohmann::json steps = nlohmann::json::array();
   double train = 0, test = 0;
   for (const eval::StepRecord& step : record.steps) {
-    steps.push_back(step_json(step));
+    steps.push_back(step_json(step, record.label_names));
     train += train_seconds(step);
     test += test_seconds(step);
   }
@@ -63,6 +146,13 @@ nlohmann::json results_json(const eval::RunRecord& record, const nlohmann::json&
                          {"stored_bytes", last.stored_bytes},
                          {"test_subsample", last.test_subsample}});
     if (last.subsampled) final_result["accuracy_subsampled"] = last.subsampled->accuracy;
+    const eval::ContinualSummary summary = eval::summarize(eval::accuracy_matrix(record));
+    final_result.update({{"average_accuracy", optional_json(summary.average_accuracy)},
+                         {"forgetting", optional_json(summary.forgetting)},
+                         {"bwt", optional_json(summary.bwt)},
+                         {"experiences", experiences_json(record)},
+                         {"per_label", per_label_json(last.evaluation.scores, record.label_names)},
+                         {"confusion", confusion_json(record)}});
   }
   nlohmann::json results = context;
   results["steps"] = steps;
@@ -101,6 +191,96 @@ cv::Mat accuracy_chart(const eval::RunRecord& record, const std::string& title) 
   return chart;
 }
 
+std::string accuracy_matrix_csv(const eval::RunRecord& record) {
+  const eval::AccuracyMatrix R = eval::accuracy_matrix(record);
+  const std::vector<std::size_t> columns = scored_experiences(R);
+  std::ostringstream csv;
+  csv << "step";
+  for (std::size_t j : columns) csv << ",experience_" << j + 1;
+  csv << '\n';
+  for (std::size_t i = 0; i < R.size(); ++i) {
+    csv << record.steps[i].step;
+    for (std::size_t j : columns) {
+      csv << ',';
+      if (j < R[i].size() && R[i][j]) csv << *R[i][j];
+    }
+    csv << '\n';
+  }
+  return csv.str();
+}
+
+std::string confusion_csv(const eval::RunRecord& record) {
+  const eval::ConfusionMatrix& confusion = record.confusion;
+  std::ostringstream csv;
+  csv << "true \\ predicted";
+  for (std::size_t label = 0; label < confusion.labels(); ++label)
+    csv << ',' << csv_field(record.label_names.at(label));
+  csv << ",unknown\n";
+  for (std::size_t truth = 0; truth < confusion.labels(); ++truth) {
+    csv << csv_field(record.label_names.at(truth));
+    for (std::size_t predicted = 0; predicted <= confusion.labels(); ++predicted)
+      csv << ',' << confusion.count(truth, predicted);
+    csv << '\n';
+  }
+  return csv.str();
+}
+
+cv::Mat accuracy_matrix_chart(const eval::RunRecord& record, const std::string& title) {
+  const eval::AccuracyMatrix R = eval::accuracy_matrix(record);
+  const std::vector<std::size_t> columns = scored_experiences(R);
+  eval::HeatmapSpec spec{title, "after step", "accuracy (%) on experience", {}, {}};
+  std::vector<std::vector<std::optional<double>>> values;
+  std::vector<std::vector<std::string>> text;
+  for (std::size_t i = 0; i < R.size(); ++i) {
+    spec.rows.push_back(std::to_string(record.steps[i].step));
+    auto& row = values.emplace_back();
+    auto& row_text = text.emplace_back();
+    for (std::size_t j : columns) {
+      const std::optional<double> value = j < R[i].size() ? R[i][j] : std::nullopt;
+      row.push_back(value);
+      row_text.push_back(value ? percent(*value) : "");
+    }
+  }
+  for (std::size_t j : columns) spec.columns.push_back(std::to_string(j + 1));
+  return eval::render_heatmap(spec, values, text);
+}
+
+cv::Mat confusion_chart(const eval::RunRecord& record, const std::string& title) {
+  const eval::ConfusionMatrix& confusion = record.confusion;
+  eval::HeatmapSpec spec{title, "true label", "predicted label (colour: share of the row)", record.label_names,
+                         record.label_names};
+  spec.columns.push_back("unknown");
+  std::vector<std::vector<std::optional<double>>> values;
+  std::vector<std::vector<std::string>> text;
+  for (std::size_t truth = 0; truth < confusion.labels(); ++truth) {
+    std::size_t row_total = 0;
+    for (std::size_t predicted = 0; predicted <= confusion.labels(); ++predicted)
+      row_total += confusion.count(truth, predicted);
+    auto& row = values.emplace_back();
+    auto& row_text = text.emplace_back();
+    for (std::size_t predicted = 0; predicted <= confusion.labels(); ++predicted) {
+      const std::size_t count = confusion.count(truth, predicted);
+      row.push_back(row_total ? std::optional<double>(double(count) / double(row_total)) : std::nullopt);
+      row_text.push_back(count ? std::to_string(count) : "");
+    }
+  }
+  return eval::render_heatmap(spec, values, text);
+}
+
+cv::Mat per_class_chart(const eval::RunRecord& record, const std::string& title) {
+  std::vector<std::string> names;
+  std::vector<double> accuracies;
+  if (!record.steps.empty()) {
+    const eval::StepScores& scores = record.steps.back().evaluation.scores;
+    for (std::size_t label = 0; label < scores.per_label.size(); ++label)
+      if (const std::optional<double> accuracy = scores.per_label[label].accuracy()) {
+        names.push_back(record.label_names.at(label));
+        accuracies.push_back(100 * *accuracy);
+      }
+  }
+  return eval::render_bar_chart({title, "", "accuracy (%)", 0, 100}, names, accuracies);
+}
+
 void write_png_atomically(const std::filesystem::path& path, const cv::Mat& image) {
   std::vector<unsigned char> png;
   if (!cv::imencode(".png", image, png)) throw std::runtime_error(path.string() + ": cannot encode the image");
@@ -112,6 +292,11 @@ void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& 
   std::filesystem::create_directories(dir);
   write_file_atomically(dir / "steps.csv", steps_csv(record));
   write_png_atomically(dir / "accuracy.png", accuracy_chart(record, chart_title));
+  write_file_atomically(dir / "accuracy_matrix.csv", accuracy_matrix_csv(record));
+  write_file_atomically(dir / "confusion.csv", confusion_csv(record));
+  write_png_atomically(dir / "accuracy_matrix.png", accuracy_matrix_chart(record, "accuracy matrix: " + chart_title));
+  write_png_atomically(dir / "confusion.png", confusion_chart(record, "confusion, last step: " + chart_title));
+  write_png_atomically(dir / "per_class.png", per_class_chart(record, "accuracy per class, last step: " + chart_title));
   write_file_atomically(dir / "results.json", results_json(record, context).dump(2) + "\n");
 }
 

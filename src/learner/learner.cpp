@@ -14,6 +14,17 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 
 }  // namespace
 
+std::string origin_of(const data::Sample& sample) { return sample.origin.empty() ? sample.path : sample.origin; }
+
+void require_memory_width(const memory::ClusterMemory& memory, const descriptors::Matrix& described,
+                          const std::string& what) {
+  if (memory.size() == 0 || static_cast<std::size_t>(described.cols()) == memory.dimension()) return;
+  throw std::invalid_argument(what + " describe(s) to " + std::to_string(described.cols()) +
+                              " values, but the memory holds " + std::to_string(memory.dimension()) +
+                              "-value descriptors: with the raw, hc_rgb and hog descriptors the width follows the "
+                              "number of channels, so all images must be gray or all colour");
+}
+
 descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
                                  const std::function<cv::Mat(std::size_t)>& image_at) {
   descriptors::Matrix all;
@@ -53,6 +64,9 @@ StepTimings Learner::learn(const data::Batch& batch) {
     timings.update = seconds_since(start);
     return timings;
   }
+  if (!batch.empty())
+    require_memory_width(memory_, described,
+                         "the training views of this batch (the first: " + origin_of(batch[0]) + ")");
   for (std::size_t i = 0; i < batch.size(); ++i) {
     const std::uint64_t view = views_.add(images[i], batch[i].label);
     for (std::uint64_t dropped : memory_.insert(described.row(static_cast<Eigen::Index>(i)), batch[i].label, view))

@@ -16,15 +16,18 @@ namespace ile::testing {
 
 struct Command {
   int status;
-  std::string output;  // stdout and stderr together
+  std::string output;  // stdout and stderr together, unless run_ile was given a file for stderr
 };
 
 // `environment`: assignments ("NAME=value ...") for this command only.
-inline Command run_ile(const std::string& arguments, const std::string& environment = "") {
+// `output` is stdout and stderr together, or stdout alone with `stderr_to` naming a file for stderr.
+inline Command run_ile(const std::string& arguments, const std::string& environment = "",
+                       const std::string& stderr_to = "") {
   const char* binary = std::getenv("ILE_BINARY");
   if (binary == nullptr) throw std::runtime_error("ILE_BINARY is not set: run through ctest");
   const std::string command =
-      (environment.empty() ? "" : "env " + environment + " ") + std::string(binary) + " " + arguments + " 2>&1";
+      (environment.empty() ? "" : "env " + environment + " ") + std::string(binary) + " " + arguments +
+      (stderr_to.empty() ? " 2>&1" : " 2>" + stderr_to);
   FILE* pipe = popen(command.c_str(), "r");
   std::string output;
   std::array<char, 4096> buffer{};

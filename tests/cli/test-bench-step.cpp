@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdlib>
+#include <fstream>
 #include <regex>
 #include <sstream>
 #include <string>
@@ -139,6 +140,37 @@ TEST(ProjectCore50, AgainstARealRunFromCostsOfABenchStep) {
   for (const char* stage : {"describe", "insert", "update", "reembed", "test_describe", "test_predict"})
     EXPECT_FALSE(row_of(command.output, stage).empty()) << stage << "\n" << command.output;
   EXPECT_NE(command.output.find("projection error on the whole:"), std::string::npos) << command.output;
+}
+
+// Costs and runs read from files that are not what they should be: each error names the file and the field.
+TEST(ProjectCore50, RefusesCostsAndRunsThatAreNotWhatTheyShouldBe) {
+  const char* metadata = std::getenv("ILE_CORE50_METADATA");
+  ASSERT_NE(metadata, nullptr);
+  TempDir dir("ile-test-project-bad");
+  const std::string project = "bench project-core50 --filelists " + std::string(metadata) + " --scenario nicv2_79";
+  const struct {
+    std::string flag;
+    std::string json;
+    std::string message;
+  } cases[] = {
+      {"--costs", "no json", "not JSON (byte "},
+      {"--costs", R"({"costs": {"describe_per_view": "fast"}})", "costs.describe_per_view must be a non-negative"},
+      {"--costs", "[1, 2, 3]", "not the JSON of `ile bench step` (no \"costs\" object)"},
+      {"--against", R"({"config": {"train": {"all_epochs": "many"}}})", "config.train.all_epochs is \"many\""},
+      {"--against", R"({"config": {"memory": {"cap": -5}}})", "config.memory.cap = -5 is outside"},
+      {"--against", R"({"config": 5})", "not the results.json of an ile run"},
+  };
+  int n = 0;
+  for (const auto& c : cases) {
+    const fs::path file = dir.path() / ("bad-" + std::to_string(n++) + ".json");
+    std::ofstream(file) << c.json;
+    const Command command = run_ile(project + " " + c.flag + " " + file.string());
+    EXPECT_NE(command.status, 0) << c.json;
+    EXPECT_NE(command.output.find(file.string() + ": "), std::string::npos) << command.output;
+    EXPECT_NE(command.output.find(c.message), std::string::npos) << command.output;
+  }
+  const Command folder = run_ile(project + " --costs " + dir.path().string());
+  EXPECT_NE(folder.output.find(dir.path().string() + ": not a regular file"), std::string::npos) << folder.output;
 }
 
 }  // namespace

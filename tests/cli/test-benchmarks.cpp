@@ -161,6 +161,19 @@ TEST(BenchMhri, LeaveOneUserOutOverThreeUsers) {
   EXPECT_NE(table.find("| Std | 0.0 | 0.0 |"), std::string::npos) << table;
   EXPECT_TRUE(fs::exists(out / "mhri.png"));
   EXPECT_TRUE(fs::exists(out / "mhri.csv"));
+  // Each fold's first user teaches every label (experience 1), the second none: nothing to forget.
+  EXPECT_DOUBLE_EQ(summary["folds"][0]["forgetting"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(summary["folds"][0]["bwt"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(summary["average_accuracy_mean"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(summary["forgetting_std"].get<double>(), 0.0);
+  EXPECT_NE(table.find("| fold | avg acc | forgetting | BWT |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| user2 | 100.00 | 0.00 | 0.00 |"), std::string::npos) << table;
+}
+
+TEST(BenchKnn, RefusesAShapeThatNeedsTooMuchMemory) {
+  const Command command = run_ile("bench knn --queries 1000000 --centroids 1000000 --dim 16");
+  EXPECT_NE(command.status, 0);
+  EXPECT_NE(command.output.find("at most 8 GB is allowed"), std::string::npos) << command.output;
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <fstream>
+#include <iterator>
 #include <functional>
 #include <set>
 
@@ -153,6 +154,32 @@ TEST_F(Bundle, TeachRefusesBadLabelsAndClassifyQuotesTheRest) {
   EXPECT_NE(classified.output.find(image.string() + ",\"\"\"mug\"\", blue\",1.000,"), std::string::npos)
       << classified.output;
   EXPECT_NE(classified.output.find("none.png"), std::string::npos) << classified.output;
+
+  // stdout is the CSV alone: the error line goes to stderr.
+  const fs::path errors = dir_.path() / "stderr.txt";
+  const auto split = run_ile("classify --bundle " + bundle.string() + " " + image.string() + " " +
+                                 (dir_.path() / "none.png").string(),
+                             "", errors.string());
+  EXPECT_EQ(split.status, 1);
+  EXPECT_EQ(split.output,
+            "path,label,confidence,distance\n" + image.string() + ",\"\"\"mug\"\", blue\",1.000,0.000000\n");
+  std::ifstream error_text(errors);
+  const std::string stderr_text{std::istreambuf_iterator<char>(error_text), {}};
+  EXPECT_NE(stderr_text.find((dir_.path() / "none.png").string() + " not found"), std::string::npos) << stderr_text;
+
+  // A label must be UTF-8 (results and bundles are JSON); a colour image cannot join this gray memory.
+  const auto latin1 =
+      run_ile("teach --bundle " + bundle.string() + " --label \"$(printf 'mug\\377')\" " + image.string());
+  EXPECT_NE(latin1.status, 0);
+  EXPECT_NE(latin1.output.find("not valid UTF-8"), std::string::npos) << latin1.output;
+  const fs::path colour = dir_.path() / "colour.png";
+  cv::imwrite(colour.string(), cv::Mat(28, 28, CV_8UC3, cv::Scalar(10, 90, 200)));
+  const auto mixed = run_ile("classify --bundle " + bundle.string() + " " + colour.string());
+  EXPECT_EQ(mixed.status, 1);
+  EXPECT_NE(mixed.output.find(colour.string() + ": the image(s) describe(s) to 768 values, but the memory holds "
+                              "256-value descriptors"),
+            std::string::npos)
+      << mixed.output;
 }
 
 // Every file's size and SHA-256 are in the manifest: a damaged file is refused, naming it; so are manifests

@@ -75,8 +75,17 @@ TEST_F(RunCommand, LearnsAManifestStreamAndWritesResults) {
   EXPECT_DOUBLE_EQ(results["final"]["accuracy"].get<double>(), 1.0);
   // 9 views of 24x24x3 bytes plus 9 centroids of 24 floats.
   EXPECT_EQ(results["final"]["stored_bytes"], 9 * 24 * 24 * 3 + 9 * 24 * 4);
-  EXPECT_TRUE(std::filesystem::exists(out / "steps.csv"));
-  EXPECT_TRUE(std::filesystem::exists(out / "accuracy.png"));
+  // Batch 1 teaches two classes, batch 2 the third; nothing is forgotten.
+  ASSERT_EQ(results["steps"][0]["per_experience"].size(), 1u);
+  EXPECT_EQ(results["steps"][0]["per_experience"][0]["tested"], 4);
+  EXPECT_DOUBLE_EQ(results["steps"][0]["seen_accuracy"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(results["final"]["average_accuracy"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(results["final"]["forgetting"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(results["final"]["bwt"].get<double>(), 0.0);
+  EXPECT_EQ(results["final"]["confusion"]["counts"].size(), 3u);
+  for (const char* file : {"steps.csv", "accuracy.png", "accuracy_matrix.csv", "accuracy_matrix.png", "confusion.csv",
+                           "confusion.png", "per_class.png"})
+    EXPECT_TRUE(std::filesystem::exists(out / file)) << file;
 }
 
 TEST_F(RunCommand, ReadsATomlConfigAndTheCommandLineOverridesIt) {
@@ -96,7 +105,22 @@ TEST_F(RunCommand, AnUnknownConfigKeyIsRejected) {
   std::ofstream(dir / "bad.toml") << "[memory]\ncapp = 2\n";
   const Command command = run_ile("run --config " + (dir / "bad.toml").string());
   EXPECT_NE(command.status, 0);
-  EXPECT_NE(command.output.find("memory.capp"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find((dir / "bad.toml").string() + ":2:8: unknown key memory.capp for `ile run`"),
+            std::string::npos)
+      << command.output;
+  // The keys of `bench core50` are its own, --config given after it as after `run`.
+  const Command core50 = run_ile("bench core50 --config " + (dir / "bad.toml").string());
+  EXPECT_NE(core50.status, 0);
+  EXPECT_NE(core50.output.find("unknown key memory.capp for `ile bench core50`"), std::string::npos) << core50.output;
+}
+
+TEST_F(RunCommand, ASettingThatIsNotUtf8IsRefusedBeforeTheRun) {
+  const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
+                                  " --descriptor.kind hc_rgb --output.dir \"" + (dir / "out").string() +
+                                  "$(printf '\\377')\"");
+  EXPECT_NE(command.status, 0);
+  EXPECT_NE(command.output.find("--output.dir: is not valid UTF-8"), std::string::npos) << command.output;
+  EXPECT_EQ(command.output.find("step 1"), std::string::npos) << "refused before learning: " << command.output;
 }
 
 TEST_F(RunCommand, AFailedRunNamesTheLineAndLeavesNoResults) {
@@ -268,7 +292,8 @@ TEST_F(RunCommand, AblateWritesTheThesisTablesAndPictures) {
   std::ifstream csv(out / "ablation.csv");
   std::string header, line;
   std::getline(csv, header);
-  EXPECT_EQ(header, "variant,accuracy,std,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb");
+  EXPECT_EQ(header,
+            "variant,accuracy,std,forgetting,bwt,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb");
   std::vector<std::string> variants;
   while (std::getline(csv, line)) variants.push_back(line.substr(0, line.find(',')));
   EXPECT_EQ(variants, (std::vector<std::string>{"off", "inc", "inc+d", "inc+r", "inc+d+r", "off+r"}));

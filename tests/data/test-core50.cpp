@@ -274,6 +274,19 @@ TEST_F(Core50Tree, OutOfRangeLabelsAndHugeNumbersNameTheirLine) {
   EXPECT_NE(message.find("test_filelist.txt:1: session 99999999999 is out of range"), std::string::npos) << message;
 }
 
+// A folder or a name that is not UTF-8 where a list of names is expected: the error says which and where.
+TEST_F(Core50Tree, ClassNamesThatAreAFolderOrNotUtf8AreNamedErrors) {
+  write_run(line(1, 1, 0, 0), line(2, 2, 0, 1), line(3, 1, 0, 0));
+  Core50Config c = config();
+  c.class_names = dir_.path() / "names";
+  fs::create_directories(c.class_names);
+  EXPECT_NE(input_error([&] { core50_stream(c); }).find("names: a folder, not a file"), std::string::npos);
+  c.class_names = dir_.path() / "names.txt";
+  write(c.class_names, "plug_adapter1\nmug\xff\n");
+  EXPECT_NE(input_error([&] { core50_stream(c); }).find("names.txt:2: the class name is not valid UTF-8"),
+            std::string::npos);
+}
+
 TEST_F(Core50Tree, AByteOrderMarkIsSkippedAndClassNamesAreTrimmed) {
   write_run("\xEF\xBB\xBF" + line(1, 1, 0, 0) + line(1, 6, 1, 5), line(2, 2, 0, 1), line(3, 1, 0, 0));
   write(dir_.path() / "core50_class_names.txt", "\xEF\xBB\xBF  plug_adapter1  \n plug_adapter2\t\nplug_adapter3\n"

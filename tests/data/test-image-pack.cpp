@@ -260,6 +260,20 @@ TEST_F(ImagePackTest, AVariableLengthFormatAttributeIsNotAPack) {
 
 // Every dataset carries a Fletcher-32 checksum: a flipped pixel fails the read of its image, naming the pack and
 // the image, instead of silently changing what is learned.
+// Found by fuzzing: 'paths' stored with 2-byte values made libhdf5 read past its own buffer.
+TEST_F(ImagePackTest, ADatasetOfAnotherValueSizeIsRefusedBeforeItIsRead) {
+  write_image_pack(root(), pack_file());
+  {
+    H5::H5File file(pack_file().string(), H5F_ACC_RDWR);
+    const hsize_t length = file.openDataSet("paths").getSpace().getSimpleExtentNpoints();
+    file.unlink("paths");
+    const std::vector<std::uint16_t> wide(length, 'a');
+    file.createDataSet("paths", H5::PredType::NATIVE_UINT16, H5::DataSpace(1, &length))
+        .write(wide.data(), H5::PredType::NATIVE_UINT16);
+  }
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "'paths' does not hold 1-byte values");
+}
+
 TEST_F(ImagePackTest, AFlippedByteFailsTheReadNamingTheImage) {
   write_image_pack(root(), pack_file());
   const ImagePack pristine(pack_file());

@@ -1,12 +1,15 @@
 #include "ile/data/error.h"
 #include "ile/data/manifest.h"
+#include "ile/data/utf8.h"
 
 #include "temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <sys/stat.h>
 
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <random>
 #include <string>
@@ -149,6 +152,41 @@ TEST_F(ManifestTest, RefusesAnImageOverThePixelLimit) {
   }
 }
 
+// A FIFO would block the read forever, a missing image would read as "cannot decode".
+TEST_F(ManifestTest, RefusesAnImageThatIsMissingOrNotARegularFile) {
+  const auto expect_error = [](const std::function<void()>& read, const std::string& fragment) {
+    try {
+      read();
+      ADD_FAILURE() << "read: " << fragment;
+    } catch (const InputError& error) {
+      EXPECT_NE(std::string(error.what()).find(fragment), std::string::npos) << error.what();
+    }
+  };
+  const auto listed_at = [](const std::string& image, const std::string& origin) {
+    Sample sample;
+    sample.path = image;
+    sample.origin = origin;
+    return sample;
+  };
+  ASSERT_EQ(::mkfifo(path("fifo.png").c_str(), 0600), 0);
+  const std::string csv = "path,label,split,batch\nfifo.png,cat,train,0\ngray.png,cat,test,\n";
+  expect_error([&] { manifest_stream(write_csv(csv)); }, "manifest.csv:2: not a regular file: " + path("fifo.png"));
+  expect_error([&] { load_image(listed_at(path("fifo.png"), "list.txt:3")); },
+               "list.txt:3: image " + path("fifo.png") + " is not a regular file");
+  expect_error([&] { load_image(listed_at(path("gone.png"), "list.txt:7")); },
+               "list.txt:7: image " + path("gone.png") + " not found");
+}
+
+TEST(Utf8, AcceptsWellFormedTextAndRefusesEverythingElse) {
+  EXPECT_TRUE(ile::data::is_valid_utf8("plain"));
+  EXPECT_TRUE(ile::data::is_valid_utf8("T\xC3\xA4sse \xE2\x82\xAC \xF0\x9F\x90\xB1"));  // Tässe € and a cat
+  EXPECT_FALSE(ile::data::is_valid_utf8("mug\xff"));
+  EXPECT_FALSE(ile::data::is_valid_utf8("\xC3"));                  // cut short
+  EXPECT_FALSE(ile::data::is_valid_utf8("\xC0\xAF"));              // overlong "/"
+  EXPECT_FALSE(ile::data::is_valid_utf8("\xED\xA0\x80"));          // a surrogate
+  EXPECT_FALSE(ile::data::is_valid_utf8("\xF4\x90\x80\x80"));      // above U+10FFFF
+}
+
 TEST_F(ManifestTest, ReportsAMissingFile) {
   try {
     manifest_stream(path("manifest.csv"));
@@ -197,6 +235,8 @@ INSTANTIATE_TEST_SUITE_P(
         ErrorCase{"WrongFieldCount", kHeader + kTrainRow + "gray.png,cat,train\n",
                   "manifest.csv:3: ", "expected 4 fields"},
         ErrorCase{"EmptyPath", kHeader + ",cat,train,0\n", "manifest.csv:2: ", "empty path"},
+        ErrorCase{"LabelNotUtf8", kHeader + kTrainRow + "gray.png,x\xff,test,\n", "manifest.csv:3: ",
+                  "the label is not valid UTF-8"},
         ErrorCase{"EmptyLabel", kHeader + kTrainRow + "gray.png,,test,\n",
                   "manifest.csv:3: ", "label-free row"},
         ErrorCase{"UnknownSplit", kHeader + "gray.png,cat,validation,0\n",

@@ -60,9 +60,15 @@ eval::RunRecord two_steps() {
     step.seen_samples = 6 * s;
     step.evaluation.accuracy = 0.25 * s;
     step.evaluation.total = 4;
+    step.evaluation.scores.per_experience.assign(static_cast<std::size_t>(s), eval::Tally{1, 2});
+    step.evaluation.scores.per_label = {{s == 2 ? 2u : 1u, 2}, {0, 2}};
+    step.evaluation.scores.seen = {1, 2};
     if (s == 2) step.subsampled = eval::Evaluation{0.5, 1, 2, 0, 0, 0};
     record.steps.push_back(step);
   }
+  record.confusion = eval::ConfusionMatrix(2);
+  record.confusion.add(0, 1);
+  record.confusion.add(1, -1);
   return record;
 }
 
@@ -83,6 +89,13 @@ TEST(Checkpoint, RoundTripRestoresMemoryViewsRecordAndGenerators) {
   EXPECT_DOUBLE_EQ(loaded.record.steps[1].evaluation.accuracy, 0.5);
   ASSERT_TRUE(loaded.record.steps[1].subsampled.has_value());
   EXPECT_DOUBLE_EQ(loaded.record.steps[1].subsampled->accuracy, 0.5);
+  const eval::StepScores& scores = loaded.record.steps[1].evaluation.scores;
+  ASSERT_EQ(scores.per_experience.size(), 2u);
+  EXPECT_EQ(scores.per_experience[1].correct, 1u);
+  EXPECT_EQ(scores.per_experience[1].total, 2u);
+  EXPECT_EQ(scores.per_label[0].correct, 2u);
+  EXPECT_EQ(scores.seen.total, 2u);
+  EXPECT_EQ(loaded.record.confusion.counts(), two_steps().confusion.counts());
 
   Fixture resumed;  // a fresh learner that saw other data
   restore_checkpoint(loaded, resumed.learner, nullptr);

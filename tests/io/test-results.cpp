@@ -4,9 +4,12 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include <fstream>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 using namespace ile;
 
@@ -45,6 +48,24 @@ eval::RunRecord two_steps() {
     record.steps.push_back(step);
   }
   record.seconds = 4;
+  return record;
+}
+
+// Two steps over labels "cat" (taught by batch 1) and "dog, big" (batch 2), two test views each:
+// R = {{1}, {0.5, 1}}, so forgetting 0.5 and BWT -0.5; the last confusion has cat -> dog once.
+eval::RunRecord scored_steps() {
+  eval::RunRecord record = two_steps();
+  record.label_names = {"cat", "dog, big"};
+  record.experience_of_label = {0, 1};
+  record.steps[0].evaluation.scores.per_experience = {{2, 2}};
+  record.steps[0].evaluation.scores.per_label = {{2, 2}, {0, 2}};
+  record.steps[0].evaluation.scores.seen = {2, 2};
+  record.steps[1].evaluation.scores.per_experience = {{1, 2}, {2, 2}};
+  record.steps[1].evaluation.scores.per_label = {{1, 2}, {2, 2}};
+  record.steps[1].evaluation.scores.seen = {3, 4};
+  record.confusion = eval::ConfusionMatrix(2);
+  for (const auto& [truth, predicted] : std::vector<std::pair<int, int>>{{0, 0}, {0, 1}, {1, 1}, {1, 1}})
+    record.confusion.add(truth, predicted);
   return record;
 }
 
@@ -102,4 +123,42 @@ TEST_F(Results, WritesAllThreeFilesAndAReadablePicture) {
   EXPECT_GT(chart.rows, 400);
   EXPECT_GT(cv::countNonZero(chart.reshape(1) < 128), 1000) << "the chart draws axes, text and lines";
   EXPECT_GT(std::filesystem::file_size(dir / "accuracy.png"), 1000u);
+}
+
+TEST_F(Results, JsonHoldsTheContinualLearningFigures) {
+  const nlohmann::json json = io::results_json(scored_steps(), nlohmann::json::object());
+  const nlohmann::json& step2 = json["steps"][1];
+  ASSERT_EQ(step2["per_experience"].size(), 2u);
+  EXPECT_EQ(step2["per_experience"][0]["experience"], 1);
+  EXPECT_DOUBLE_EQ(step2["per_experience"][0]["accuracy"].get<double>(), 0.5);
+  EXPECT_EQ(step2["per_label"][1]["label"], "dog, big");
+  EXPECT_DOUBLE_EQ(step2["seen_accuracy"].get<double>(), 0.75);
+  const nlohmann::json& final_result = json["final"];
+  EXPECT_DOUBLE_EQ(final_result["average_accuracy"].get<double>(), 0.75);
+  EXPECT_DOUBLE_EQ(final_result["forgetting"].get<double>(), 0.5);
+  EXPECT_DOUBLE_EQ(final_result["bwt"].get<double>(), -0.5);
+  EXPECT_EQ(final_result["experiences"][1]["labels"][0], "dog, big");
+  EXPECT_EQ(final_result["confusion"]["columns"].back(), "unknown");
+  EXPECT_EQ(final_result["confusion"]["counts"][0], (nlohmann::json{1, 1, 0}));
+  EXPECT_EQ(final_result["per_label"][0]["correct"], 1);
+}
+
+TEST_F(Results, AOneStepRunHasNullForgettingAndBwt) {
+  eval::RunRecord record = scored_steps();
+  record.steps.pop_back();
+  const nlohmann::json json = io::results_json(record, nlohmann::json::object());
+  EXPECT_TRUE(json["final"]["forgetting"].is_null());
+  EXPECT_TRUE(json["final"]["bwt"].is_null());
+  EXPECT_DOUBLE_EQ(json["final"]["average_accuracy"].get<double>(), 1.0);
+}
+
+TEST_F(Results, WritesTheAccuracyMatrixConfusionAndPerClassFiles) {
+  io::write_run_outputs(dir, scored_steps(), nlohmann::json::object(), "tiny stream");
+  EXPECT_EQ(read(dir / "accuracy_matrix.csv"), "step,experience_1,experience_2\n0,1,\n1,0.5,1\n");
+  EXPECT_EQ(read(dir / "confusion.csv"), "true \\ predicted,cat,\"dog, big\",unknown\ncat,1,1,0\n\"dog, big\",0,2,0\n");
+  for (const char* png : {"accuracy_matrix.png", "confusion.png", "per_class.png"}) {
+    const cv::Mat image = cv::imread((dir / png).string());
+    ASSERT_FALSE(image.empty()) << png;
+    EXPECT_GT(cv::countNonZero(image.reshape(1) < 128), 200) << png << " draws cells, names and text";
+  }
 }

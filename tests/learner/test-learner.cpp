@@ -5,6 +5,10 @@
 
 #include <opencv2/core.hpp>
 
+#include <optional>
+#include <string>
+#include <vector>
+
 using namespace ile;
 
 namespace {
@@ -107,16 +111,16 @@ TEST(Evaluator, DescribesTheTestSetAgainOnlyWhenTheDescriptorChanged) {
   learner::Learner learner(descriptor, capped(0));
   learner.learn({sample(10, 0), sample(200, 1)});
   const data::Batch test = {sample(12, 0), sample(190, 1), sample(120, 0)};
-  eval::Evaluator evaluator(test);
+  eval::Evaluator evaluator(test, {0, 0});
   const std::size_t before = descriptor.described;
-  const eval::Evaluation first = evaluator.evaluate(learner);
+  const eval::Evaluation first = evaluator.evaluate(learner, 1);
   EXPECT_EQ(descriptor.described, before + 3);
   EXPECT_EQ(first.correct, 2u);
   EXPECT_NEAR(first.accuracy, 2.0 / 3.0, 1e-12);
-  evaluator.evaluate(learner);
+  evaluator.evaluate(learner, 1);
   EXPECT_EQ(descriptor.described, before + 3);
   descriptor.set_gain(1.0f);
-  evaluator.evaluate(learner);
+  evaluator.evaluate(learner, 1);
   EXPECT_EQ(descriptor.described, before + 6);
 }
 
@@ -139,4 +143,32 @@ TEST(RunStream, RecordsOneStepPerBatchWithCumulativeCounts) {
   EXPECT_EQ(record.steps[1].seen_labels, 2u);
   EXPECT_EQ(record.steps[1].clusters, 4u);
   EXPECT_DOUBLE_EQ(record.steps[1].evaluation.accuracy, 1.0);
+}
+
+TEST(RunStream, ScoresEveryExperienceAndTheLastConfusionFromTheSamePredictions) {
+  MeanDescriptor descriptor;
+  learner::Learner learner(descriptor, capped(0));
+  data::Stream stream;
+  // Label 2 arrives at step 3 exactly on label 0's test view, which it then takes over: label 0 is forgotten.
+  stream.train_batches = {{sample(10, 0)}, {sample(200, 1)}, {sample(11, 2)}};
+  stream.test = {sample(11, 0), sample(201, 1), sample(13, 2)};
+  const eval::RunRecord record = eval::run_stream(stream, learner);
+  const eval::AccuracyMatrix R = eval::accuracy_matrix(record);
+  using Row = std::vector<std::optional<double>>;
+  ASSERT_EQ(R.size(), 3u);
+  EXPECT_EQ(R[0], (Row{1.0}));
+  EXPECT_EQ(R[1], (Row{1.0, 1.0}));
+  EXPECT_EQ(R[2], (Row{0.0, 1.0, 1.0}));
+  const eval::ContinualSummary summary = eval::summarize(R);
+  EXPECT_DOUBLE_EQ(summary.average_accuracy.value(), 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(summary.forgetting.value(), 0.5);
+  EXPECT_DOUBLE_EQ(summary.bwt.value(), -0.5);
+  EXPECT_EQ(record.confusion.count(0, 2), 1u);
+  EXPECT_EQ(record.confusion.count(1, 1), 1u);
+  EXPECT_EQ(record.confusion.count(2, 2), 1u);
+  EXPECT_EQ(record.label_names, (std::vector<std::string>{"label 0", "label 1", "label 2"}));
+  // After step 1 only label 0's test view counts as seen; label 1's is scored per label only.
+  EXPECT_EQ(record.steps[0].evaluation.scores.seen.total, 1u);
+  EXPECT_EQ(record.steps[0].evaluation.scores.per_label[1].total, 1u);
+  EXPECT_EQ(record.steps[0].evaluation.scores.per_label[1].correct, 0u);
 }

@@ -1,9 +1,11 @@
 #pragma once
 #include "ile/data/stream.h"
+#include "ile/eval/metrics.h"
 #include "ile/learner/learner.h"
 
 #include <functional>
 #include <optional>
+#include <string>
 #include <vector>
 
 namespace ile::eval {
@@ -15,16 +17,27 @@ struct Evaluation {
   std::size_t unknown = 0;
   double describe_seconds = 0;  // 0 when the cached test descriptors were still valid
   double predict_seconds = 0;
+  StepScores scores;  // per experience, per label and on the labels seen, from the same predictions
 };
+
+// How many labels a stream has: its names, or one more than the largest label of a sample.
+std::size_t label_count(const data::Stream& stream);
+// The experience (first training batch) of every label of the stream, -1 for a label no batch teaches.
+std::vector<int> label_experiences(const data::Stream& stream);
 
 // Scores a learner on a fixed test set, describing the test views again only when the descriptor changed.
 class Evaluator {
  public:
-  explicit Evaluator(const data::Batch& test) : test_(test) {}
-  Evaluation evaluate(learner::Learner& learner);
+  // `experience_of_label` (label_experiences) covers every label of `test`.
+  Evaluator(const data::Batch& test, std::vector<int> experience_of_label)
+      : test_(test), experience_of_label_(std::move(experience_of_label)) {}
+  // After `experiences_learned` training batches; each answer is added to `confusion` too when it is given.
+  Evaluation evaluate(learner::Learner& learner, std::size_t experiences_learned,
+                      ConfusionMatrix* confusion = nullptr);
 
  private:
   const data::Batch& test_;
+  std::vector<int> experience_of_label_;
   descriptors::Matrix descriptors_;
   int descriptors_version_ = -1;
 };
@@ -51,7 +64,15 @@ struct StepRecord {
 struct RunRecord {
   std::vector<StepRecord> steps;
   double seconds = 0;  // wall time of the whole run
+  // Of the latest step's `evaluation` (kept for that step only: it is labels x labels).
+  ConfusionMatrix confusion;
+  std::vector<std::string> label_names;  // of labels 0..label_count-1 ("label N" where the stream has no name)
+  std::vector<int> experience_of_label;  // label_experiences of the stream
 };
+
+// R (metrics.h) of a run: per step, the accuracy per experience on the test set that every step scored alike
+// (the reduced one of a subsampled run, also at its whole-set last step).
+AccuracyMatrix accuracy_matrix(const RunRecord& record);
 
 // The protocol of every ILE run: for each training batch, learn it, then evaluate on the test set.
 // `on_step` hears each step with the record so far. A run resumed from a checkpoint passes the record it

@@ -19,8 +19,8 @@
 namespace ile::io {
 
 inline constexpr const char* kCheckpointFormat = "ile-checkpoint";
-// 2: attributes checksummed (hdf5_file.h).
-inline constexpr int kCheckpointVersion = 2;
+// 2: attributes checksummed (hdf5_file.h). 3: the run record holds the continual-learning scores.
+inline constexpr int kCheckpointVersion = 3;
 
 struct Checkpoint {
   nlohmann::json config;   // the run's effective config

@@ -7,6 +7,7 @@
 #include "ile/train/softmax_regression.h"
 
 #include <functional>
+#include <string>
 #include <vector>
 
 namespace ile::learner {
@@ -20,6 +21,15 @@ struct StepTimings {
 
 // Views described per call, so that a large batch never needs all its descriptors' inputs at once.
 inline constexpr std::size_t kDescribeChunk = 256;
+
+// Throws std::invalid_argument, naming `what` was described, when `described` rows are not as wide as the
+// memory's (a non-empty memory). A static descriptor's width follows the images' channels, so gray and colour
+// images cannot share one memory: the message says so.
+// Where a sample came from, for messages: its origin ("manifest.csv:12"), else its path.
+std::string origin_of(const data::Sample& sample);
+
+void require_memory_width(const memory::ClusterMemory& memory, const descriptors::Matrix& described,
+                          const std::string& what);
 
 // Describes `images` in chunks of kDescribeChunk; `image_at(i)` yields image i (decoded on demand).
 descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
