@@ -91,7 +91,7 @@ add_executable(ile
   src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
   src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
   src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp
-  src/cli/bench_step.cpp)
+  src/cli/bench_step.cpp src/cli/report.cpp src/cli/progress.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)

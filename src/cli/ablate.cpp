@@ -18,29 +18,39 @@ struct AblationOptions {
   std::vector<std::string> variants = {"off", "inc", "inc+d", "inc+r", "inc+d+r"};
 };
 
-// Each variant's own results go to output.dir/<variant>/, the comparison to output.dir/.
-void write_variant(const CLI::App& command, const data::Stream& stream, const VariantRun& run,
-                   const std::filesystem::path& dir) {
-  nlohmann::json config = effective_config(command);
+// Each variant's own results go to output.dir/<variant>/ (with --seeds, output.dir/<variant>/seed-S/), the
+// comparison to output.dir/.
+nlohmann::json write_variant(const CLI::App& command, const ExperimentConfig& c, const data::Stream& stream,
+                             const VariantRun& run, const std::filesystem::path& dir) {
+  nlohmann::json config = experiment_config(command, c);
   config["learner"]["variant"] = run.variant;
+  config["output"]["dir"] = dir.string();
   const nlohmann::json context = {
       {"config", config}, {"stream", stream.description}, {"descriptor", run.descriptor}, {"memory", memory_table(run)}};
-  io::write_run_outputs(dir, run.record, context, run.variant + " - " + stream.description);
+  return io::write_run_outputs(dir, run.record, context, run.variant + " - " + stream.description);
 }
 
 void ablate(const CLI::App& command, const AblationOptions& o) {
   const ExperimentConfig& c = o.experiment;
   configure_threads(c.threads);
   std::filesystem::remove(c.output_dir / "ablation.md");
-  const data::Stream stream = load_stream(c);
   std::vector<io::ComparedRun> compared;
-  for (const std::string& variant : o.variants) {
-    const VariantRun run = run_variant(stream, c, variant);
-    write_variant(command, stream, run, c.output_dir / variant);
-    compared.push_back({variant, run.record, run.network_mb, run.peak_rss_mb});
+  for (const std::string& variant : o.variants) compared.push_back({variant, {}});
+  std::string description;
+  for (std::size_t i = 0; i < c.seeds; ++i) {
+    const ExperimentConfig one = seeded(c, i);
+    if (c.seeds > 1) spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed,
+                                  one.finetune.seed, one.fashion.seed);
+    const data::Stream stream = load_stream(one);
+    description = stream.description;
+    for (std::size_t v = 0; v < o.variants.size(); ++v) {
+      const VariantRun run = run_variant(stream, one, o.variants[v]);
+      const nlohmann::json results =
+          write_variant(command, one, stream, run, seed_folder(c.output_dir / o.variants[v], c, i));
+      compared[v].seeds.push_back(io::run_summary(results));
+    }
   }
-  io::write_comparison(c.output_dir, "ablation", compared, "ablation: " + stream.description, "accuracy.png",
-                       "time.png");
+  io::write_comparison(c.output_dir, "ablation", compared, "ablation: " + description, "accuracy.png", "time.png");
   spdlog::info("wrote {}", (c.output_dir / "ablation.md").string());
 }
 
@@ -51,6 +61,7 @@ void add_ablate_command(CLI::App& app) {
       app.add_subcommand("ablate", "run the Off / Inc / +d / +r variants on one stream and compare them (thesis 8.4.1)");
   auto o = std::make_shared<AblationOptions>();
   add_experiment_options(*command, o->experiment);
+  add_seeds_option(*command, o->experiment);
   command->add_option("--variants", o->variants, "comma-separated variants")
       ->delimiter(',')
       ->check(CLI::IsMember(variant_names()))

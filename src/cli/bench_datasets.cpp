@@ -27,38 +27,45 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
   const int threads = configure_threads(c.threads);
   std::filesystem::remove(c.output_dir / "mhri.md");  // exists only for a protocol that finished
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
-  const std::vector<data::Stream> folds = load_folds(c);
   std::vector<io::FoldRun> runs;
   nlohmann::json fold_results = nlohmann::json::array();
-  for (std::size_t f = 0; f < folds.size(); ++f) {
-    const data::Stream& fold = folds[f];
-    const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
-    spdlog::info("fold {}/{}: {}", f + 1, folds.size(), fold.description);
-    const VariantRun run = run_variant(fold, c, c.variant);
-    const nlohmann::json context = {{"config", effective_config(command)},
-                                    {"stream", fold.description},
-                                    {"descriptor", run.descriptor},
-                                    {"memory", memory_table(run)},
-                                    {"runtime", runtime_json(threads)}};
-    io::write_run_outputs(c.output_dir / ("fold-" + user), run.record, context, c.variant + " - " + fold.description);
-    runs.push_back({user, run.record});
-    const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
-    const auto or_null = [](const std::optional<double>& v) -> nlohmann::json {
-      return v ? nlohmann::json(*v) : nlohmann::json();
-    };
-    fold_results.push_back({{"fold", user},
-                            {"accuracy", run.record.steps.back().evaluation.accuracy},
-                            {"average_accuracy", or_null(figures.average_accuracy)},
-                            {"forgetting", or_null(figures.forgetting)},
-                            {"bwt", or_null(figures.bwt)},
-                            {"steps", run.record.steps.size()}});
-    spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds.size(), user,
-                 100 * run.record.steps.back().evaluation.accuracy);
+  for (std::size_t i = 0; i < c.seeds; ++i) {
+    const ExperimentConfig one = seeded(c, i);
+    const std::vector<data::Stream> folds = load_folds(one);
+    for (std::size_t f = 0; f < folds.size(); ++f) {
+      const data::Stream& fold = folds[f];
+      const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
+      const std::string name = c.seeds == 1 ? user : user + " seed " + std::to_string(one.seed);
+      spdlog::info("fold {}/{}{}: {}", f + 1, folds.size(),
+                   c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
+      const VariantRun run = run_variant(fold, one, one.variant);
+      const fs::path dir = seed_folder(c.output_dir / ("fold-" + user), c, i);
+      nlohmann::json config = experiment_config(command, one);
+      config["output"]["dir"] = dir.string();
+      const nlohmann::json context = {{"config", config},
+                                      {"stream", fold.description},
+                                      {"descriptor", run.descriptor},
+                                      {"memory", memory_table(run)},
+                                      {"runtime", runtime_json(threads)}};
+      const nlohmann::json results =
+          io::write_run_outputs(dir, run.record, context, one.variant + " - " + fold.description);
+      runs.push_back({name, run.record});
+      fold_results.push_back({{"fold", user},
+                              {"seed", one.seed},
+                              {"accuracy", run.record.steps.back().evaluation.accuracy},
+                              {"average_accuracy", results["final"]["average_accuracy"]},
+                              {"forgetting", results["final"]["forgetting"]},
+                              {"bwt", results["final"]["bwt"]},
+                              {"steps", run.record.steps.size()}});
+      spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds.size(), user,
+                   100 * run.record.steps.back().evaluation.accuracy);
+    }
   }
   std::vector<double> finals;
   for (const io::FoldRun& run : runs) finals.push_back(run.record.steps.back().evaluation.accuracy);
   const io::MeanStd summary = io::mean_std(finals);
   nlohmann::json results = {{"config", effective_config(command)},
+                            {"seeds", c.seeds},
                             {"folds", fold_results},
                             {"accuracy_mean", summary.mean},
                             {"accuracy_std", summary.std}};
@@ -72,8 +79,8 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
   }
   io::write_file_atomically(c.output_dir / "mhri.json", results.dump(2) + "\n");
   io::write_folds(c.output_dir, "mhri", runs, "MHRI leave-one-user-out: " + c.variant);
-  spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} folds; wrote {}", c.variant, 100 * summary.mean, 100 * summary.std,
-               runs.size(), (c.output_dir / "mhri.md").string());
+  spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} fold runs ({} seed(s)); wrote {}", c.variant, 100 * summary.mean,
+               100 * summary.std, runs.size(), c.seeds, (c.output_dir / "mhri.md").string());
 }
 
 struct DataBench {
@@ -140,6 +147,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   mhri_config->source = "mhri";
   mhri_config->output_dir = "runs/mhri";
   add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
+  add_seeds_option(*mhri, *mhri_config);
   mhri->fallthrough();
   mhri->footer(kConfigFooter);
   mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });

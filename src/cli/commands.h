@@ -8,6 +8,7 @@ void add_run_command(CLI::App& app);
 void add_ablate_command(CLI::App& app);
 void add_forgetting_command(CLI::App& app);
 void add_info_command(CLI::App& app);
+void add_report_command(CLI::App& app);
 void add_bench_command(CLI::App& app);
 // bench core50, bench mhri and bench data, under `bench`.
 void add_dataset_benchmarks(CLI::App& bench);

@@ -1,4 +1,5 @@
 #include "commands.h"
+#include "progress.h"
 #include "runtime.h"
 
 #include "ile/data/core50.h"
@@ -20,22 +21,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Logs "<what>: done/total (p%)" about every 10 seconds and at the end, so long jobs show they are alive.
-class ProgressLog {
- public:
-  explicit ProgressLog(std::string what) : what_(std::move(what)) {}
-  void operator()(std::size_t done, std::size_t total) {
-    const auto now = std::chrono::steady_clock::now();
-    if (done != total && now - last_ < std::chrono::seconds(10)) return;
-    last_ = now;
-    spdlog::info("{}: {}/{} ({:.0f}%)", what_, done, total, total == 0 ? 100.0 : 100.0 * double(done) / double(total));
-  }
-
- private:
-  std::string what_;
-  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
-};
-
 std::string joined(const std::set<int>& values, const std::set<int>& marked = {}) {
   std::ostringstream text;
   for (int v : values) text << (text.tellp() > 0 ? " " : "") << v << (marked.count(v) ? "*" : "");
@@ -50,6 +35,10 @@ struct DescribeOptions {
 };
 
 void describe(const DescribeOptions& o) {
+  if (!o.root.empty() && !fs::is_directory(o.root))
+    throw std::runtime_error("--root " + o.root.string() + ": " +
+                             (fs::exists(o.root) ? "is not a folder" : "no such folder") +
+                             " (the CORe50 root whose images are counted)");
   const data::Core50Lists lists = data::read_core50_lists(o.filelists, o.scenario, o.run);
   fs::path image_root = o.root;
   if (!o.root.empty() && fs::is_directory(o.root / "core50_128x128")) image_root = o.root / "core50_128x128";
@@ -108,28 +97,34 @@ bool is_synthetic_core50(const fs::path& folder) {
   return std::getline(in, first) && first.rfind("synthetic_", 0) == 0;
 }
 
-void pack(const fs::path& root, const fs::path& target, bool force) {
+void pack(const fs::path& root, const fs::path& target, bool force, bool quiet) {
   io::StagedOutput out(target, {"an image pack", false, is_image_pack}, force);
   fs::path image_root = root;
   if (fs::is_directory(root / "core50_128x128")) image_root = root / "core50_128x128";
   spdlog::info("packing the images under {} into {}", image_root.string(), target.string());
   const auto start = std::chrono::steady_clock::now();
-  ProgressLog progress("packed");
-  const std::size_t images = data::write_image_pack(image_root, out.path(), std::ref(progress));
+  std::size_t images = 0;
+  {
+    ProgressLine line(quiet);
+    images = data::write_image_pack(image_root, out.path(), ItemProgress(line, "packed"));
+  }
   out.commit();
   const double seconds = seconds_since(start);
   spdlog::info("wrote {} images to {} ({:.1f} MB) in {:.1f} s", images, target.string(), fs::file_size(target) / 1e6,
                seconds);
 }
 
-void synthesize(const data::SynthCore50Config& config, bool force) {
+void synthesize(const data::SynthCore50Config& config, bool force, bool quiet) {
   io::StagedOutput out(config.out, {"a synthetic CORe50 folder", true, is_synthetic_core50}, force);
   spdlog::info("writing SYNTHETIC CORe50-shaped data (not CORe50) to {}", config.out.string());
   const auto start = std::chrono::steady_clock::now();
-  ProgressLog progress("synthetic images");
   data::SynthCore50Config staged = config;
   staged.out = out.path();
-  const data::SynthCore50Summary summary = data::synth_core50(staged, std::ref(progress));
+  data::SynthCore50Summary summary;
+  {
+    ProgressLine line(quiet);
+    summary = data::synth_core50(staged, ItemProgress(line, "synthetic images"));
+  }
   out.commit();
   const double seconds = seconds_since(start);
   spdlog::info("wrote {} images ({} training lines in {} batches, {} test lines) and the filelists {} in {:.1f} s",
@@ -162,7 +157,9 @@ void add_data_command(CLI::App& app) {
   pack_command->add_option("--out", *out, "pack file to write, e.g. core50.h5")->required();
   auto force = std::make_shared<bool>(false);
   add_force_flag(*pack_command, *force);
-  pack_command->callback([root, out, force] { pack(*root, *out, *force); });
+  auto pack_quiet = std::make_shared<bool>(false);
+  pack_command->add_flag("--quiet", *pack_quiet, "no progress line");
+  pack_command->callback([root, out, force, pack_quiet] { pack(*root, *out, *force, *pack_quiet); });
 
   auto* synth_command = data_command->add_subcommand(
       "synth-core50", "write SYNTHETIC images and NICv2-style filelists in CORe50's layout, for smoke and speed runs");
@@ -180,7 +177,9 @@ void add_data_command(CLI::App& app) {
   synth_command->add_option("--seed", s->seed, "seed of the batch order")
       ->check(count_within(0, kMaxSeed))
       ->capture_default_str();
-  synth_command->callback([s, synth_force] { synthesize(*s, *synth_force); });
+  auto synth_quiet = std::make_shared<bool>(false);
+  synth_command->add_flag("--quiet", *synth_quiet, "no progress line");
+  synth_command->callback([s, synth_force, synth_quiet] { synthesize(*s, *synth_force, *synth_quiet); });
 }
 
 }  // namespace ile::cli

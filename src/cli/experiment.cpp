@@ -1,5 +1,6 @@
 #include "experiment.h"
 
+#include "progress.h"
 #include "runtime.h"
 
 #include "ile/data/image_pack.h"
@@ -8,6 +9,8 @@
 #include "ile/data/utf8.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/cpu_isa.h"
+#include "ile/io/atomic_file.h"
+#include "ile/io/report.h"
 #include "ile/io/results.h"
 #include "ile/io/run_folder.h"
 
@@ -185,6 +188,9 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       ->capture_default_str();
   run.add_option("--output.dir", c.output_dir, "folder for results.json, steps.csv and accuracy.png")
       ->capture_default_str();
+  run.add_flag("--quiet", c.quiet,
+               "no progress line (on a terminal one line with views/s and the ETAs of the phase, the step and "
+               "the run; elsewhere a log line every 30 s)");
 }
 
 namespace {
@@ -214,6 +220,42 @@ double peak_rss_mb() {
   while (std::getline(status, line))
     if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;  // in kB
   return 0;
+}
+
+// What each step of `learned` will describe, finetune on and test, for the run's ETA (progress.h).
+std::vector<StepPlan> step_plans(const data::Stream& learned, std::size_t cap, bool retrain,
+                                 learner::RetrainData retrain_data, bool softmax, const eval::TestSchedule& schedule,
+                                 std::size_t first_step) {
+  std::vector<std::size_t> views_of_label;
+  std::vector<StepPlan> plans;
+  const std::size_t steps = learned.train_batches.size();
+  const std::size_t subsample = std::max<std::size_t>(1, schedule.subsample);
+  const std::size_t reduced = (learned.test.size() + subsample - 1) / subsample;
+  for (std::size_t s = 0; s < steps; ++s) {
+    const data::Batch& batch = learned.train_batches[s];
+    for (const data::Sample& sample : batch) {
+      const auto label = static_cast<std::size_t>(sample.label);
+      if (views_of_label.size() <= label) views_of_label.resize(label + 1, 0);
+      ++views_of_label[label];
+    }
+    StepPlan plan;
+    plan.batch_views = batch.size();
+    if (retrain) {
+      if (retrain_data == learner::RetrainData::batch) {
+        plan.train_views = batch.size();
+      } else if (!softmax) {
+        for (std::size_t views : views_of_label) plan.train_views += cap > 0 ? std::min(cap, views) : views;
+      }
+    }
+    const bool changed = s == first_step || retrain;  // the test descriptors are stale
+    const bool last = s + 1 == steps;
+    if (subsample == 1)
+      plan.test_views = changed ? learned.test.size() : 0;
+    else
+      plan.test_views = (changed ? reduced : 0) + (last && schedule.full_at_end ? learned.test.size() : 0);
+    plans.push_back(plan);
+  }
+  return plans;
 }
 
 // The offline variants see every training sample as one batch.
@@ -349,8 +391,18 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   const data::Stream& learned = offline ? *offline_stream : stream;
   spdlog::info("{}: {}, descriptor {}", variant, learned.description, descriptor->summary());
   const std::size_t steps = learned.train_batches.size();
+  ProgressLine line(c.quiet);
+  RunProgress progress(line, variant,
+                       step_plans(learned, memory_config.cap, retrain, retrain_data, softmax != nullptr,
+                                  test_schedule(c), resumed.steps.size()),
+                       resumed.steps.size(), finetune.head_epochs, finetune.all_epochs);
+  learner.set_progress({progress.reporter(RunPhase::describe), progress.reporter(RunPhase::reembed)});
+  if (finetuner)
+    finetuner->set_progress({progress.reporter(RunPhase::features), progress.reporter(RunPhase::head),
+                             progress.reporter(RunPhase::finetune)});
   VariantRun run{variant, {}, descriptor->summary(), 0, 0};
   run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
+    progress.step_done();
     std::string training = fmt::format("describe {:.2f} s, insert {:.2f} s", s.train.describe, s.train.insert);
     if (finetuner) {
       const train::FinetuneTimings& t = finetuner->last_timings();
@@ -375,7 +427,7 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
       spdlog::info("checkpoint {} ({:.1f} MB, {:.2f} s)", file.string(), std::filesystem::file_size(file) / 1e6,
                    seconds_since(start));
     }
-  }, test_schedule(c), std::move(resumed));
+  }, test_schedule(c), std::move(resumed), progress.reporter(RunPhase::test));
   if (encoder != nullptr) {
     int64_t parameters = 0;
     for (const at::Tensor& p : encoder->encoder().parameters()) parameters += p.numel();
@@ -400,24 +452,65 @@ void add_resume_option(CLI::App& command, ExperimentConfig& c) {
                    "(results.json, steps.csv, accuracy.png, checkpoints/step-N.h5; nothing else)");
 }
 
-void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
+nlohmann::json experiment_config(const CLI::App& command, const ExperimentConfig& c) {
+  nlohmann::json config = effective_config(command);
+  config["run"]["seed"] = c.seed;
+  config["train"]["seed"] = c.finetune.seed;
+  config["data"]["seed"] = c.fashion.seed;
+  config["output"]["dir"] = c.output_dir.string();
+  return config;
+}
+
+void add_seeds_option(CLI::App& command, ExperimentConfig& c) {
+  command
+      .add_option("--seeds", c.seeds,
+                  "runs per variant: the i-th (from 0) moves run.seed, train.seed and data.seed by i, writes "
+                  "into seed-<run.seed>/ and the reports give the mean and std over the runs")
+      ->check(count_within(1, 1000))
+      ->capture_default_str();
+}
+
+ExperimentConfig seeded(const ExperimentConfig& c, std::size_t i) {
+  ExperimentConfig moved = c;
+  moved.seed += i;
+  moved.finetune.seed += i;
+  moved.fashion.seed += i;
+  return moved;
+}
+
+fs::path seed_folder(const fs::path& dir, const ExperimentConfig& c, std::size_t i) {
+  return c.seeds == 1 ? dir : dir / ("seed-" + std::to_string(seeded(c, i).seed));
+}
+
+namespace {
+
+// --resume DIR: the run continues in DIR, and another --output.dir or --overwrite contradicts that.
+ExperimentConfig resolve_resume(const CLI::App& command, const ExperimentConfig& given) {
   ExperimentConfig c = given;
-  if (!c.resume.empty()) {
-    const CLI::Option* output = command.get_option("--output.dir");
-    if (output->count() > 0 && fs::weakly_canonical(c.output_dir) != fs::weakly_canonical(c.resume))
-      throw CLI::ValidationError("--resume", "a resumed run writes into its own folder " + c.resume.string() +
-                                                 ": drop --output.dir " + c.output_dir.string());
-    if (c.overwrite) throw CLI::ValidationError("--overwrite", "cannot be combined with --resume");
-    if (!fs::is_directory(c.resume))
-      throw std::runtime_error("--resume " + c.resume.string() + ": no such folder, so no valid checkpoint to resume");
-    c.output_dir = c.resume;
-  }
+  if (c.resume.empty()) return c;
+  const CLI::Option* output = command.get_option("--output.dir");
+  if (output->count() > 0 && fs::weakly_canonical(output->as<fs::path>()) != fs::weakly_canonical(c.resume))
+    throw CLI::ValidationError("--resume", "a resumed run writes into its own folder " + c.resume.string() +
+                                               ": drop --output.dir " + output->as<std::string>());
+  if (c.overwrite) throw CLI::ValidationError("--overwrite", "cannot be combined with --resume");
+  if (!fs::is_directory(c.resume))
+    throw std::runtime_error("--resume " + c.resume.string() + ": no such folder, so no valid checkpoint to resume");
+  c.output_dir = c.resume;
+  return c;
+}
+
+// `resume_folder` is what --resume takes to continue this run (output.dir, or the --seeds parent folder).
+nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const fs::path& resume_folder) {
   const int threads = configure_threads(c.threads);
   // Everything that can be checked before the run is, so that a bad input fails before anything is written.
   const data::Stream stream = load_stream(c);
   const io::RunFolder folder(c.output_dir);
+  if (const fs::path checkpoints = c.output_dir / "checkpoints";
+      c.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
+    throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
+                             "move it away or give --checkpoint.every 0");
   Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
-                              c.checkpoint_every, effective_config(command), std::nullopt};
+                              c.checkpoint_every, experiment_config(command, c), std::nullopt};
   if (!c.resume.empty()) {
     auto found = checkpointing.folder.newest_valid([](const std::filesystem::path& file, const std::string& why) {
       spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
@@ -440,7 +533,7 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
       throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
                                earlier.front().lexically_relative(c.output_dir).string() +
                                (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
-                               "): give --resume " + c.output_dir.string() +
+                               "): give --resume " + resume_folder.string() +
                                " to continue it, --overwrite to replace it, or another output.dir");
     spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder.remove_earlier_run(),
                  c.output_dir.string());
@@ -456,7 +549,8 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
                                   {"descriptor", run.descriptor},
                                   {"memory", memory_table(run)},
                                   {"runtime", runtime_json(threads)}};
-  io::write_run_outputs(c.output_dir, run.record, context, c.variant + " - " + stream.description);
+  nlohmann::json results =
+      io::write_run_outputs(c.output_dir, run.record, context, c.variant + " - " + stream.description);
   const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
   const auto percent = [](const std::optional<double>& v) -> std::string {
     return v ? fmt::format("{:.2f}%", 100 * *v) : "–";
@@ -466,6 +560,39 @@ void run_experiment(const CLI::App& command, const ExperimentConfig& given) {
                run.record.steps.empty() ? 0.0 : 100 * run.record.steps.back().evaluation.accuracy,
                percent(figures.average_accuracy), percent(figures.forgetting), percent(figures.bwt),
                run.record.steps.size(), run.record.seconds, (c.output_dir / "results.json").string());
+  return results;
+}
+
+}  // namespace
+
+nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& given) {
+  const ExperimentConfig c = resolve_resume(command, given);
+  if (c.seeds == 1) return run_one(command, c, c.output_dir);
+  io::ComparedRun compared{c.variant, {}};
+  nlohmann::json last;
+  for (std::size_t i = 0; i < c.seeds; ++i) {
+    ExperimentConfig one = seeded(c, i);
+    one.output_dir = seed_folder(c.output_dir, c, i);
+    one.resume.clear();
+    if (!c.resume.empty()) {  // a finished seed is read back, one with a checkpoint continues, others start
+      if (fs::exists(one.output_dir / "results.json")) {
+        spdlog::info("seed {}/{}: finished earlier, reading {}", i + 1, c.seeds, (one.output_dir / "results.json").string());
+        last = io::read_json_file(one.output_dir / "results.json");
+        compared.seeds.push_back(io::run_summary(last));
+        continue;
+      }
+      if (!io::CheckpointFolder(one.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
+        one.resume = one.output_dir;
+    }
+    spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed, one.finetune.seed,
+                 one.fashion.seed);
+    last = run_one(command, one, c.output_dir);
+    compared.seeds.push_back(io::run_summary(last));
+  }
+  const std::string title = c.variant + " over " + std::to_string(c.seeds) + " seeds - " + last.value("stream", "");
+  io::write_comparison(c.output_dir, "seeds", {compared}, title, "seeds.png", "");
+  spdlog::info("wrote {}", (c.output_dir / "seeds.md").string());
+  return last;
 }
 
 }  // namespace ile::cli

@@ -45,6 +45,8 @@ struct ExperimentConfig {
   std::size_t checkpoint_keep = 2;
   std::filesystem::path resume;      // a run's output.dir to continue from its newest valid checkpoint
   bool overwrite = false;            // replace an earlier run's files in output.dir instead of refusing
+  std::size_t seeds = 1;             // --seeds: runs per variant, the i-th with every seed moved by i
+  bool quiet = false;                // --quiet: no progress line
 };
 
 // off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
@@ -58,6 +60,15 @@ enum class DataAliases { none, core50, mhri };
 void add_experiment_options(CLI::App& command, ExperimentConfig& config, DataAliases aliases = DataAliases::none);
 // Every --section.key option of `command` with its effective value, nested as {"section": {"key": value}}.
 nlohmann::json effective_config(const CLI::App& command);
+// effective_config with the seeds and output.dir of `config` (which --seeds moves away from the flags).
+nlohmann::json experiment_config(const CLI::App& command, const ExperimentConfig& config);
+
+// --seeds N, for run, ablate, forgetting and bench mhri.
+void add_seeds_option(CLI::App& command, ExperimentConfig& config);
+// The i-th of --seeds runs (from 0): run.seed, train.seed and data.seed each moved by i.
+ExperimentConfig seeded(const ExperimentConfig& config, std::size_t i);
+// Where the i-th seed's run writes below `dir`: `dir` itself for a single seed, else dir/seed-<run.seed>.
+std::filesystem::path seed_folder(const std::filesystem::path& dir, const ExperimentConfig& config, std::size_t i);
 
 // The stream of data.source; mhri is a set of folds, see load_folds.
 data::Stream load_stream(const ExperimentConfig& config);
@@ -94,7 +105,9 @@ nlohmann::json memory_table(const VariantRun& run);
 // --resume DIR and --overwrite, for the commands that run_experiment serves.
 void add_resume_option(CLI::App& command, ExperimentConfig& config);
 
-// `ile run` and `ile bench core50`: learn data.source's stream as learner.variant and write results.
-void run_experiment(const CLI::App& command, const ExperimentConfig& config);
+// `ile run` and `ile bench core50`: learn data.source's stream as learner.variant and write results; returns
+// the results.json document. With --seeds N, each seed's run goes to output.dir/seed-S/ (--resume continues
+// the unfinished ones) and output.dir/seeds.md, .csv and .png compare them.
+nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& config);
 
 }  // namespace ile::cli

@@ -3,6 +3,7 @@
 #include "runtime.h"
 
 #include "ile/io/report.h"
+#include "ile/io/results.h"
 
 #include <spdlog/spdlog.h>
 
@@ -17,16 +18,29 @@ namespace {
 void forgetting(const ExperimentConfig& c) {
   configure_threads(c.threads);
   std::filesystem::remove(c.output_dir / "forgetting.md");
-  const data::Stream stream = load_stream(c);
-  std::vector<io::ComparedRun> compared;
-  const auto probe = [&](const std::string& name, const std::string& variant, learner::RetrainData data) {
-    const VariantRun run = run_variant(stream, c, variant, data);
-    compared.push_back({name, run.record, run.network_mb, run.peak_rss_mb});
+  struct Probe {
+    std::string name;
+    std::string variant;
+    learner::RetrainData data;
   };
-  probe("new data only", "inc+d+r", learner::RetrainData::batch);
-  probe("selection (inc+d+r)", "inc+d+r", learner::RetrainData::stored_views);
-  probe("all data (inc+r)", "inc+r", learner::RetrainData::stored_views);
-  io::write_comparison(c.output_dir, "forgetting", compared, "catastrophic forgetting: " + stream.description,
+  const std::vector<Probe> probes = {{"new data only", "inc+d+r", learner::RetrainData::batch},
+                                     {"selection (inc+d+r)", "inc+d+r", learner::RetrainData::stored_views},
+                                     {"all data (inc+r)", "inc+r", learner::RetrainData::stored_views}};
+  std::vector<io::ComparedRun> compared;
+  for (const Probe& probe : probes) compared.push_back({probe.name, {}});
+  std::string description;
+  for (std::size_t i = 0; i < c.seeds; ++i) {
+    const ExperimentConfig one = seeded(c, i);
+    if (c.seeds > 1) spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed,
+                                  one.finetune.seed, one.fashion.seed);
+    const data::Stream stream = load_stream(one);
+    description = stream.description;
+    for (std::size_t p = 0; p < probes.size(); ++p) {
+      const VariantRun run = run_variant(stream, one, probes[p].variant, probes[p].data);
+      compared[p].seeds.push_back(io::run_summary(io::results_json(run.record, {{"memory", memory_table(run)}})));
+    }
+  }
+  io::write_comparison(c.output_dir, "forgetting", compared, "catastrophic forgetting: " + description,
                        "forgetting.png", "");
   spdlog::info("wrote {}", (c.output_dir / "forgetting.md").string());
 }
@@ -38,6 +52,7 @@ void add_forgetting_command(CLI::App& app) {
       "forgetting", "retrain on the new batch only, on the selection, or on all data, and compare (thesis Fig. 8.4)");
   auto c = std::make_shared<ExperimentConfig>();
   add_experiment_options(*command, *c);
+  add_seeds_option(*command, *c);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([c] { forgetting(*c); });

@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   ile::cli::add_run_command(app);
   ile::cli::add_ablate_command(app);
   ile::cli::add_forgetting_command(app);
+  ile::cli::add_report_command(app);
   ile::cli::add_info_command(app);
   ile::cli::add_bench_command(app);
   ile::cli::add_export_commands(app, *app.get_subcommand("bench"));

@@ -11,6 +11,7 @@ void add_run_command(CLI::App& app) {
   auto config = std::make_shared<ExperimentConfig>();
   add_experiment_options(*command, *config);
   add_resume_option(*command, *config);
+  add_seeds_option(*command, *config);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([command, config] { run_experiment(*command, *config); });

@@ -149,7 +149,7 @@ void write_checked(H5::H5File& pack, const std::string& name, const H5::PredType
 }
 
 void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file,
-                     const PackProgress& progress) {
+                     const Progress& progress) {
   H5::H5File pack(file.string(), H5F_ACC_TRUNC);
   const H5::DataSpace scalar(H5S_SCALAR);
   // Fixed-length: reading a variable-length string follows a heap pointer that a damaged file can aim anywhere.
@@ -278,7 +278,7 @@ struct ImagePack::Storage {
   std::vector<std::uint64_t> offsets;
 };
 
-std::size_t write_image_pack(const fs::path& root, const fs::path& out, const PackProgress& progress) {
+std::size_t write_image_pack(const fs::path& root, const fs::path& out, const Progress& progress) {
   const std::vector<PackEntry> entries = find_images(root);
   const fs::path temporary = out.string() + ".tmp-" + std::to_string(::getpid());
   try {

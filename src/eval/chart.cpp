@@ -73,10 +73,12 @@ cv::Mat render_line_chart(const ChartSpec& spec, const std::vector<Series>& seri
   const bool fit_y = spec.y_max <= spec.y_min;
   if (fit_y) y_min = INFINITY, y_max = -INFINITY;
   for (const Series& s : series) {
-    if (s.x.size() != s.y.size()) throw std::invalid_argument("series '" + s.name + "': x and y differ in length");
+    if (s.x.size() != s.y.size() || (!s.band.empty() && s.band.size() != s.y.size()))
+      throw std::invalid_argument("series '" + s.name + "': x, y and band differ in length");
     for (std::size_t i = 0; i < s.x.size(); ++i) {
+      const double spread = s.band.empty() ? 0 : s.band[i];
       x_min = std::min(x_min, s.x[i]), x_max = std::max(x_max, s.x[i]);
-      if (fit_y) y_min = std::min(y_min, s.y[i]), y_max = std::max(y_max, s.y[i]);
+      if (fit_y) y_min = std::min(y_min, s.y[i] - spread), y_max = std::max(y_max, s.y[i] + spread);
     }
   }
   if (!std::isfinite(x_min)) x_min = 0, x_max = 1;
@@ -113,6 +115,18 @@ cv::Mat render_line_chart(const ChartSpec& spec, const std::vector<Series>& seri
   cv::rotate(label, label, cv::ROTATE_90_COUNTERCLOCKWISE);
   label.copyTo(image(cv::Rect(10, plot.y, label.cols, label.rows)));
 
+  // Bands first, blended at a quarter of their colour, so that every line stays visible above them.
+  for (std::size_t i = 0; i < series.size(); ++i) {
+    const Series& s = series[i];
+    if (s.band.empty() || s.x.size() < 2) continue;
+    std::vector<cv::Point> outline;
+    for (std::size_t j = 0; j < s.x.size(); ++j) outline.push_back(to_pixel(s.x[j], std::min(y_max, s.y[j] + s.band[j])));
+    for (std::size_t j = s.x.size(); j-- > 0;) outline.push_back(to_pixel(s.x[j], std::max(y_min, s.y[j] - s.band[j])));
+    cv::Mat layer = image.clone();
+    cv::fillPoly(layer, std::vector<std::vector<cv::Point>>{outline}, kPalette[i % (sizeof kPalette / sizeof kPalette[0])],
+                 cv::LINE_AA);
+    cv::addWeighted(layer, 0.25, image, 0.75, 0, image);
+  }
   for (std::size_t i = 0; i < series.size(); ++i) {
     const cv::Scalar colour = kPalette[i % (sizeof kPalette / sizeof kPalette[0])];
     const Series& s = series[i];

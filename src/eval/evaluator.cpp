@@ -39,7 +39,7 @@ Evaluation Evaluator::evaluate(learner::Learner& learner, std::size_t experience
   if (descriptors_version_ != learner.descriptor().version() || descriptors_.rows() == 0) {
     const auto start = std::chrono::steady_clock::now();
     descriptors_ = learner::describe_all(learner.descriptor(), test_.size(),
-                                         [&](std::size_t i) { return data::load_image(test_[i]); });
+                                         [&](std::size_t i) { return data::load_image(test_[i]); }, progress_);
     descriptors_version_ = learner.descriptor().version();
     evaluation.describe_seconds = seconds_since(start);
   }
@@ -63,7 +63,7 @@ Evaluation Evaluator::evaluate(learner::Learner& learner, std::size_t experience
 
 RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
                      const std::function<void(const StepRecord&, const RunRecord&)>& on_step, TestSchedule schedule,
-                     RunRecord resumed) {
+                     RunRecord resumed, const data::Progress& test_progress) {
   const auto start = std::chrono::steady_clock::now();
   RunRecord record = std::move(resumed);
   const double seconds_before = record.seconds;
@@ -76,6 +76,8 @@ RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
   const std::vector<int> experiences = label_experiences(stream);
   Evaluator evaluator(stream.test, experiences);
   Evaluator reduced_evaluator(reduced_test, experiences);
+  evaluator.set_progress(test_progress);
+  reduced_evaluator.set_progress(test_progress);
   const std::size_t labels = experiences.size();
   record.experience_of_label = experiences;
   record.label_names = stream.label_names;

@@ -2,11 +2,15 @@
 
 #include "ile/eval/chart.h"
 #include "ile/io/atomic_file.h"
+#include "ile/io/checkpoint.h"
+#include "ile/io/csv.h"
 #include "ile/io/results.h"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
+#include <stdexcept>
 #include <optional>
 #include <sstream>
 
@@ -14,33 +18,18 @@ namespace ile::io {
 
 namespace {
 
-struct Totals {
-  double accuracy = 0;
-  double train_seconds = 0;
-  double test_seconds = 0;
-  double stored_mb = 0;
-};
-
-Totals totals(const eval::RunRecord& record) {
-  Totals t;
-  for (const eval::StepRecord& s : record.steps) {
-    t.train_seconds += s.train.describe + s.train.insert + s.train.update + s.train.reembed;
-    t.test_seconds += s.evaluation.describe_seconds + s.evaluation.predict_seconds;
-  }
-  if (!record.steps.empty()) {
-    t.accuracy = record.steps.back().evaluation.accuracy;
-    t.stored_mb = record.steps.back().stored_bytes / 1e6;
-  }
-  return t;
-}
-
 std::string fixed(double value, int decimals) {
   char text[64];
   std::snprintf(text, sizeof text, "%.*f", decimals, value);
   return text;
 }
 
-double train_seconds(const eval::RunRecord& record) { return totals(record).train_seconds; }
+double train_seconds(const eval::RunRecord& record) {
+  double seconds = 0;
+  for (const eval::StepRecord& s : record.steps)
+    seconds += s.train.describe + s.train.insert + s.train.update + s.train.reembed;
+  return seconds;
+}
 
 eval::ContinualSummary continual(const eval::RunRecord& record) {
   return eval::summarize(eval::accuracy_matrix(record));
@@ -58,11 +47,12 @@ std::string value_or_empty(const std::optional<double>& value) {
   return text.str();
 }
 
-// Mean and std over the runs where the figure is defined.
-MeanStd defined_mean_std(const std::vector<std::optional<double>>& values) {
+// Mean and std over the runs where the figure is defined; nullopt where it is defined for none.
+std::optional<MeanStd> defined_mean_std(const std::vector<std::optional<double>>& values) {
   std::vector<double> defined;
   for (const std::optional<double>& v : values)
     if (v) defined.push_back(*v);
+  if (defined.empty()) return std::nullopt;
   return mean_std(defined);
 }
 
@@ -80,44 +70,176 @@ std::vector<double> accuracies_at(const std::vector<FoldRun>& folds, std::size_t
   return values;
 }
 
+// The figures of a comparison row: each over the row's seeds.
+struct RowFigures {
+  MeanStd accuracy;
+  std::optional<MeanStd> forgetting;
+  std::optional<MeanStd> bwt;
+  double train_seconds = 0;
+  double test_seconds = 0;
+  double stored_mb = 0;
+  double network_mb = 0;
+  double peak_rss_mb = 0;
+};
+
+RowFigures row_figures(const ComparedRun& run) {
+  std::vector<double> accuracy, train, test, stored, network, rss;
+  std::vector<std::optional<double>> forgetting, bwt;
+  for (const RunSummary& seed : run.seeds) {
+    accuracy.push_back(seed.accuracy());
+    train.push_back(seed.train_seconds);
+    test.push_back(seed.test_seconds);
+    stored.push_back(seed.stored_mb);
+    network.push_back(seed.network_mb);
+    rss.push_back(seed.peak_rss_mb);
+    forgetting.push_back(seed.forgetting);
+    bwt.push_back(seed.bwt);
+  }
+  return {mean_std(accuracy),          defined_mean_std(forgetting), defined_mean_std(bwt), mean_std(train).mean,
+          mean_std(test).mean,         mean_std(stored).mean,        mean_std(network).mean, mean_std(rss).mean};
+}
+
+// "mean" for one run, "mean ± std" for several, "–" where undefined; in %.
+std::string percent_mean_std(const std::optional<MeanStd>& figure, std::size_t runs) {
+  if (!figure) return "–";
+  return fixed(100 * figure->mean, 2) + (runs > 1 ? " ± " + fixed(100 * figure->std, 2) : "");
+}
+
+// Per step (from 0), the mean and std over the seeds that have the step, of `values` of each seed.
+std::vector<MeanStd> per_step(const ComparedRun& run, const std::function<std::vector<double>(const RunSummary&)>& values) {
+  std::vector<std::vector<double>> at;
+  for (const RunSummary& seed : run.seeds) {
+    const std::vector<double> v = values(seed);
+    if (at.size() < v.size()) at.resize(v.size());
+    for (std::size_t i = 0; i < v.size(); ++i) at[i].push_back(v[i]);
+  }
+  std::vector<MeanStd> result;
+  for (const std::vector<double>& step : at) result.push_back(mean_std(step));
+  return result;
+}
+
 std::size_t longest(const std::vector<ComparedRun>& runs) {
   std::size_t steps = 1;
-  for (const ComparedRun& run : runs) steps = std::max(steps, run.record.steps.size());
+  for (const ComparedRun& run : runs)
+    for (const RunSummary& seed : run.seeds) steps = std::max(steps, seed.step_accuracy.size());
   return steps;
+}
+
+const nlohmann::json& member(const nlohmann::json& object, const std::string& key, const std::string& where) {
+  if (!object.is_object() || !object.contains(key)) throw std::runtime_error("results.json: no " + where + key);
+  return object.at(key);
+}
+
+double number(const nlohmann::json& object, const std::string& key, const std::string& where) {
+  const nlohmann::json& value = member(object, key, where);
+  if (!value.is_number()) throw std::runtime_error("results.json: " + where + key + " is not a number");
+  return value.get<double>();
+}
+
+std::optional<double> number_or_null(const nlohmann::json& object, const std::string& key, const std::string& where) {
+  if (member(object, key, where).is_null()) return std::nullopt;
+  return number(object, key, where);
+}
+
+bool is_seed_key(const std::string& difference) {
+  for (const char* key : {"run.seed:", "train.seed:", "data.seed:"})
+    if (difference.rfind(key, 0) == 0) return true;
+  return false;
+}
+
+std::string without_seed_folder(const std::string& name) {
+  const std::size_t slash = name.find_last_of('/');
+  const std::string last = slash == std::string::npos ? name : name.substr(slash + 1);
+  if (last.rfind("seed-", 0) != 0 || last.size() == 5 ||
+      last.find_first_not_of("0123456789", 5) != std::string::npos || slash == std::string::npos)
+    return name;
+  return name.substr(0, slash);
 }
 
 }  // namespace
 
+RunSummary run_summary(const nlohmann::json& results) {
+  RunSummary summary;
+  const nlohmann::json& steps = member(results, "steps", "");
+  if (!steps.is_array()) throw std::runtime_error("results.json: steps is not an array");
+  for (const nlohmann::json& step : steps) {
+    summary.step_accuracy.push_back(number(step, "accuracy", "steps[]."));
+    const nlohmann::json& seconds = member(step, "seconds", "steps[].");
+    double train = 0, test = 0;
+    for (const char* key : {"describe", "insert", "update", "reembed"}) train += number(seconds, key, "steps[].seconds.");
+    for (const char* key : {"test_describe", "test_predict"}) test += number(seconds, key, "steps[].seconds.");
+    summary.train_seconds += train;
+    summary.test_seconds += test;
+    summary.step_seconds.push_back(train + test);
+  }
+  const nlohmann::json& final_result = member(results, "final", "");
+  summary.forgetting = number_or_null(final_result, "forgetting", "final.");
+  summary.bwt = number_or_null(final_result, "bwt", "final.");
+  const nlohmann::json& memory = member(results, "memory", "");
+  summary.stored_mb = number(memory, "stored_mb", "memory.");
+  summary.network_mb = number(memory, "network_mb", "memory.");
+  summary.peak_rss_mb = number(memory, "peak_rss_mb", "memory.");
+  return summary;
+}
+
+std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs) {
+  std::vector<ComparedRun> groups;
+  std::vector<const nlohmann::json*> group_configs;
+  for (const auto& [name, results] : runs) {
+    const nlohmann::json& config = member(results, "config", "");
+    std::size_t g = 0;
+    for (; g < groups.size(); ++g) {
+      const std::vector<std::string> differences = result_changing_differences(*group_configs[g], config);
+      if (std::all_of(differences.begin(), differences.end(), is_seed_key)) break;
+    }
+    if (g == groups.size()) {
+      groups.push_back({without_seed_folder(name), {}});
+      group_configs.push_back(&config);
+    }
+    groups[g].seeds.push_back(run_summary(results));
+  }
+  return groups;
+}
+
 std::string comparison_markdown(const std::vector<ComparedRun>& runs, const std::string& title) {
   std::ostringstream md;
   md << "# " << title << "\n\n"
-     << "| variant | acc (%) | std | forgetting (%) | BWT (%) | T train (s) | T test (s) | stored (MB) | network (MB) | "
-        "peak RSS (MB) |\n"
-     << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+     << "| variant | runs | acc (%) | std | forgetting (%) | BWT (%) | T train (s) | T test (s) | stored (MB) | "
+        "network (MB) | peak RSS (MB) |\n"
+     << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (const ComparedRun& run : runs) {
-    const Totals t = totals(run.record);
-    const eval::ContinualSummary summary = continual(run.record);
-    md << "| " << run.name << " | " << fixed(100 * t.accuracy, 2) << " | – | " << percent_or_dash(summary.forgetting)
-       << " | " << percent_or_dash(summary.bwt) << " | " << fixed(t.train_seconds, 1) << " | "
-       << fixed(t.test_seconds, 1) << " | " << fixed(t.stored_mb, 2) << " | " << fixed(run.network_mb, 1) << " | "
-       << fixed(run.peak_rss_mb, 0) << " |\n";
+    const RowFigures f = row_figures(run);
+    const std::size_t n = run.seeds.size();
+    md << "| " << run.name << " | " << n << " | " << fixed(100 * f.accuracy.mean, 2) << " | "
+       << (n > 1 ? fixed(100 * f.accuracy.std, 2) : "–") << " | " << percent_mean_std(f.forgetting, n) << " | "
+       << percent_mean_std(f.bwt, n) << " | " << fixed(f.train_seconds, 1) << " | " << fixed(f.test_seconds, 1)
+       << " | " << fixed(f.stored_mb, 2) << " | " << fixed(f.network_mb, 1) << " | " << fixed(f.peak_rss_mb, 0)
+       << " |\n";
   }
-  md << "\nOne run per variant, so no standard deviation (–). forgetting: mean over the earlier experiences of "
-        "their best accuracy minus their last (Chaudhry et al. 2018); BWT: mean of their last accuracy minus the "
-        "one just after they were learned (Lopez-Paz & Ranzato 2017); – for a one-step run. T train: describing, "
-        "memory updates, finetuning and re-embedding; T test: evaluation after every step.\n";
+  md << "\nruns: seeds per row (`--seeds N` moves run.seed, train.seed and data.seed together); acc: mean final "
+        "accuracy; std: its sample standard deviation over the seeds (– for one run). forgetting: mean over the "
+        "earlier experiences of their best accuracy minus their last (Chaudhry et al. 2018); BWT: mean of their "
+        "last accuracy minus the one just after they were learned (Lopez-Paz & Ranzato 2017); mean ± std over "
+        "the seeds, – for a one-step run. T train: describing, memory updates, finetuning and re-embedding; "
+        "T test: evaluation after every step; these and the memory columns are means over the seeds.\n";
   return md.str();
 }
 
 std::string comparison_csv(const std::vector<ComparedRun>& runs) {
   std::ostringstream csv;
-  csv << "variant,accuracy,std,forgetting,bwt,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb\n";
+  csv << "variant,runs,accuracy,std,forgetting,forgetting_std,bwt,bwt_std,train_seconds,test_seconds,stored_mb,"
+         "network_mb,peak_rss_mb\n";
+  const auto mean = [](const std::optional<MeanStd>& m) { return value_or_empty(m ? std::optional(m->mean) : std::nullopt); };
+  const auto std_of = [](const std::optional<MeanStd>& m, std::size_t n) {
+    return value_or_empty(m && n > 1 ? std::optional(m->std) : std::nullopt);
+  };
   for (const ComparedRun& run : runs) {
-    const Totals t = totals(run.record);
-    const eval::ContinualSummary summary = continual(run.record);
-    csv << run.name << ',' << t.accuracy << ",," << value_or_empty(summary.forgetting) << ','
-        << value_or_empty(summary.bwt) << ',' << t.train_seconds << ',' << t.test_seconds << ',' << t.stored_mb
-        << ',' << run.network_mb << ',' << run.peak_rss_mb << '\n';
+    const RowFigures f = row_figures(run);
+    const std::size_t n = run.seeds.size();
+    csv << csv_field(run.name) << ',' << n << ',' << f.accuracy.mean << ','
+        << std_of(std::optional(f.accuracy), n) << ',' << mean(f.forgetting) << ',' << std_of(f.forgetting, n) << ','
+        << mean(f.bwt) << ',' << std_of(f.bwt, n) << ',' << f.train_seconds << ',' << f.test_seconds << ','
+        << f.stored_mb << ',' << f.network_mb << ',' << f.peak_rss_mb << '\n';
   }
   return csv.str();
 }
@@ -126,15 +248,18 @@ cv::Mat accuracy_comparison_chart(const std::vector<ComparedRun>& runs, const st
   const std::size_t steps = longest(runs);
   std::vector<eval::Series> series;
   for (const ComparedRun& run : runs) {
-    eval::Series s{run.name, {}, {}};
-    if (run.record.steps.size() == 1 && steps > 1) {
-      const double accuracy = 100 * run.record.steps.front().evaluation.accuracy;
+    const std::vector<MeanStd> accuracy = per_step(run, [](const RunSummary& s) { return s.step_accuracy; });
+    eval::Series s{run.name, {}, {}, {}};
+    const bool banded = run.seeds.size() > 1;
+    if (accuracy.size() == 1 && steps > 1) {
       s.x = {1.0, static_cast<double>(steps)};
-      s.y = {accuracy, accuracy};
+      s.y = {100 * accuracy[0].mean, 100 * accuracy[0].mean};
+      if (banded) s.band = {100 * accuracy[0].std, 100 * accuracy[0].std};
     } else {
-      for (const eval::StepRecord& step : run.record.steps) {
-        s.x.push_back(step.step);
-        s.y.push_back(100 * step.evaluation.accuracy);
+      for (std::size_t i = 0; i < accuracy.size(); ++i) {
+        s.x.push_back(static_cast<double>(i + 1));
+        s.y.push_back(100 * accuracy[i].mean);
+        if (banded) s.band.push_back(100 * accuracy[i].std);
       }
     }
     series.push_back(s);
@@ -145,13 +270,16 @@ cv::Mat accuracy_comparison_chart(const std::vector<ComparedRun>& runs, const st
 cv::Mat time_comparison_chart(const std::vector<ComparedRun>& runs, const std::string& title) {
   std::vector<eval::Series> series;
   for (const ComparedRun& run : runs) {
-    eval::Series s{run.name, {}, {}};
-    double total = 0;
-    for (const eval::StepRecord& step : run.record.steps) {
-      total += step.train.describe + step.train.insert + step.train.update + step.train.reembed +
-               step.evaluation.describe_seconds + step.evaluation.predict_seconds;
-      s.x.push_back(step.step);
-      s.y.push_back(total);
+    const std::vector<MeanStd> seconds = per_step(run, [](const RunSummary& summary) {
+      std::vector<double> cumulative;
+      double total = 0;
+      for (double s : summary.step_seconds) cumulative.push_back(total += s);
+      return cumulative;
+    });
+    eval::Series s{run.name, {}, {}, {}};
+    for (std::size_t i = 0; i < seconds.size(); ++i) {
+      s.x.push_back(static_cast<double>(i + 1));
+      s.y.push_back(seconds[i].mean);
     }
     series.push_back(s);
   }
@@ -226,8 +354,8 @@ std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string&
   for (const bool average : {true, false}) {
     md << (average ? "| Avg |" : "| Std |");
     for (const auto* values : {&averages, &forgettings, &transfers}) {
-      const MeanStd m = defined_mean_std(*values);
-      md << ' ' << fixed(100 * (average ? m.mean : m.std), 2) << " |";
+      const std::optional<MeanStd> m = defined_mean_std(*values);
+      md << ' ' << (m ? fixed(100 * (average ? m->mean : m->std), 2) : "–") << " |";
     }
     md << '\n';
   }
@@ -247,14 +375,14 @@ std::string folds_csv(const std::vector<FoldRun>& folds) {
 cv::Mat folds_chart(const std::vector<FoldRun>& folds, const std::string& title) {
   std::vector<eval::Series> series;
   for (const FoldRun& fold : folds) {
-    eval::Series s{fold.name, {}, {}};
+    eval::Series s{fold.name, {}, {}, {}};
     for (const eval::StepRecord& step : fold.record.steps) {
       s.x.push_back(step.step);
       s.y.push_back(100 * step.evaluation.accuracy);
     }
     series.push_back(s);
   }
-  eval::Series average{"average", {}, {}};
+  eval::Series average{"average", {}, {}, {}};
   for (std::size_t s = 0; s < most_steps(folds); ++s) {
     average.x.push_back(static_cast<double>(s + 1));
     average.y.push_back(100 * mean_std(accuracies_at(folds, s)).mean);

@@ -176,7 +176,7 @@ std::string steps_csv(const eval::RunRecord& record) {
 }
 
 cv::Mat accuracy_chart(const eval::RunRecord& record, const std::string& title) {
-  eval::Series accuracy{"accuracy", {}, {}}, labels{"seen labels", {}, {}};
+  eval::Series accuracy{"accuracy", {}, {}, {}}, labels{"seen labels", {}, {}, {}};
   for (const eval::StepRecord& s : record.steps) {
     accuracy.x.push_back(s.step);
     accuracy.y.push_back(100.0 * s.evaluation.accuracy);
@@ -287,8 +287,8 @@ void write_png_atomically(const std::filesystem::path& path, const cv::Mat& imag
   write_file_atomically(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
 }
 
-void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record, const nlohmann::json& context,
-                       const std::string& chart_title) {
+nlohmann::json write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record,
+                                 const nlohmann::json& context, const std::string& chart_title) {
   std::filesystem::create_directories(dir);
   write_file_atomically(dir / "steps.csv", steps_csv(record));
   write_png_atomically(dir / "accuracy.png", accuracy_chart(record, chart_title));
@@ -297,7 +297,9 @@ void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& 
   write_png_atomically(dir / "accuracy_matrix.png", accuracy_matrix_chart(record, "accuracy matrix: " + chart_title));
   write_png_atomically(dir / "confusion.png", confusion_chart(record, "confusion, last step: " + chart_title));
   write_png_atomically(dir / "per_class.png", per_class_chart(record, "accuracy per class, last step: " + chart_title));
-  write_file_atomically(dir / "results.json", results_json(record, context).dump(2) + "\n");
+  nlohmann::json results = results_json(record, context);
+  write_file_atomically(dir / "results.json", results.dump(2) + "\n");
+  return results;
 }
 
 }  // namespace ile::io

@@ -26,15 +26,18 @@ void require_memory_width(const memory::ClusterMemory& memory, const descriptors
 }
 
 descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
-                                 const std::function<cv::Mat(std::size_t)>& image_at) {
+                                 const std::function<cv::Mat(std::size_t)>& image_at,
+                                 const data::Progress& progress) {
   descriptors::Matrix all;
   std::vector<cv::Mat> chunk;
+  if (progress) progress(0, count);
   for (std::size_t start = 0; start < count; start += kDescribeChunk) {
     chunk.clear();
     for (std::size_t i = start; i < std::min(count, start + kDescribeChunk); ++i) chunk.push_back(image_at(i));
     const descriptors::Matrix part = descriptor.describe(chunk);
     if (all.size() == 0) all.resize(static_cast<Eigen::Index>(count), part.cols());
     all.middleRows(static_cast<Eigen::Index>(start), part.rows()) = part;
+    if (progress) progress(start + chunk.size(), count);
   }
   return all;
 }
@@ -53,7 +56,7 @@ StepTimings Learner::learn(const data::Batch& batch) {
   std::vector<cv::Mat> images(batch.size());
   const descriptors::Matrix described = describe_all(descriptor_, batch.size(), [&](std::size_t i) {
     return images[i] = data::load_image(batch[i]);
-  });
+  }, progress_.describe);
   timings.describe = seconds_since(start);
 
   start = std::chrono::steady_clock::now();
@@ -103,7 +106,7 @@ void Learner::reembed() {
   const auto& clusters = memory_.clusters();
   memory_.set_centroids(describe_all(descriptor_, clusters.size(), [&](std::size_t i) {
     return views_.at(clusters[i].view_id).image;
-  }));
+  }, progress_.reembed));
 }
 
 std::vector<memory::Prediction> Learner::predict(const descriptors::Matrix& descriptors) const {

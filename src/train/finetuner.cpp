@@ -60,8 +60,12 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
   {
     torch::NoGradGuard no_grad;
     std::vector<at::Tensor> parts;
-    for (int64_t first = 0; first < inputs.size(0); first += config_.batch_size)
+    const auto views = static_cast<std::size_t>(inputs.size(0));
+    if (progress_.features) progress_.features(0, views);
+    for (int64_t first = 0; first < inputs.size(0); first += config_.batch_size) {
       parts.push_back(encoder.head_input(inputs.slice(0, first, first + config_.batch_size)));
+      if (progress_.features) progress_.features(std::min<std::size_t>(views, first + config_.batch_size), views);
+    }
     features = torch::cat(parts);
   }
   timings_.features += seconds_since(start);
@@ -70,13 +74,19 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
   torch::nn::Linear& head = encoder.head();
   head->train();
   torch::optim::SGD optimizer = make_sgd(head->parameters(), config_.head_lr, config_);
-  for (int epoch = 0; epoch < config_.head_epochs; ++epoch)
+  const std::size_t head_total = static_cast<std::size_t>(inputs.size(0)) * config_.head_epochs;
+  std::size_t head_done = 0;
+  if (progress_.head) progress_.head(0, head_total);
+  for (int epoch = 0; epoch < config_.head_epochs; ++epoch) {
     for (const at::Tensor& batch : epoch_batches(inputs.size(0))) {
       clear_gradients(optimizer);
       const at::Tensor input = torch::dropout(features.index_select(0, batch), encoder.head_dropout(), true);
       torch::nn::functional::cross_entropy(head(input), targets.index_select(0, batch)).backward();
       optimizer.step();
+      head_done += static_cast<std::size_t>(batch.size(0));
     }
+    if (progress_.head) progress_.head(head_done, head_total);
+  }
   encoder.eval();
   timings_.head += seconds_since(start);
 }
@@ -86,6 +96,9 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
   const auto start = std::chrono::steady_clock::now();
   encoder.train();
   torch::optim::SGD optimizer = make_sgd(encoder.parameters(), config_.all_lr, config_);
+  const std::size_t total = static_cast<std::size_t>(inputs.size(0)) * config_.all_epochs;
+  std::size_t done = 0;
+  if (progress_.all) progress_.all(0, total);
   for (int epoch = 0; epoch < config_.all_epochs; ++epoch) {
     for (const at::Tensor& batch : epoch_batches(inputs.size(0))) {
       at::Tensor input = inputs.index_select(0, batch);
@@ -97,6 +110,8 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
       clear_gradients(optimizer);
       torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch)).backward();
       optimizer.step();
+      done += static_cast<std::size_t>(batch.size(0));
+      if (progress_.all) progress_.all(done, total);
     }
   }
   encoder.eval();

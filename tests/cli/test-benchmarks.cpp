@@ -62,6 +62,12 @@ TEST_F(SyntheticCore50, DescribePackAndBenchCore50WithTheSameResultsFromFilesAnd
       << describe.output;
   EXPECT_NE(describe.output.find("30 lines, sessions 3, 10 labels, 0 missing images."), std::string::npos)
       << describe.output;
+  const fs::path names = root() / "core50_class_names.txt";
+  const Command not_a_root = run_ile("data describe --filelists " + (root() / "batches_filelists").string() +
+                                     " --scenario nicv2_4 --root " + names.string());
+  EXPECT_NE(not_a_root.status, 0) << not_a_root.output;
+  EXPECT_NE(not_a_root.output.find("--root " + names.string() + ": is not a folder"), std::string::npos)
+      << not_a_root.output;
 
   const fs::path pack = dir_.path() / "synth.h5";
   const Command packing = run_ile("data pack --root " + root().string() + " --out " + pack.string());
@@ -168,6 +174,19 @@ TEST(BenchMhri, LeaveOneUserOutOverThreeUsers) {
   EXPECT_DOUBLE_EQ(summary["forgetting_std"].get<double>(), 0.0);
   EXPECT_NE(table.find("| fold | avg acc | forgetting | BWT |"), std::string::npos) << table;
   EXPECT_NE(table.find("| user2 | 100.00 | 0.00 | 0.00 |"), std::string::npos) << table;
+
+  // --seeds 2: every fold once per seed, each in its own folder, mean and std over all of them.
+  const fs::path seeded = dir.path() / "seeded";
+  const Command twice = run_ile("bench mhri --root " + root.string() + " --descriptor.kind hc_rgb --learner.variant " +
+                                "inc --seeds 2 --output.dir " + seeded.string());
+  ASSERT_EQ(twice.status, 0) << twice.output;
+  const nlohmann::json both = read_json(seeded / "mhri.json");
+  EXPECT_EQ(both["seeds"], 2);
+  ASSERT_EQ(both["folds"].size(), 6u);
+  EXPECT_EQ(both["folds"][3]["fold"], "user1");
+  EXPECT_EQ(both["folds"][3]["seed"], 1);
+  EXPECT_EQ(read_json(seeded / "fold-user1" / "seed-1" / "results.json")["config"]["run"]["seed"], 1);
+  EXPECT_DOUBLE_EQ(both["accuracy_mean"].get<double>(), 1.0);
 }
 
 TEST(BenchKnn, RefusesAShapeThatNeedsTooMuchMemory) {

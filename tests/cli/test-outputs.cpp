@@ -119,6 +119,15 @@ TEST_F(Outputs, AnUnusableOutputDirFailsBeforeTheRun) {
   EXPECT_EQ(command.output.find("step 1/"), std::string::npos) << "failed only after learning: " << command.output;
 }
 
+TEST_F(Outputs, ACheckpointsPathThatIsAFileFailsBeforeTheRun) {
+  const fs::path out = dir_.path() / "run";
+  fs::create_directories(out);
+  std::ofstream(out / "checkpoints") << "not a folder\n";
+  const auto command = run_ile(kRun + out.string());
+  expect_refused(command, (out / "checkpoints").string() + ": is not a folder");
+  EXPECT_EQ(command.output.find("step 1/"), std::string::npos) << "failed only after learning: " << command.output;
+}
+
 TEST_F(Outputs, ASecondRunIntoALockedFolderFailsAtOnceNamingTheHolder) {
   const fs::path out = dir_.path() / "run";
   fs::create_directories(out);

@@ -293,7 +293,8 @@ TEST_F(RunCommand, AblateWritesTheThesisTablesAndPictures) {
   std::string header, line;
   std::getline(csv, header);
   EXPECT_EQ(header,
-            "variant,accuracy,std,forgetting,bwt,train_seconds,test_seconds,stored_mb,network_mb,peak_rss_mb");
+            "variant,runs,accuracy,std,forgetting,forgetting_std,bwt,bwt_std,train_seconds,test_seconds,stored_mb,"
+            "network_mb,peak_rss_mb");
   std::vector<std::string> variants;
   while (std::getline(csv, line)) variants.push_back(line.substr(0, line.find(',')));
   EXPECT_EQ(variants, (std::vector<std::string>{"off", "inc", "inc+d", "inc+r", "inc+d+r", "off+r"}));
@@ -359,4 +360,102 @@ TEST_F(RunCommand, EmbedWritesOneRowPerImageLikeTheRunDescribesIt) {
   ASSERT_EQ(manifest.status, 0) << manifest.output;
   std::ifstream all(manifest_csv);
   EXPECT_EQ(std::count(std::istreambuf_iterator<char>(all), {}, '\n'), 24);
+}
+
+namespace {
+
+std::vector<std::string> csv_lines(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  return lines;
+}
+
+}  // namespace
+
+TEST_F(RunCommand, SeedsGiveEachVariantItsStdAndReportRebuildsTheTable) {
+  const auto out = dir / "ablation";
+  const Command command = run_ile("ablate --variants inc,inc+d+r --seeds 2" + tiny_cnn(dir / "manifest.csv") +
+                                  " --output.dir " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json second = read_json(out / "inc+d+r" / "seed-1" / "results.json");
+  EXPECT_EQ(second["config"]["run"]["seed"], 1);
+  EXPECT_EQ(second["config"]["train"]["seed"], 1);
+  EXPECT_EQ(second["config"]["data"]["seed"], 1);
+  EXPECT_TRUE(std::filesystem::exists(out / "inc" / "seed-0" / "results.json"));
+  const std::vector<std::string> ablation = csv_lines(out / "ablation.csv");
+  ASSERT_EQ(ablation.size(), 3u);
+  EXPECT_EQ(ablation[0].substr(0, 25), "variant,runs,accuracy,std");
+  // A seed moves the CNN's random init, so the finetuned variant's accuracy has a spread.
+  EXPECT_EQ(ablation[2].rfind("inc+d+r,2,", 0), 0u) << ablation[2];
+  const std::string after_accuracy = ablation[2].substr(ablation[2].find(',', 10) + 1);
+  EXPECT_NE(after_accuracy.substr(0, after_accuracy.find(',')), "") << ablation[2];
+
+  const auto report = dir / "report";
+  const Command reported = run_ile("report " + out.string() + " --out " + report.string());
+  ASSERT_EQ(reported.status, 0) << reported.output;
+  EXPECT_TRUE(std::filesystem::exists(report / "report.png"));
+  const std::vector<std::string> rows = csv_lines(report / "report.csv");
+  ASSERT_EQ(rows.size(), ablation.size());
+  for (std::size_t i = 1; i < rows.size(); ++i)  // the same figures; rows are named by folder instead
+    EXPECT_EQ(rows[i].substr(rows[i].find(',')), ablation[i].substr(ablation[i].find(','))) << rows[i];
+  EXPECT_EQ(rows[1].substr(0, rows[1].find(',')), (out / "inc").string());
+}
+
+TEST_F(RunCommand, ASeededRunResumesTheSeedsThatDidNotFinish) {
+  const auto out = dir / "seeds";
+  const std::string arguments = "run" + tiny_cnn(dir / "manifest.csv") + " --learner.variant inc+d+r --seeds 2";
+  const Command first = run_ile(arguments + " --output.dir " + out.string());
+  ASSERT_EQ(first.status, 0) << first.output;
+  const std::vector<std::string> before = csv_lines(out / "seeds.csv");
+  ASSERT_EQ(before.size(), 2u);
+  EXPECT_EQ(before[1].rfind("inc+d+r,2,", 0), 0u) << before[1];
+  std::filesystem::remove(out / "seed-1" / "results.json");  // as if killed after its last checkpoint
+
+  const Command again = run_ile(arguments + " --output.dir " + out.string());
+  EXPECT_NE(again.status, 0);
+  EXPECT_NE(again.output.find("give --resume " + out.string() + " to continue it"), std::string::npos)
+      << again.output;
+  const Command resumed = run_ile(arguments + " --resume " + out.string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_NE(resumed.output.find("seed 1/2: finished earlier"), std::string::npos) << resumed.output;
+  EXPECT_NE(resumed.output.find("resuming from " + (out / "seed-1" / "checkpoints").string()), std::string::npos)
+      << resumed.output;
+  const std::vector<std::string> after = csv_lines(out / "seeds.csv");
+  ASSERT_EQ(after.size(), 2u);
+  // Accuracy, its std, forgetting and BWT are exact after a resume; times and RSS are not.
+  const auto figures = [](const std::string& row) {
+    std::size_t end = 0;
+    for (int field = 0; field < 8; ++field) end = row.find(',', end) + 1;
+    return row.substr(0, end);
+  };
+  EXPECT_EQ(figures(after[1]), figures(before[1]));
+}
+
+// On a terminal (util-linux `script` gives one) a run shows a progress line rewritten in place; --quiet and a
+// run shorter than 30 s without a terminal show none.
+TEST_F(RunCommand, ATerminalSeesTheProgressLineAndQuietSilencesIt) {
+  const std::string arguments = std::string(std::getenv("ILE_BINARY")) + " run" + tiny_cnn(dir / "manifest.csv") +
+                                " --learner.variant inc+d+r --checkpoint.every 0";
+  for (const bool quiet : {false, true}) {
+    const std::string out = (dir / (quiet ? "quiet" : "shown")).string();
+    const std::string command =
+        "script -qefc '" + arguments + " --output.dir " + out + (quiet ? " --quiet" : "") + "' /dev/null";
+    FILE* pipe = popen(command.c_str(), "r");
+    ASSERT_NE(pipe, nullptr);
+    std::string output;
+    std::array<char, 4096> buffer{};
+    while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) output += buffer.data();
+    ASSERT_EQ(pclose(pipe), 0) << output;
+    if (quiet) {
+      EXPECT_EQ(output.find("ETA"), std::string::npos) << output;
+    } else {
+      EXPECT_NE(output.find("\r\033[Kinc+d+r step 1/2 describe: 0/"), std::string::npos) << output;
+      EXPECT_NE(output.find("\r\033[Kinc+d+r step 2/2 phase 2 epoch 1/1: 0/"), std::string::npos) << output;
+      EXPECT_NE(output.find("; ETA phase "), std::string::npos) << output;
+    }
+  }
+  const Command logged = run_ile("run" + tiny_cnn(dir / "manifest.csv") + " --output.dir " + (dir / "log").string());
+  ASSERT_EQ(logged.status, 0) << logged.output;
+  EXPECT_EQ(logged.output.find("ETA"), std::string::npos) << logged.output;
 }

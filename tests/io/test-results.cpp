@@ -1,4 +1,5 @@
 #include "ile/io/atomic_file.h"
+#include "ile/io/report.h"
 #include "ile/io/results.h"
 
 #include <gtest/gtest.h>
@@ -161,4 +162,76 @@ TEST_F(Results, WritesTheAccuracyMatrixConfusionAndPerClassFiles) {
     ASSERT_FALSE(image.empty()) << png;
     EXPECT_GT(cv::countNonZero(image.reshape(1) < 128), 200) << png << " draws cells, names and text";
   }
+}
+
+namespace {
+
+// A results.json of two steps whose accuracies are `first` and `last`, with forgetting `forgetting`, under a
+// config whose memory.cap is `cap` and whose seeds are all `seed`.
+nlohmann::json seeded_results(double first, double last, double forgetting, int cap, int seed) {
+  eval::RunRecord record = two_steps();
+  record.steps[0].evaluation.accuracy = first;
+  record.steps[1].evaluation.accuracy = last;
+  nlohmann::json results = io::results_json(
+      record, {{"config",
+                {{"memory", {{"cap", cap}}},
+                 {"run", {{"seed", seed}, {"threads", 2}}},
+                 {"train", {{"seed", seed}}},
+                 {"data", {{"seed", seed}}},
+                 {"output", {{"dir", "runs/x/seed-" + std::to_string(seed)}}}}},
+               {"memory", {{"stored_mb", 0.002}, {"network_mb", 14.0}, {"peak_rss_mb", 300.0 + seed}}}});
+  results["final"]["forgetting"] = forgetting;
+  return results;
+}
+
+std::vector<std::string> csv_rows(const std::string& csv) {
+  std::istringstream in(csv);
+  std::vector<std::string> rows;
+  for (std::string row; std::getline(in, row);) rows.push_back(row);
+  return rows;
+}
+
+}  // namespace
+
+TEST(Report, ARunSummaryIsReadFromResultsJson) {
+  const io::RunSummary summary = io::run_summary(seeded_results(0.5, 0.75, 0.1, 3, 0));
+  EXPECT_EQ(summary.step_accuracy, (std::vector<double>{0.5, 0.75}));
+  EXPECT_DOUBLE_EQ(summary.accuracy(), 0.75);
+  EXPECT_EQ(summary.step_seconds, (std::vector<double>{1.5, 1.5}));
+  EXPECT_DOUBLE_EQ(summary.train_seconds, 2.0);
+  EXPECT_DOUBLE_EQ(summary.test_seconds, 1.0);
+  EXPECT_DOUBLE_EQ(*summary.forgetting, 0.1);
+  EXPECT_FALSE(summary.bwt.has_value());  // the record has no per-experience scores
+  EXPECT_DOUBLE_EQ(summary.peak_rss_mb, 300.0);
+  nlohmann::json broken = seeded_results(0.5, 0.75, 0.1, 3, 0);
+  broken["steps"][1].erase("accuracy");
+  try {
+    io::run_summary(broken);
+    FAIL() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("steps[].accuracy"), std::string::npos) << e.what();
+  }
+}
+
+// Seeds 0 and 1 of cap 3 end at 0.6 and 0.8: mean 0.7, sample std sqrt(0.02) = 0.141421...; forgetting 0.1 and
+// 0.3: mean 0.2, std 0.141421... A run of cap 4 differs in what changes results: a row of its own.
+TEST(Report, RunsThatDifferOnlyInSeedsShareARowWithTheirStd) {
+  const std::vector<io::ComparedRun> rows = io::group_by_config({{"runs/x/seed-0", seeded_results(0.5, 0.6, 0.1, 3, 0)},
+                                                                 {"runs/y", seeded_results(0.5, 0.9, 0.0, 4, 0)},
+                                                                 {"runs/x/seed-1", seeded_results(0.7, 0.8, 0.3, 3, 1)}});
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[0].name, "runs/x");
+  EXPECT_EQ(rows[0].seeds.size(), 2u);
+  EXPECT_EQ(rows[1].name, "runs/y");
+  const std::vector<std::string> csv = csv_rows(io::comparison_csv(rows));
+  ASSERT_EQ(csv.size(), 3u);
+  EXPECT_EQ(csv[0], "variant,runs,accuracy,std,forgetting,forgetting_std,bwt,bwt_std,train_seconds,test_seconds,"
+                    "stored_mb,network_mb,peak_rss_mb");
+  EXPECT_EQ(csv[1], "runs/x,2,0.7,0.141421,0.2,0.141421,,,2,1,0.002,14,300.5");
+  EXPECT_EQ(csv[2], "runs/y,1,0.9,,0,,,,2,1,0.002,14,300");
+  const std::string table = io::comparison_markdown(rows, "t");
+  EXPECT_NE(table.find("| runs/x | 2 | 70.00 | 14.14 | 20.00 ± 14.14 | – |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| runs/y | 1 | 90.00 | – | 0.00 | – |"), std::string::npos) << table;
+  const cv::Mat chart = io::accuracy_comparison_chart(rows, "t");
+  EXPECT_FALSE(chart.empty());
 }

@@ -1,4 +1,6 @@
 #pragma once
+#include "ile/data/progress.h"
+
 #include <opencv2/core/mat.hpp>
 
 #include <cstddef>
@@ -11,14 +13,11 @@
 
 namespace ile::data {
 
-// Called after each image with (images done, images in all).
-using PackProgress = std::function<void(std::size_t, std::size_t)>;
-
 // Writes every image file under `root` (recursively; .png, .jpg, .jpeg, .bmp; sorted by relative path) into
 // the HDF5 file `out`, decoded exactly as load_image() decodes it (uint8, 1 or 3 channels), once. The file is
 // written to a temporary name and renamed, so a failed pack leaves no partial `out`. Returns the image count.
 std::size_t write_image_pack(const std::filesystem::path& root, const std::filesystem::path& out,
-                             const PackProgress& progress = {});
+                             const Progress& progress = {});
 
 // Read access to a pack: images by their path relative to the packed root ("s1/o1/C_01_01_000.png").
 // Opening checks the format tag and version; a missing, truncated or foreign file throws InputError naming it.

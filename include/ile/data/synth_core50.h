@@ -1,4 +1,6 @@
 #pragma once
+#include "ile/data/progress.h"
+
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -31,6 +33,6 @@ struct SynthCore50Summary {
 // (object, training session) pairs are shuffled by `seed` and dealt into the remaining batches, whole.
 // `progress` is called with (images written, images in all).
 SynthCore50Summary synth_core50(const SynthCore50Config& config,
-                                const std::function<void(std::size_t, std::size_t)>& progress = {});
+                                const Progress& progress = {});
 
 }  // namespace ile::data

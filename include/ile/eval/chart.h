@@ -11,6 +11,7 @@ struct Series {
   std::string name;
   std::vector<double> x;
   std::vector<double> y;
+  std::vector<double> band;  // if not empty, a shaded band y ± band (e.g. one std over seeds)
 };
 
 struct ChartSpec {

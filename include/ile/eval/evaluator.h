@@ -34,12 +34,15 @@ class Evaluator {
   // After `experiences_learned` training batches; each answer is added to `confusion` too when it is given.
   Evaluation evaluate(learner::Learner& learner, std::size_t experiences_learned,
                       ConfusionMatrix* confusion = nullptr);
+  // Hears the test views described, when the descriptor changed since the last evaluation.
+  void set_progress(data::Progress progress) { progress_ = std::move(progress); }
 
  private:
   const data::Batch& test_;
   std::vector<int> experience_of_label_;
   descriptors::Matrix descriptors_;
   int descriptors_version_ = -1;
+  data::Progress progress_;
 };
 
 // Which test samples a step scores: every `subsample`-th one (CORe50's official reduced test set takes every
@@ -77,8 +80,9 @@ AccuracyMatrix accuracy_matrix(const RunRecord& record);
 // The protocol of every ILE run: for each training batch, learn it, then evaluate on the test set.
 // `on_step` hears each step with the record so far. A run resumed from a checkpoint passes the record it
 // had reached (`resumed`): learning continues after its last step and its steps and seconds carry over.
+// `test_progress` hears the test views described.
 RunRecord run_stream(const data::Stream& stream, learner::Learner& learner,
                      const std::function<void(const StepRecord&, const RunRecord&)>& on_step = {},
-                     TestSchedule schedule = {}, RunRecord resumed = {});
+                     TestSchedule schedule = {}, RunRecord resumed = {}, const data::Progress& test_progress = {});
 
 }  // namespace ile::eval

@@ -1,31 +1,55 @@
 #pragma once
 #include "ile/eval/evaluator.h"
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core/mat.hpp>
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
 namespace ile::io {
 
-// One row of a comparison: a variant (or probe) learned on the same stream.
-struct ComparedRun {
-  std::string name;
-  eval::RunRecord record;
+// What a comparison shows of one run. It is read from the run's results.json (see results_json), so that
+// `ile ablate` and `ile report` over the same folders give the same table.
+struct RunSummary {
+  std::vector<double> step_accuracy;  // after each step
+  std::vector<double> step_seconds;   // train + test seconds of each step
+  double train_seconds = 0;
+  double test_seconds = 0;
+  double stored_mb = 0;
   double network_mb = 0;
   double peak_rss_mb = 0;
+  std::optional<double> forgetting;  // undefined for a one-step run
+  std::optional<double> bwt;
+  double accuracy() const { return step_accuracy.empty() ? 0 : step_accuracy.back(); }
+};
+// From a results.json document (its "steps", "final" and "memory"); throws std::runtime_error naming the
+// missing or mistyped key.
+RunSummary run_summary(const nlohmann::json& results);
+
+// One row of a comparison: a variant (or probe) on the same stream, run once per seed.
+struct ComparedRun {
+  std::string name;
+  std::vector<RunSummary> seeds;
 };
 
-// Thesis Tables 8.2/8.3 with the memory columns of Table 8.4: final accuracy, its std over runs (– for one),
-// training and test seconds, stored MB, network MB, peak RSS MB.
+// Runs (name, results.json document) whose configs differ only in seeds (run.seed, train.seed, data.seed) or
+// in keys that cannot change results (io::result_changing_differences) form one row, in order of first
+// appearance, named after their first run with a trailing "/seed-N" dropped.
+std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs);
+
+// Thesis Tables 8.2/8.3 with the memory columns of Table 8.4: runs (seeds), final accuracy and its sample std
+// over the seeds (– for one), forgetting and BWT (mean ± std over seeds), then means of training and test
+// seconds, stored MB, network MB, peak RSS MB.
 std::string comparison_markdown(const std::vector<ComparedRun>& runs, const std::string& title);
 std::string comparison_csv(const std::vector<ComparedRun>& runs);
 
-// Accuracy per step, one line per run (like Figs. 8.2-8.4); a run of one step (the offline variants) is drawn as
-// a flat reference line across the other runs' steps.
+// Mean accuracy per step, one line per row (like Figs. 8.2-8.4) with a band of ± one std where a row has
+// several seeds; a row of one step (the offline variants) is drawn as a flat reference line.
 cv::Mat accuracy_comparison_chart(const std::vector<ComparedRun>& runs, const std::string& title);
-// Cumulative train + test seconds per step.
+// Mean cumulative train + test seconds per step.
 cv::Mat time_comparison_chart(const std::vector<ComparedRun>& runs, const std::string& title);
 
 // Writes STEM.md, STEM.csv, and the charts `accuracy_png` and, if not empty, `time_png`, atomically.

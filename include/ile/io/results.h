@@ -29,8 +29,9 @@ cv::Mat per_class_chart(const eval::RunRecord& record, const std::string& title)
 void write_png_atomically(const std::filesystem::path& path, const cv::Mat& image);
 
 // Writes steps.csv, accuracy.png, accuracy_matrix.csv/.png, confusion.csv/.png, per_class.png and, last,
-// results.json into `dir`, each atomically: results.json exists only for a run that finished.
-void write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record, const nlohmann::json& context,
-                       const std::string& chart_title);
+// results.json into `dir`, each atomically: results.json exists only for a run that finished. Returns the
+// results.json document.
+nlohmann::json write_run_outputs(const std::filesystem::path& dir, const eval::RunRecord& record,
+                                 const nlohmann::json& context, const std::string& chart_title);
 
 }  // namespace ile::io

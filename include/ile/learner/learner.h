@@ -1,4 +1,5 @@
 #pragma once
+#include "ile/data/progress.h"
 #include "ile/data/stream.h"
 #include "ile/descriptors/descriptor.h"
 #include "ile/learner/view_store.h"
@@ -32,12 +33,20 @@ void require_memory_width(const memory::ClusterMemory& memory, const descriptors
                           const std::string& what);
 
 // Describes `images` in chunks of kDescribeChunk; `image_at(i)` yields image i (decoded on demand).
+// `progress` hears the views described, at the start and after each chunk.
 descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
-                                 const std::function<cv::Mat(std::size_t)>& image_at);
+                                 const std::function<cv::Mat(std::size_t)>& image_at,
+                                 const data::Progress& progress = {});
 
 // What an encoder update trains on: the views the memory keeps (ILE, thesis Ch. 8) or only the batch just
 // learned (the catastrophic-forgetting probe of Fig. 8.4).
 enum class RetrainData { stored_views, batch };
+
+// What a learning step reports while it runs (the encoder update reports through its updater).
+struct LearnProgress {
+  data::Progress describe;  // the new batch's views
+  data::Progress reembed;   // the stored views, after an encoder update
+};
 
 // Thesis Alg. 1 driven by batches: describe, insert (the memory policy selects what to keep), keep the views
 // the memory references, and optionally update the encoder on them. With a softmax baseline the learner
@@ -49,6 +58,7 @@ class Learner {
           train::SoftmaxRegression* softmax = nullptr);
 
   StepTimings learn(const data::Batch& batch);
+  void set_progress(LearnProgress progress) { progress_ = std::move(progress); }
   std::vector<memory::Prediction> predict(const descriptors::Matrix& descriptors) const;
 
   descriptors::Descriptor& descriptor() { return descriptor_; }
@@ -69,6 +79,7 @@ class Learner {
   train::EncoderUpdater* updater_;
   RetrainData retrain_data_;
   train::SoftmaxRegression* softmax_;
+  LearnProgress progress_;
 };
 
 }  // namespace ile::learner

@@ -1,4 +1,5 @@
 #pragma once
+#include "ile/data/progress.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/train/encoder_updater.h"
 
@@ -43,6 +44,14 @@ struct FinetuneTimings {
 };
 
 // Two-phase finetuning of an encoder descriptor on the stored views only.
+// What an update reports while it runs: phase 1's frozen features (views), its head epochs and phase 2
+// (views x epochs: done counts every view of every epoch so far).
+struct FinetuneProgress {
+  data::Progress features;
+  data::Progress head;
+  data::Progress all;
+};
+
 class TwoPhaseFinetuner : public EncoderUpdater {
  public:
   TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config);
@@ -65,12 +74,14 @@ class TwoPhaseFinetuner : public EncoderUpdater {
   std::uint64_t epochs_run() const { return epochs_run_; }
   void set_epochs_run(std::uint64_t epochs) { epochs_run_ = epochs; }
   const FinetuneConfig& config() const { return config_; }
+  void set_progress(FinetuneProgress progress) { progress_ = std::move(progress); }
 
  private:
   descriptors::EncoderDescriptor& descriptor_;
   FinetuneConfig config_;
   std::uint64_t epochs_run_ = 0;  // seeds each epoch's order, so that every epoch differs yet reruns agree
   FinetuneTimings timings_;
+  FinetuneProgress progress_;
 };
 
 }  // namespace ile::train

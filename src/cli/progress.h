@@ -1,0 +1,88 @@
+#pragma once
+#include "ile/data/progress.h"
+
+#include <chrono>
+#include <optional>
+#include <string>
+#include <vector>
+
+// Progress of long work on stderr, with items/s and ETAs. Step lines and results are logged as before.
+namespace ile::cli {
+
+// On a terminal: one line rewritten in place, at most 5 times a second. Elsewhere (CI, nohup, a log file): a
+// plain log line at most every 30 s. Quiet: nothing.
+class ProgressLine {
+ public:
+  explicit ProgressLine(bool quiet);
+  ~ProgressLine();
+  ProgressLine(const ProgressLine&) = delete;
+  ProgressLine& operator=(const ProgressLine&) = delete;
+  // Shows `text` unless the line was shown too recently; on a terminal, `at_once` (a phase's start) always shows.
+  void show(const std::string& text, bool at_once = false);
+  // Wipes a terminal line, so that the next log line starts on a clean line.
+  void clear();
+
+ private:
+  bool quiet_;
+  bool terminal_;
+  bool shown_ = false;  // a terminal line is on screen
+  std::chrono::steady_clock::time_point last_;
+};
+
+// "1:05:09" or "4:07"; "?" for an unknown duration.
+std::string format_duration(std::optional<double> seconds);
+
+// A counted job (data pack, synth-core50): "packed 1200/5000 images, 340/s, ETA 0:11".
+class ItemProgress {
+ public:
+  ItemProgress(ProgressLine& line, std::string what);
+  void operator()(std::size_t done, std::size_t total);
+
+ private:
+  ProgressLine& line_;
+  std::string what_;
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+};
+
+// What one step of a run will do, for the run's ETA: the model of `ile bench project-core50` (seconds per view
+// of each phase times the views the phase sees), fed by the costs this run measures as it goes.
+struct StepPlan {
+  std::size_t batch_views = 0;  // described at the start of the step
+  std::size_t train_views = 0;  // finetuned on (times the epochs) and re-embedded, for +r variants
+  std::size_t test_views = 0;   // described after the step (0 while the test descriptors stay valid)
+};
+
+enum class RunPhase { describe, features, head, finetune, reembed, test };
+
+class RunProgress {
+ public:
+  // `first_step` (from 0) is where the run starts (a resumed run starts later).
+  RunProgress(ProgressLine& line, std::string name, std::vector<StepPlan> plan, std::size_t first_step,
+              int head_epochs, int all_epochs);
+  // The callback that the loop of `phase` calls.
+  data::Progress reporter(RunPhase phase);
+  // After a step's last phase: wipes the line before the step is logged; the next phase is the next step's.
+  void step_done();
+
+ private:
+  void advance(RunPhase phase, std::size_t done, std::size_t total);
+  // Seconds per item of `phase` as measured so far (describing stands in for re-embedding, features and test
+  // until those are measured); nullopt before any is.
+  std::optional<double> cost(RunPhase phase) const;
+  std::size_t items(std::size_t step, RunPhase phase) const;
+  // Seconds for the phases of `step` after `after` (all of them when `after` is nullopt).
+  std::optional<double> predicted(std::size_t step, std::optional<RunPhase> after) const;
+
+  ProgressLine& line_;
+  std::string name_;
+  std::vector<StepPlan> plan_;
+  std::size_t step_;
+  int head_epochs_;
+  int all_epochs_;
+  std::vector<double> seconds_;  // per phase: measured seconds and the items they covered
+  std::vector<double> items_;
+  std::size_t last_done_ = 0;
+  std::chrono::steady_clock::time_point last_time_;
+};
+
+}  // namespace ile::cli

@@ -1,0 +1,78 @@
+#include "commands.h"
+#include "runtime.h"
+
+#include "ile/io/atomic_file.h"
+#include "ile/io/output.h"
+#include "ile/io/report.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <memory>
+
+// `ile report DIR...`: earlier runs side by side, seeds of one config as one row with its std.
+namespace ile::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct ReportOptions {
+  std::vector<fs::path> runs;
+  fs::path out = "runs/report";
+  bool force = false;
+};
+
+// A DIR is a run (it holds results.json) or a folder of runs, such as an ablation's output.dir: every
+// results.json below it, in path order.
+std::vector<fs::path> results_files(const fs::path& dir) {
+  if (!fs::is_directory(dir)) throw std::runtime_error(dir.string() + ": not a folder of runs");
+  if (fs::is_regular_file(dir / "results.json")) return {dir / "results.json"};
+  std::vector<fs::path> found;
+  for (const fs::directory_entry& entry : fs::recursive_directory_iterator(dir))
+    if (entry.path().filename() == "results.json" && entry.is_regular_file()) found.push_back(entry.path());
+  std::sort(found.begin(), found.end());
+  if (found.empty()) throw std::runtime_error(dir.string() + ": no results.json in it or below it (no finished run)");
+  return found;
+}
+
+bool is_report_folder(const fs::path& folder) { return fs::is_regular_file(folder / "report.md"); }
+
+void report(const ReportOptions& o) {
+  io::StagedOutput out(o.out, {"a report folder", true, is_report_folder}, o.force);
+  std::vector<std::pair<std::string, nlohmann::json>> runs;
+  for (const fs::path& dir : o.runs)
+    for (const fs::path& file : results_files(dir)) {
+      nlohmann::json results = io::read_json_file(file);
+      try {
+        io::run_summary(results);  // checks the keys the report reads, naming the file
+      } catch (const std::exception& e) {
+        throw std::runtime_error(file.string() + ": " + e.what());
+      }
+      if (!results.contains("config") || !results["config"].is_object())
+        throw std::runtime_error(file.string() + ": results.json has no config object");
+      runs.emplace_back(file.parent_path().lexically_normal().string(), std::move(results));
+    }
+  const std::vector<io::ComparedRun> rows = io::group_by_config(runs);
+  const std::string title =
+      "report: " + std::to_string(runs.size()) + " run(s) in " + std::to_string(rows.size()) + " row(s)";
+  io::write_comparison(out.path(), "report", rows, title, "report.png", "");
+  out.commit();
+  spdlog::info("{}; wrote {}", title, (o.out / "report.md").string());
+}
+
+}  // namespace
+
+void add_report_command(CLI::App& app) {
+  auto* command = app.add_subcommand(
+      "report", "set finished runs side by side: report.md, report.csv and report.png (accuracy per step, ± std "
+                "bands for runs whose configs differ only in their seeds)");
+  auto o = std::make_shared<ReportOptions>();
+  command->add_option("runs", o->runs, "run folders (holding results.json) or folders of runs (an ablation's output)")
+      ->required();
+  command->add_option("--out", o->out, "report folder")->capture_default_str();
+  add_force_flag(*command, o->force);
+  command->callback([o] { report(*o); });
+}
+
+}  // namespace ile::cli
