@@ -56,7 +56,7 @@ def sample(pid, transient_folders):
 
 def main():
     a = parse_arguments()
-    out = Path(a.out)
+    out = Path(a.out).resolve()  # descriptors are compared by absolute path
     data = out / "data"
     out.mkdir(parents=True, exist_ok=True)
     subprocess.run([a.ile, "data", "synth-core50", "--out", str(data), "--objects", "50", "--sessions", "11",

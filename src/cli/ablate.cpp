@@ -37,8 +37,9 @@ void ablate(const CLI::App& command, const AblationOptions& o) {
   std::vector<io::ComparedRun> compared;
   for (const std::string& variant : o.variants) compared.push_back({variant, {}});
   std::string description;
+  const std::vector<ExperimentConfig> runs = seeded_runs(c);
   for (std::size_t i = 0; i < c.seeds; ++i) {
-    const ExperimentConfig one = seeded(c, i);
+    const ExperimentConfig& one = runs[i];
     if (c.seeds > 1) spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed,
                                   one.finetune.seed, one.fashion.seed);
     const data::Stream stream = load_stream(one);

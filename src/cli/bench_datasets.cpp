@@ -29,8 +29,9 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
   std::vector<io::FoldRun> runs;
   nlohmann::json fold_results = nlohmann::json::array();
+  const std::vector<ExperimentConfig> seeds = seeded_runs(c);
   for (std::size_t i = 0; i < c.seeds; ++i) {
-    const ExperimentConfig one = seeded(c, i);
+    const ExperimentConfig& one = seeds[i];
     const std::vector<data::Stream> folds = load_folds(one);
     for (std::size_t f = 0; f < folds.size(); ++f) {
       const data::Stream& fold = folds[f];

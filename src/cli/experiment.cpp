@@ -240,12 +240,9 @@ std::vector<StepPlan> step_plans(const data::Stream& learned, std::size_t cap, b
     }
     StepPlan plan;
     plan.batch_views = batch.size();
-    if (retrain) {
-      if (retrain_data == learner::RetrainData::batch) {
-        plan.train_views = batch.size();
-      } else if (!softmax) {
-        for (std::size_t views : views_of_label) plan.train_views += cap > 0 ? std::min(cap, views) : views;
-      }
+    if (retrain && !softmax) {
+      for (std::size_t views : views_of_label) plan.stored_views += cap > 0 ? std::min(cap, views) : views;
+      plan.train_views = retrain_data == learner::RetrainData::batch ? batch.size() : plan.stored_views;
     }
     const bool changed = s == first_step || retrain;  // the test descriptors are stale
     const bool last = s + 1 == steps;
@@ -470,16 +467,26 @@ void add_seeds_option(CLI::App& command, ExperimentConfig& c) {
       ->capture_default_str();
 }
 
-ExperimentConfig seeded(const ExperimentConfig& c, std::size_t i) {
-  ExperimentConfig moved = c;
-  moved.seed += i;
-  moved.finetune.seed += i;
-  moved.fashion.seed += i;
-  return moved;
+std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& c) {
+  const std::size_t last = c.seeds - 1;
+  for (const auto& [key, seed] : {std::pair<const char*, std::uint64_t>{"run.seed", c.seed},
+                                  {"train.seed", c.finetune.seed},
+                                  {"data.seed", c.fashion.seed}})
+    if (static_cast<double>(seed) + static_cast<double>(last) > kMaxSeed)
+      throw CLI::ValidationError("--seeds", std::to_string(c.seeds) + " runs would move " + key + " " +
+                                                std::to_string(seed) + " beyond " + fmt::format("{:.0f}", kMaxSeed) +
+                                                ", the largest seed: lower " + key + " or --seeds");
+  std::vector<ExperimentConfig> runs(c.seeds, c);
+  for (std::size_t i = 0; i < c.seeds; ++i) {
+    runs[i].seed += i;
+    runs[i].finetune.seed += i;
+    runs[i].fashion.seed += i;
+  }
+  return runs;
 }
 
 fs::path seed_folder(const fs::path& dir, const ExperimentConfig& c, std::size_t i) {
-  return c.seeds == 1 ? dir : dir / ("seed-" + std::to_string(seeded(c, i).seed));
+  return c.seeds == 1 ? dir : dir / ("seed-" + std::to_string(c.seed + i));
 }
 
 namespace {
@@ -500,15 +507,29 @@ ExperimentConfig resolve_resume(const CLI::App& command, const ExperimentConfig&
 }
 
 // `resume_folder` is what --resume takes to continue this run (output.dir, or the --seeds parent folder).
+// What run_one checks of its locked output.dir before it learns: a `checkpoints` path it can write, and that a
+// fresh run replaces an earlier one only with --overwrite. `resume_folder` is what --resume takes to continue
+// this run (output.dir, or the --seeds parent folder).
+void require_usable(const io::RunFolder& folder, const ExperimentConfig& c, const fs::path& resume_folder) {
+  if (const fs::path checkpoints = c.output_dir / "checkpoints";
+      c.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
+    throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
+                             "move it away or give --checkpoint.every 0");
+  if (!c.resume.empty() || c.overwrite) return;
+  if (const std::vector<fs::path> earlier = folder.earlier_run_files(); !earlier.empty())
+    throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
+                             earlier.front().lexically_relative(c.output_dir).string() +
+                             (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
+                             "): give --resume " + resume_folder.string() +
+                             " to continue it, --overwrite to replace it, or another output.dir");
+}
+
 nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const fs::path& resume_folder) {
   const int threads = configure_threads(c.threads);
   // Everything that can be checked before the run is, so that a bad input fails before anything is written.
   const data::Stream stream = load_stream(c);
   const io::RunFolder folder(c.output_dir);
-  if (const fs::path checkpoints = c.output_dir / "checkpoints";
-      c.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
-    throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
-                             "move it away or give --checkpoint.every 0");
+  require_usable(folder, c, resume_folder);
   Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
                               c.checkpoint_every, experiment_config(command, c), std::nullopt};
   if (!c.resume.empty()) {
@@ -528,13 +549,7 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
     checkpointing.resume = std::move(found->second);
     // A failed resumed run must leave no results.json behind: the one there may be of an earlier end.
     fs::remove(c.output_dir / "results.json");
-  } else if (const std::vector<fs::path> earlier = folder.earlier_run_files(); !earlier.empty()) {
-    if (!c.overwrite)
-      throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
-                               earlier.front().lexically_relative(c.output_dir).string() +
-                               (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
-                               "): give --resume " + resume_folder.string() +
-                               " to continue it, --overwrite to replace it, or another output.dir");
+  } else if (c.overwrite && !folder.earlier_run_files().empty()) {
     spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder.remove_earlier_run(),
                  c.output_dir.string());
   }
@@ -563,36 +578,65 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
   return results;
 }
 
+// A seed's results.json from an earlier --seeds run, refused (naming it) unless it ran what `one` would run.
+nlohmann::json finished_seed(const CLI::App& command, const ExperimentConfig& one) {
+  const fs::path file = one.output_dir / "results.json";
+  nlohmann::json results = io::read_json_file(file);
+  try {
+    io::run_summary(results);
+    const std::vector<std::string> differences =
+        io::result_changing_differences(results.at("config"), experiment_config(command, one));
+    if (!differences.empty()) {
+      std::string list;
+      for (const std::string& difference : differences) list += "\n  " + difference;
+      throw std::runtime_error("it ran another config than this command gives (then -> now):" + list);
+    }
+  } catch (const std::exception& e) {
+    throw std::runtime_error(file.string() + ": " + e.what());
+  }
+  return results;
+}
+
 }  // namespace
 
 nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& given) {
   const ExperimentConfig c = resolve_resume(command, given);
   if (c.seeds == 1) return run_one(command, c, c.output_dir);
-  io::ComparedRun compared{c.variant, {}};
-  nlohmann::json last;
+  // Every seed's folder is checked, and a finished seed read back, before the first seed learns.
+  std::vector<ExperimentConfig> runs = seeded_runs(c);
+  std::vector<nlohmann::json> results(c.seeds);
   for (std::size_t i = 0; i < c.seeds; ++i) {
-    ExperimentConfig one = seeded(c, i);
+    ExperimentConfig& one = runs[i];
     one.output_dir = seed_folder(c.output_dir, c, i);
     one.resume.clear();
     if (!c.resume.empty()) {  // a finished seed is read back, one with a checkpoint continues, others start
       if (fs::exists(one.output_dir / "results.json")) {
-        spdlog::info("seed {}/{}: finished earlier, reading {}", i + 1, c.seeds, (one.output_dir / "results.json").string());
-        last = io::read_json_file(one.output_dir / "results.json");
-        compared.seeds.push_back(io::run_summary(last));
+        spdlog::info("seed {}/{}: finished earlier, reading {}", i + 1, c.seeds,
+                     (one.output_dir / "results.json").string());
+        results[i] = finished_seed(command, one);
         continue;
       }
       if (!io::CheckpointFolder(one.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
         one.resume = one.output_dir;
+      else
+        one.overwrite = true;  // interrupted before its first checkpoint: leftovers of that start are replaced
     }
-    spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed, one.finetune.seed,
-                 one.fashion.seed);
-    last = run_one(command, one, c.output_dir);
-    compared.seeds.push_back(io::run_summary(last));
+    require_usable(io::RunFolder(one.output_dir), one, c.output_dir);
   }
-  const std::string title = c.variant + " over " + std::to_string(c.seeds) + " seeds - " + last.value("stream", "");
+  io::ComparedRun compared{c.variant, {}};
+  for (std::size_t i = 0; i < c.seeds; ++i) {
+    if (results[i].is_null()) {
+      spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, runs[i].seed,
+                   runs[i].finetune.seed, runs[i].fashion.seed);
+      results[i] = run_one(command, runs[i], c.output_dir);
+    }
+    compared.seeds.push_back(io::run_summary(results[i]));
+  }
+  const std::string title = c.variant + " over " + std::to_string(c.seeds) + " seeds - " +
+                            results.back().value("stream", "");
   io::write_comparison(c.output_dir, "seeds", {compared}, title, "seeds.png", "");
   spdlog::info("wrote {}", (c.output_dir / "seeds.md").string());
-  return last;
+  return results.back();
 }
 
 }  // namespace ile::cli

@@ -65,8 +65,9 @@ nlohmann::json experiment_config(const CLI::App& command, const ExperimentConfig
 
 // --seeds N, for run, ablate, forgetting and bench mhri.
 void add_seeds_option(CLI::App& command, ExperimentConfig& config);
-// The i-th of --seeds runs (from 0): run.seed, train.seed and data.seed each moved by i.
-ExperimentConfig seeded(const ExperimentConfig& config, std::size_t i);
+// The --seeds runs: the i-th (from 0) has run.seed, train.seed and data.seed each moved by i. Throws
+// CLI::ValidationError, before anything runs, when a moved seed would pass kMaxSeed.
+std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& config);
 // Where the i-th seed's run writes below `dir`: `dir` itself for a single seed, else dir/seed-<run.seed>.
 std::filesystem::path seed_folder(const std::filesystem::path& dir, const ExperimentConfig& config, std::size_t i);
 

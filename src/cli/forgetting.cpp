@@ -29,8 +29,9 @@ void forgetting(const ExperimentConfig& c) {
   std::vector<io::ComparedRun> compared;
   for (const Probe& probe : probes) compared.push_back({probe.name, {}});
   std::string description;
+  const std::vector<ExperimentConfig> runs = seeded_runs(c);
   for (std::size_t i = 0; i < c.seeds; ++i) {
-    const ExperimentConfig one = seeded(c, i);
+    const ExperimentConfig& one = runs[i];
     if (c.seeds > 1) spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed,
                                   one.finetune.seed, one.fashion.seed);
     const data::Stream stream = load_stream(one);

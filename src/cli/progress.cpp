@@ -4,6 +4,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -22,16 +23,15 @@ double since(std::chrono::steady_clock::time_point start) {
 }  // namespace
 
 // A terminal shows the first line at once; a log gets its first line after 30 s, so short jobs add none.
-ProgressLine::ProgressLine(bool quiet)
-    : quiet_(quiet),
-      terminal_(isatty(STDERR_FILENO) == 1),
-      last_(terminal_ ? std::chrono::steady_clock::time_point::min() : std::chrono::steady_clock::now()) {}
+ProgressLine::ProgressLine(bool quiet) : quiet_(quiet), terminal_(isatty(STDERR_FILENO) == 1) {
+  if (!terminal_) last_ = std::chrono::steady_clock::now();
+}
 
 ProgressLine::~ProgressLine() { clear(); }
 
 void ProgressLine::show(const std::string& text, bool at_once) {
   if (quiet_) return;
-  if (!(terminal_ && at_once) && since(last_) < (terminal_ ? 0.2 : 30.0)) return;
+  if (last_ && !(terminal_ && at_once) && since(*last_) < (terminal_ ? 0.2 : 30.0)) return;
   last_ = std::chrono::steady_clock::now();
   if (terminal_) {
     std::fprintf(stderr, "\r\033[K%s", text.c_str());
@@ -108,7 +108,7 @@ std::size_t RunProgress::items(std::size_t step, RunPhase phase) const {
     case RunPhase::features: return s.train_views;
     case RunPhase::head: return s.train_views * static_cast<std::size_t>(head_epochs_);
     case RunPhase::finetune: return s.train_views * static_cast<std::size_t>(all_epochs_);
-    case RunPhase::reembed: return s.train_views;
+    case RunPhase::reembed: return s.stored_views;
     case RunPhase::test: return s.test_views;
   }
   return 0;

@@ -26,7 +26,7 @@ class ProgressLine {
   bool quiet_;
   bool terminal_;
   bool shown_ = false;  // a terminal line is on screen
-  std::chrono::steady_clock::time_point last_;
+  std::optional<std::chrono::steady_clock::time_point> last_;  // none yet on a terminal: the first shows at once
 };
 
 // "1:05:09" or "4:07"; "?" for an unknown duration.
@@ -48,7 +48,8 @@ class ItemProgress {
 // of each phase times the views the phase sees), fed by the costs this run measures as it goes.
 struct StepPlan {
   std::size_t batch_views = 0;  // described at the start of the step
-  std::size_t train_views = 0;  // finetuned on (times the epochs) and re-embedded, for +r variants
+  std::size_t train_views = 0;   // finetuned on (times the epochs), for +r variants
+  std::size_t stored_views = 0;  // re-embedded after the finetune, for +r variants
   std::size_t test_views = 0;   // described after the step (0 while the test descriptors stay valid)
 };
 

@@ -8,7 +8,9 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <fstream>
 #include <memory>
+#include <set>
 
 // `ile report DIR...`: earlier runs side by side, seeds of one config as one row with its std.
 namespace ile::cli {
@@ -36,13 +38,31 @@ std::vector<fs::path> results_files(const fs::path& dir) {
   return found;
 }
 
-bool is_report_folder(const fs::path& folder) { return fs::is_regular_file(folder / "report.md"); }
+// What `ile report` writes: report.md opens with its "# report:" title.
+bool is_report_folder(const fs::path& folder) {
+  std::ifstream in(folder / "report.md");
+  std::string first;
+  return std::getline(in, first) && first.rfind("# report:", 0) == 0;
+}
+
+// Whether `inner` is `outer` or lies below it.
+bool is_within(const fs::path& inner, const fs::path& outer) {
+  const fs::path a = fs::weakly_canonical(inner), b = fs::weakly_canonical(outer);
+  const auto mismatch = std::mismatch(b.begin(), b.end(), a.begin(), a.end());
+  return mismatch.first == b.end();
+}
 
 void report(const ReportOptions& o) {
+  for (const fs::path& dir : o.runs)
+    if (is_within(dir, o.out) || is_within(o.out, dir))
+      throw CLI::ValidationError("--out", o.out.string() + " overlaps the runs folder " + dir.string() +
+                                              ": writing the report there would replace the runs it reads");
   io::StagedOutput out(o.out, {"a report folder", true, is_report_folder}, o.force);
   std::vector<std::pair<std::string, nlohmann::json>> runs;
+  std::set<fs::path> seen;  // a results.json below two of the DIRs given counts once
   for (const fs::path& dir : o.runs)
     for (const fs::path& file : results_files(dir)) {
+      if (!seen.insert(fs::weakly_canonical(file)).second) continue;
       nlohmann::json results = io::read_json_file(file);
       try {
         io::run_summary(results);  // checks the keys the report reads, naming the file

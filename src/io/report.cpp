@@ -47,13 +47,19 @@ std::string value_or_empty(const std::optional<double>& value) {
   return text.str();
 }
 
-// Mean and std over the runs where the figure is defined; nullopt where it is defined for none.
-std::optional<MeanStd> defined_mean_std(const std::vector<std::optional<double>>& values) {
+// Mean and std over the runs where a figure is defined, and how many those are.
+struct DefinedMeanStd {
+  MeanStd value;
+  std::size_t runs = 0;
+};
+
+// nullopt where the figure is defined for no run.
+std::optional<DefinedMeanStd> defined_mean_std(const std::vector<std::optional<double>>& values) {
   std::vector<double> defined;
   for (const std::optional<double>& v : values)
     if (v) defined.push_back(*v);
   if (defined.empty()) return std::nullopt;
-  return mean_std(defined);
+  return DefinedMeanStd{mean_std(defined), defined.size()};
 }
 
 std::size_t most_steps(const std::vector<FoldRun>& folds) {
@@ -73,8 +79,8 @@ std::vector<double> accuracies_at(const std::vector<FoldRun>& folds, std::size_t
 // The figures of a comparison row: each over the row's seeds.
 struct RowFigures {
   MeanStd accuracy;
-  std::optional<MeanStd> forgetting;
-  std::optional<MeanStd> bwt;
+  std::optional<DefinedMeanStd> forgetting;
+  std::optional<DefinedMeanStd> bwt;
   double train_seconds = 0;
   double test_seconds = 0;
   double stored_mb = 0;
@@ -99,10 +105,10 @@ RowFigures row_figures(const ComparedRun& run) {
           mean_std(test).mean,         mean_std(stored).mean,        mean_std(network).mean, mean_std(rss).mean};
 }
 
-// "mean" for one run, "mean ± std" for several, "–" where undefined; in %.
-std::string percent_mean_std(const std::optional<MeanStd>& figure, std::size_t runs) {
+// "mean" where one run defines the figure, "mean ± std" where several do, "–" where none does; in %.
+std::string percent_mean_std(const std::optional<DefinedMeanStd>& figure) {
   if (!figure) return "–";
-  return fixed(100 * figure->mean, 2) + (runs > 1 ? " ± " + fixed(100 * figure->std, 2) : "");
+  return fixed(100 * figure->value.mean, 2) + (figure->runs > 1 ? " ± " + fixed(100 * figure->value.std, 2) : "");
 }
 
 // Per step (from 0), the mean and std over the seeds that have the step, of `values` of each seed.
@@ -184,17 +190,19 @@ RunSummary run_summary(const nlohmann::json& results) {
 
 std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs) {
   std::vector<ComparedRun> groups;
-  std::vector<const nlohmann::json*> group_configs;
+  std::vector<const nlohmann::json*> group_results;
   for (const auto& [name, results] : runs) {
     const nlohmann::json& config = member(results, "config", "");
     std::size_t g = 0;
     for (; g < groups.size(); ++g) {
-      const std::vector<std::string> differences = result_changing_differences(*group_configs[g], config);
+      const nlohmann::json& first = *group_results[g];
+      if (first.value("stream", nlohmann::json()) != results.value("stream", nlohmann::json())) continue;
+      const std::vector<std::string> differences = result_changing_differences(first.at("config"), config);
       if (std::all_of(differences.begin(), differences.end(), is_seed_key)) break;
     }
     if (g == groups.size()) {
       groups.push_back({without_seed_folder(name), {}});
-      group_configs.push_back(&config);
+      group_results.push_back(&results);
     }
     groups[g].seeds.push_back(run_summary(results));
   }
@@ -211,8 +219,8 @@ std::string comparison_markdown(const std::vector<ComparedRun>& runs, const std:
     const RowFigures f = row_figures(run);
     const std::size_t n = run.seeds.size();
     md << "| " << run.name << " | " << n << " | " << fixed(100 * f.accuracy.mean, 2) << " | "
-       << (n > 1 ? fixed(100 * f.accuracy.std, 2) : "–") << " | " << percent_mean_std(f.forgetting, n) << " | "
-       << percent_mean_std(f.bwt, n) << " | " << fixed(f.train_seconds, 1) << " | " << fixed(f.test_seconds, 1)
+       << (n > 1 ? fixed(100 * f.accuracy.std, 2) : "–") << " | " << percent_mean_std(f.forgetting) << " | "
+       << percent_mean_std(f.bwt) << " | " << fixed(f.train_seconds, 1) << " | " << fixed(f.test_seconds, 1)
        << " | " << fixed(f.stored_mb, 2) << " | " << fixed(f.network_mb, 1) << " | " << fixed(f.peak_rss_mb, 0)
        << " |\n";
   }
@@ -229,16 +237,18 @@ std::string comparison_csv(const std::vector<ComparedRun>& runs) {
   std::ostringstream csv;
   csv << "variant,runs,accuracy,std,forgetting,forgetting_std,bwt,bwt_std,train_seconds,test_seconds,stored_mb,"
          "network_mb,peak_rss_mb\n";
-  const auto mean = [](const std::optional<MeanStd>& m) { return value_or_empty(m ? std::optional(m->mean) : std::nullopt); };
-  const auto std_of = [](const std::optional<MeanStd>& m, std::size_t n) {
-    return value_or_empty(m && n > 1 ? std::optional(m->std) : std::nullopt);
+  const auto mean = [](const std::optional<DefinedMeanStd>& m) {
+    return value_or_empty(m ? std::optional(m->value.mean) : std::nullopt);
+  };
+  const auto std_of = [](const std::optional<DefinedMeanStd>& m) {
+    return value_or_empty(m && m->runs > 1 ? std::optional(m->value.std) : std::nullopt);
   };
   for (const ComparedRun& run : runs) {
     const RowFigures f = row_figures(run);
     const std::size_t n = run.seeds.size();
     csv << csv_field(run.name) << ',' << n << ',' << f.accuracy.mean << ','
-        << std_of(std::optional(f.accuracy), n) << ',' << mean(f.forgetting) << ',' << std_of(f.forgetting, n) << ','
-        << mean(f.bwt) << ',' << std_of(f.bwt, n) << ',' << f.train_seconds << ',' << f.test_seconds << ','
+        << value_or_empty(n > 1 ? std::optional(f.accuracy.std) : std::nullopt) << ',' << mean(f.forgetting) << ','
+        << std_of(f.forgetting) << ',' << mean(f.bwt) << ',' << std_of(f.bwt) << ',' << f.train_seconds << ',' << f.test_seconds << ','
         << f.stored_mb << ',' << f.network_mb << ',' << f.peak_rss_mb << '\n';
   }
   return csv.str();
@@ -354,8 +364,8 @@ std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string&
   for (const bool average : {true, false}) {
     md << (average ? "| Avg |" : "| Std |");
     for (const auto* values : {&averages, &forgettings, &transfers}) {
-      const std::optional<MeanStd> m = defined_mean_std(*values);
-      md << ' ' << (m ? fixed(100 * (average ? m->mean : m->std), 2) : "–") << " |";
+      const std::optional<DefinedMeanStd> m = defined_mean_std(*values);
+      md << ' ' << (m ? fixed(100 * (average ? m->value.mean : m->value.std), 2) : "–") << " |";
     }
     md << '\n';
   }

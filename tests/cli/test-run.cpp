@@ -400,6 +400,15 @@ TEST_F(RunCommand, SeedsGiveEachVariantItsStdAndReportRebuildsTheTable) {
   for (std::size_t i = 1; i < rows.size(); ++i)  // the same figures; rows are named by folder instead
     EXPECT_EQ(rows[i].substr(rows[i].find(',')), ablation[i].substr(ablation[i].find(','))) << rows[i];
   EXPECT_EQ(rows[1].substr(0, rows[1].find(',')), (out / "inc").string());
+
+  // A run below two of the folders given counts once; a report into the runs it reads is refused.
+  const Command overlapping =
+      run_ile("report " + out.string() + " " + (out / "inc").string() + " --out " + report.string());
+  ASSERT_EQ(overlapping.status, 0) << overlapping.output;
+  EXPECT_EQ(csv_lines(report / "report.csv"), rows);
+  const Command into_runs = run_ile("report " + out.string() + " --out " + (out / "report").string() + " --force");
+  EXPECT_NE(into_runs.status, 0);
+  EXPECT_NE(into_runs.output.find("overlaps the runs folder"), std::string::npos) << into_runs.output;
 }
 
 TEST_F(RunCommand, ASeededRunResumesTheSeedsThatDidNotFinish) {
@@ -421,6 +430,17 @@ TEST_F(RunCommand, ASeededRunResumesTheSeedsThatDidNotFinish) {
   EXPECT_NE(resumed.output.find("seed 1/2: finished earlier"), std::string::npos) << resumed.output;
   EXPECT_NE(resumed.output.find("resuming from " + (out / "seed-1" / "checkpoints").string()), std::string::npos)
       << resumed.output;
+  const Command changed = run_ile(arguments + " --memory.k 3 --resume " + out.string());
+  EXPECT_NE(changed.status, 0);
+  EXPECT_NE(changed.output.find((out / "seed-0" / "results.json").string() + ": it ran another config"),
+            std::string::npos)
+      << changed.output;
+  EXPECT_NE(changed.output.find("memory.k: 5 -> 3"), std::string::npos) << changed.output;
+  const Command beyond = run_ile(arguments + " --run.seed 4294967295 --output.dir " + (dir / "beyond").string());
+  EXPECT_NE(beyond.status, 0);
+  EXPECT_NE(beyond.output.find("would move run.seed 4294967295 beyond 4294967295"), std::string::npos)
+      << beyond.output;
+  EXPECT_FALSE(std::filesystem::exists(dir / "beyond"));
   const std::vector<std::string> after = csv_lines(out / "seeds.csv");
   ASSERT_EQ(after.size(), 2u);
   // Accuracy, its std, forgetting and BWT are exact after a resume; times and RSS are not.
@@ -455,6 +475,16 @@ TEST_F(RunCommand, ATerminalSeesTheProgressLineAndQuietSilencesIt) {
       EXPECT_NE(output.find("; ETA phase "), std::string::npos) << output;
     }
   }
+  FILE* pack = popen(("script -qefc '" + std::string(std::getenv("ILE_BINARY")) + " data pack --root " +
+                      (dir / "images").string() + " --out " + (dir / "images.h5").string() + "' /dev/null")
+                         .c_str(),
+                     "r");
+  ASSERT_NE(pack, nullptr);
+  std::string packed;
+  std::array<char, 4096> buffer{};
+  while (std::fgets(buffer.data(), buffer.size(), pack) != nullptr) packed += buffer.data();
+  ASSERT_EQ(pclose(pack), 0) << packed;
+  EXPECT_NE(packed.find("\r\033[Kpacked 1/24 (4%)"), std::string::npos) << packed;
   const Command logged = run_ile("run" + tiny_cnn(dir / "manifest.csv") + " --output.dir " + (dir / "log").string());
   ASSERT_EQ(logged.status, 0) << logged.output;
   EXPECT_EQ(logged.output.find("ETA"), std::string::npos) << logged.output;

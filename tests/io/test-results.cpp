@@ -216,15 +216,19 @@ TEST(Report, ARunSummaryIsReadFromResultsJson) {
 // Seeds 0 and 1 of cap 3 end at 0.6 and 0.8: mean 0.7, sample std sqrt(0.02) = 0.141421...; forgetting 0.1 and
 // 0.3: mean 0.2, std 0.141421... A run of cap 4 differs in what changes results: a row of its own.
 TEST(Report, RunsThatDifferOnlyInSeedsShareARowWithTheirStd) {
+  nlohmann::json other_stream = seeded_results(0.5, 0.6, 0.1, 3, 2);
+  other_stream["stream"] = "another fold";
   const std::vector<io::ComparedRun> rows = io::group_by_config({{"runs/x/seed-0", seeded_results(0.5, 0.6, 0.1, 3, 0)},
                                                                  {"runs/y", seeded_results(0.5, 0.9, 0.0, 4, 0)},
-                                                                 {"runs/x/seed-1", seeded_results(0.7, 0.8, 0.3, 3, 1)}});
-  ASSERT_EQ(rows.size(), 2u);
+                                                                 {"runs/x/seed-1", seeded_results(0.7, 0.8, 0.3, 3, 1)},
+                                                                 {"runs/z", other_stream}});
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[2].name, "runs/z");  // the same config on another stream (an MHRI fold, say)
   EXPECT_EQ(rows[0].name, "runs/x");
   EXPECT_EQ(rows[0].seeds.size(), 2u);
   EXPECT_EQ(rows[1].name, "runs/y");
   const std::vector<std::string> csv = csv_rows(io::comparison_csv(rows));
-  ASSERT_EQ(csv.size(), 3u);
+  ASSERT_EQ(csv.size(), 4u);
   EXPECT_EQ(csv[0], "variant,runs,accuracy,std,forgetting,forgetting_std,bwt,bwt_std,train_seconds,test_seconds,"
                     "stored_mb,network_mb,peak_rss_mb");
   EXPECT_EQ(csv[1], "runs/x,2,0.7,0.141421,0.2,0.141421,,,2,1,0.002,14,300.5");

@@ -35,9 +35,10 @@ struct ComparedRun {
   std::vector<RunSummary> seeds;
 };
 
-// Runs (name, results.json document) whose configs differ only in seeds (run.seed, train.seed, data.seed) or
-// in keys that cannot change results (io::result_changing_differences) form one row, in order of first
-// appearance, named after their first run with a trailing "/seed-N" dropped.
+// Runs (name, results.json document) on the same stream (results.json "stream", e.g. one MHRI fold) whose
+// configs differ only in seeds (run.seed, train.seed, data.seed) or in keys that cannot change results
+// (io::result_changing_differences) form one row, in order of first appearance, named after their first run
+// with a trailing "/seed-N" dropped.
 std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs);
 
 // Thesis Tables 8.2/8.3 with the memory columns of Table 8.4: runs (seeds), final accuracy and its sample std
