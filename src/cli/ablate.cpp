@@ -36,21 +36,15 @@ void ablate(const CLI::App& command, const AblationOptions& o) {
   std::filesystem::remove(c.output_dir / "ablation.md");
   std::vector<io::ComparedRun> compared;
   for (const std::string& variant : o.variants) compared.push_back({variant, {}});
-  std::string description;
-  const std::vector<ExperimentConfig> runs = seeded_runs(c);
-  for (std::size_t i = 0; i < c.seeds; ++i) {
-    const ExperimentConfig& one = runs[i];
-    if (c.seeds > 1) spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed,
-                                  one.finetune.seed, one.fashion.seed);
-    const data::Stream stream = load_stream(one);
-    description = stream.description;
-    for (std::size_t v = 0; v < o.variants.size(); ++v) {
-      const VariantRun run = run_variant(stream, one, o.variants[v]);
-      const nlohmann::json results =
-          write_variant(command, one, stream, run, seed_folder(c.output_dir / o.variants[v], c, i));
-      compared[v].seeds.push_back(io::run_summary(results));
-    }
-  }
+  const std::string description =
+      for_each_seed(c, [&](const ExperimentConfig& one, std::size_t i, const data::Stream& stream) {
+        for (std::size_t v = 0; v < o.variants.size(); ++v) {
+          const VariantRun run = run_variant(stream, one, o.variants[v]);
+          const nlohmann::json results =
+              write_variant(command, one, stream, run, seed_folder(c.output_dir / o.variants[v], c, i));
+          compared[v].seeds.push_back(io::run_summary(results));
+        }
+      });
   io::write_comparison(c.output_dir, "ablation", compared, "ablation: " + description, "accuracy.png", "time.png");
   spdlog::info("wrote {}", (c.output_dir / "ablation.md").string());
 }

@@ -485,6 +485,25 @@ std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& c) {
   return runs;
 }
 
+void log_seed(const ExperimentConfig& c, std::size_t i, const ExperimentConfig& run) {
+  if (c.seeds > 1)
+    spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, run.seed, run.finetune.seed,
+                 run.fashion.seed);
+}
+
+std::string for_each_seed(const ExperimentConfig& c,
+                          const std::function<void(const ExperimentConfig&, std::size_t, const data::Stream&)>& learn) {
+  std::string description;
+  const std::vector<ExperimentConfig> runs = seeded_runs(c);
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    log_seed(c, i, runs[i]);
+    const data::Stream stream = load_stream(runs[i]);
+    description = stream.description;
+    learn(runs[i], i, stream);
+  }
+  return description;
+}
+
 fs::path seed_folder(const fs::path& dir, const ExperimentConfig& c, std::size_t i) {
   return c.seeds == 1 ? dir : dir / ("seed-" + std::to_string(c.seed + i));
 }
@@ -626,8 +645,7 @@ nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& g
   io::ComparedRun compared{c.variant, {}};
   for (std::size_t i = 0; i < c.seeds; ++i) {
     if (results[i].is_null()) {
-      spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, runs[i].seed,
-                   runs[i].finetune.seed, runs[i].fashion.seed);
+      log_seed(c, i, runs[i]);
       results[i] = run_one(command, runs[i], c.output_dir);
     }
     compared.seeds.push_back(io::run_summary(results[i]));

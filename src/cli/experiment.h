@@ -68,6 +68,13 @@ void add_seeds_option(CLI::App& command, ExperimentConfig& config);
 // The --seeds runs: the i-th (from 0) has run.seed, train.seed and data.seed each moved by i. Throws
 // CLI::ValidationError, before anything runs, when a moved seed would pass kMaxSeed.
 std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& config);
+// For each --seeds run (from 0): logs its seeds (with N > 1), loads its stream and calls `learn`. Returns the
+// last stream's description. For ablate and forgetting, whose runs share each seed's stream.
+std::string for_each_seed(const ExperimentConfig& config,
+                          const std::function<void(const ExperimentConfig& run, std::size_t i,
+                                                   const data::Stream& stream)>& learn);
+// Logs "seed i/N: run.seed ..., train.seed ..., data.seed ..." (i from 0) for a run of several seeds.
+void log_seed(const ExperimentConfig& config, std::size_t i, const ExperimentConfig& run);
 // Where the i-th seed's run writes below `dir`: `dir` itself for a single seed, else dir/seed-<run.seed>.
 std::filesystem::path seed_folder(const std::filesystem::path& dir, const ExperimentConfig& config, std::size_t i);
 

@@ -28,19 +28,14 @@ void forgetting(const ExperimentConfig& c) {
                                      {"all data (inc+r)", "inc+r", learner::RetrainData::stored_views}};
   std::vector<io::ComparedRun> compared;
   for (const Probe& probe : probes) compared.push_back({probe.name, {}});
-  std::string description;
-  const std::vector<ExperimentConfig> runs = seeded_runs(c);
-  for (std::size_t i = 0; i < c.seeds; ++i) {
-    const ExperimentConfig& one = runs[i];
-    if (c.seeds > 1) spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, one.seed,
-                                  one.finetune.seed, one.fashion.seed);
-    const data::Stream stream = load_stream(one);
-    description = stream.description;
-    for (std::size_t p = 0; p < probes.size(); ++p) {
-      const VariantRun run = run_variant(stream, one, probes[p].variant, probes[p].data);
-      compared[p].seeds.push_back(io::run_summary(io::results_json(run.record, {{"memory", memory_table(run)}})));
-    }
-  }
+  const std::string description =
+      for_each_seed(c, [&](const ExperimentConfig& one, std::size_t, const data::Stream& stream) {
+        for (std::size_t p = 0; p < probes.size(); ++p) {
+          const VariantRun run = run_variant(stream, one, probes[p].variant, probes[p].data);
+          compared[p].seeds.push_back(
+              io::run_summary(io::results_json(run.record, {{"memory", memory_table(run)}})));
+        }
+      });
   io::write_comparison(c.output_dir, "forgetting", compared, "catastrophic forgetting: " + description,
                        "forgetting.png", "");
   spdlog::info("wrote {}", (c.output_dir / "forgetting.md").string());
