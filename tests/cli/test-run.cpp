@@ -19,6 +19,7 @@ namespace {
 using ile::testing::Command;
 using ile::testing::read_json;
 using ile::testing::run_ile;
+using ile::testing::run_ile_on_terminal;
 
 class RunCommand : public ::testing::Test {
  protected:
@@ -455,18 +456,12 @@ TEST_F(RunCommand, ASeededRunResumesTheSeedsThatDidNotFinish) {
 // On a terminal (util-linux `script` gives one) a run shows a progress line rewritten in place; --quiet and a
 // run shorter than 30 s without a terminal show none.
 TEST_F(RunCommand, ATerminalSeesTheProgressLineAndQuietSilencesIt) {
-  const std::string arguments = std::string(std::getenv("ILE_BINARY")) + " run" + tiny_cnn(dir / "manifest.csv") +
-                                " --learner.variant inc+d+r --checkpoint.every 0";
+  const std::string arguments = "run" + tiny_cnn(dir / "manifest.csv") + " --learner.variant inc+d+r --checkpoint.every 0";
   for (const bool quiet : {false, true}) {
     const std::string out = (dir / (quiet ? "quiet" : "shown")).string();
-    const std::string command =
-        "script -qefc '" + arguments + " --output.dir " + out + (quiet ? " --quiet" : "") + "' /dev/null";
-    FILE* pipe = popen(command.c_str(), "r");
-    ASSERT_NE(pipe, nullptr);
-    std::string output;
-    std::array<char, 4096> buffer{};
-    while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) output += buffer.data();
-    ASSERT_EQ(pclose(pipe), 0) << output;
+    const Command shown = run_ile_on_terminal(arguments + " --output.dir " + out + (quiet ? " --quiet" : ""));
+    const std::string& output = shown.output;
+    ASSERT_EQ(shown.status, 0) << output;
     if (quiet) {
       EXPECT_EQ(output.find("ETA"), std::string::npos) << output;
     } else {
@@ -475,16 +470,10 @@ TEST_F(RunCommand, ATerminalSeesTheProgressLineAndQuietSilencesIt) {
       EXPECT_NE(output.find("; ETA phase "), std::string::npos) << output;
     }
   }
-  FILE* pack = popen(("script -qefc '" + std::string(std::getenv("ILE_BINARY")) + " data pack --root " +
-                      (dir / "images").string() + " --out " + (dir / "images.h5").string() + "' /dev/null")
-                         .c_str(),
-                     "r");
-  ASSERT_NE(pack, nullptr);
-  std::string packed;
-  std::array<char, 4096> buffer{};
-  while (std::fgets(buffer.data(), buffer.size(), pack) != nullptr) packed += buffer.data();
-  ASSERT_EQ(pclose(pack), 0) << packed;
-  EXPECT_NE(packed.find("\r\033[Kpacked 1/24 (4%)"), std::string::npos) << packed;
+  const Command packed = run_ile_on_terminal("data pack --root " + (dir / "images").string() + " --out " +
+                                             (dir / "images.h5").string());
+  ASSERT_EQ(packed.status, 0) << packed.output;
+  EXPECT_NE(packed.output.find("\r\033[Kpacked 1/24 (4%)"), std::string::npos) << packed.output;
   const Command logged = run_ile("run" + tiny_cnn(dir / "manifest.csv") + " --output.dir " + (dir / "log").string());
   ASSERT_EQ(logged.status, 0) << logged.output;
   EXPECT_EQ(logged.output.find("ETA"), std::string::npos) << logged.output;
