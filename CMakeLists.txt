@@ -34,7 +34,8 @@ find_path(DNNL_INCLUDE_DIR dnnl.hpp REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)
 
 # One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow
-# data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> cli.
+# data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> cli. dist (LibTorch's
+# c10d only) is below train and learner, which shard their work over its ranks.
 function(ile_add_stage name)
   cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
   add_library(ile_${name} STATIC ${STAGE_SOURCES})
@@ -54,18 +55,22 @@ ile_add_stage(vision
 ile_add_stage(encoders
   SOURCES src/encoders/encoder.cpp src/encoders/mobilenet_v2.cpp src/encoders/resnet.cpp src/encoders/vgg.cpp
           src/encoders/weights.cpp src/encoders/preprocess.cpp
-          src/encoders/inference_graph.cpp src/encoders/cpu_isa.cpp
+          src/encoders/inference_graph.cpp src/encoders/cpu_isa.cpp src/encoders/batch_norm.cpp
   DEPS ile_vision ${TORCH_LIBRARIES})
 target_include_directories(ile_encoders PRIVATE ${DNNL_INCLUDE_DIR})
 target_link_libraries(ile_encoders PRIVATE ${DNNL_LIBRARY})
 target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
+# Torch's targets define USE_C10D_GLOO, which c10d's ProcessGroupGloo.hpp needs; Gloo is linked into libtorch.
+ile_add_stage(dist
+  SOURCES src/dist/world.cpp
+  DEPS ${TORCH_LIBRARIES})
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
           src/descriptors/bow_orb.cpp src/descriptors/encoder_descriptor.cpp src/descriptors/factory.cpp
   DEPS ile_encoders Eigen3::Eigen opencv_features2d opencv_objdetect)
 ile_add_stage(train
   SOURCES src/train/finetuner.cpp src/train/softmax_regression.cpp
-  DEPS ile_descriptors ile_memory)
+  DEPS ile_descriptors ile_memory ile_dist)
 target_precompile_headers(ile_train REUSE_FROM ile_encoders)
 # The cluster memory needs Eigen and BLAS only: no OpenCV, no LibTorch.
 ile_add_stage(memory
@@ -91,7 +96,8 @@ add_executable(ile
   src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
   src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
   src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp
-  src/cli/bench_step.cpp src/cli/report.cpp src/cli/progress.cpp)
+  src/cli/bench_step.cpp src/cli/report.cpp src/cli/progress.cpp src/cli/distributed.cpp
+  src/cli/bench_dist.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)
@@ -106,15 +112,19 @@ set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_
 
 # Registers tests/<stage>/test-<name>.cpp as one CTest executable. AVX2_PASS runs it a second time on oneDNN's
 # AVX2 kernels (DNNL_MAX_CPU_ISA), which sum in another order than AVX-512's: an AVX-512 machine then also
-# checks what an AVX2-only one computes.
+# checks what an AVX2-only one computes. SERIAL runs it alone: its ranks time each other out, and two
+# OpenMP jobs on two cores slow each other down many times over.
 function(ile_add_test stage name)
-  cmake_parse_arguments(TEST "AVX2_PASS" "" "LIBS" ${ARGN})
+  cmake_parse_arguments(TEST "AVX2_PASS;SERIAL" "" "LIBS" ${ARGN})
   set(target test-${name})
   add_executable(${target} tests/${stage}/test-${name}.cpp)
   target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_link_libraries(${target} PRIVATE ${TEST_LIBS} GTest::gtest_main)
   add_test(NAME ${target} COMMAND ${target})
   set_tests_properties(${target} PROPERTIES ENVIRONMENT "${ILE_TEST_ENV}")
+  if(TEST_SERIAL)
+    set_tests_properties(${target} PROPERTIES RUN_SERIAL TRUE)
+  endif()
   if(TEST_AVX2_PASS)
     add_test(NAME ${target}-avx2 COMMAND ${target})
     set_tests_properties(${target}-avx2 PROPERTIES ENVIRONMENT "${ILE_TEST_ENV};DNNL_MAX_CPU_ISA=AVX2")
@@ -133,6 +143,8 @@ ile_add_test(encoders networks LIBS ile_encoders AVX2_PASS)
 ile_add_test(encoders weights LIBS ile_encoders)
 ile_add_test(encoders parity LIBS ile_encoders AVX2_PASS)
 ile_add_test(encoders preprocess LIBS ile_encoders)
+ile_add_test(encoders batch-norm LIBS ile_encoders)
+ile_add_test(dist world LIBS ile_dist ile_encoders)
 ile_add_test(memory metric LIBS ile_memory)
 ile_add_test(memory cluster-memory LIBS ile_memory)
 ile_add_test(train finetuner LIBS ile_train ile_eval AVX2_PASS)
@@ -146,12 +158,14 @@ ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)
 ile_add_test(cli bench-step LIBS ile_io)
 ile_add_test(cli outputs LIBS ile_io)
+ile_add_test(cli dist LIBS ile_io SERIAL)
 add_dependencies(test-run ile)
 add_dependencies(test-benchmarks ile)
 add_dependencies(test-resume ile)
 add_dependencies(test-bundle ile)
 add_dependencies(test-bench-step ile)
 add_dependencies(test-outputs ile)
+add_dependencies(test-dist ile)
 # The libFuzzer targets of tests/fuzz (clang, ASan, UBSan; built by scripts/fuzz.sh into build/fuzz): replay
 # every seed corpus, then fuzz each parser for 10 s. Alone, as the clang build and the fuzzers use both cores.
 add_test(NAME fuzz-parsers COMMAND ${PROJECT_SOURCE_DIR}/scripts/fuzz.sh 10)

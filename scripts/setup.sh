@@ -7,7 +7,7 @@ packages=(
   build-essential cmake ninja-build pkg-config ccache
   libtorch-dev libopencv-dev libeigen3-dev libcli11-dev libhdf5-dev
   clang libfuzzer-14-dev libclang-rt-14-dev
-  libgtest-dev libssl-dev libtomlplusplus-dev nlohmann-json3-dev libspdlog-dev libopenblas0-openmp libdnnl-dev
+  libgtest-dev libssl-dev libtomlplusplus-dev nlohmann-json3-dev libspdlog-dev libopenblas0-openmp libdnnl-dev libgloo-dev
   python3-torch python3-torchvision python3-matplotlib python3-numpy
   dataset-fashion-mnist
 )

@@ -258,6 +258,7 @@ void add_bench_command(CLI::App& app) {
 
   add_dataset_benchmarks(*bench);
   add_step_benchmarks(*bench);
+  add_dist_benchmark(*bench);
 }
 
 }  // namespace ile::cli

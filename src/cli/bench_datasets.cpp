@@ -1,4 +1,5 @@
 #include "commands.h"
+#include "distributed.h"
 #include "experiment.h"
 #include "runtime.h"
 
@@ -138,6 +139,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   core50_config->output_dir = "runs/core50";
   add_experiment_options(*core50, *core50_config, DataAliases::core50);
   add_resume_option(*core50, *core50_config);
+  add_dist_options(*core50, core50_config->dist);
   core50->fallthrough();
   core50->footer(kConfigFooter);
   core50->callback([core50, core50_config] { run_experiment(*core50, *core50_config); });

@@ -3,6 +3,7 @@
 // costs applied to the memory trajectory of an official CORe50 run, to project the whole run's hours.
 #include "commands.h"
 #include "runtime.h"
+#include "synthetic_views.h"
 
 #include "ile/data/core50.h"
 #include "ile/data/stream.h"
@@ -36,6 +37,29 @@
 #include <vector>
 
 namespace ile::cli {
+
+cv::Mat synthetic_view(int label, std::size_t index, int side, std::uint64_t seed) {
+  cv::RNG rng(seed * 1000003ULL + static_cast<std::uint64_t>(label) * 7919ULL + index * 104729ULL + 1);
+  cv::RNG label_rng(seed * 31ULL + static_cast<std::uint64_t>(label) + 17);
+  const cv::Scalar object_colour(label_rng.uniform(0, 256), label_rng.uniform(0, 256), label_rng.uniform(0, 256));
+  const int shape = label_rng.uniform(0, 3);
+  cv::Mat image(side, side, CV_8UC3,
+                cv::Scalar(rng.uniform(40, 200), rng.uniform(40, 200), rng.uniform(40, 200)));
+  const cv::Point centre(side / 2 + rng.uniform(-side / 8, side / 8 + 1), side / 2 + rng.uniform(-side / 8, side / 8 + 1));
+  const int radius = std::max(2, side / 5 + rng.uniform(-side / 16, side / 16 + 1));
+  if (shape == 0)
+    cv::circle(image, centre, radius, object_colour, cv::FILLED);
+  else if (shape == 1)
+    cv::rectangle(image, centre - cv::Point(radius, radius), centre + cv::Point(radius, radius), object_colour,
+                  cv::FILLED);
+  else
+    cv::ellipse(image, centre, cv::Size(radius, radius / 2 + 1), rng.uniform(0, 180), 0, 360, object_colour,
+                cv::FILLED);
+  cv::Mat noise(side, side, CV_8UC3);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 24);
+  image += noise;
+  return image;
+}
 
 namespace {
 
@@ -109,29 +133,6 @@ std::map<std::string, double> stage_images(const StepBench& b) {
 }
 
 // A procedural CORe50-like view: a background (per view), an object of its label's colour and shape, noise.
-cv::Mat make_view(int label, std::size_t index, int side, std::uint64_t seed) {
-  cv::RNG rng(seed * 1000003ULL + static_cast<std::uint64_t>(label) * 7919ULL + index * 104729ULL + 1);
-  cv::RNG label_rng(seed * 31ULL + static_cast<std::uint64_t>(label) + 17);
-  const cv::Scalar object_colour(label_rng.uniform(0, 256), label_rng.uniform(0, 256), label_rng.uniform(0, 256));
-  const int shape = label_rng.uniform(0, 3);
-  cv::Mat image(side, side, CV_8UC3,
-                cv::Scalar(rng.uniform(40, 200), rng.uniform(40, 200), rng.uniform(40, 200)));
-  const cv::Point centre(side / 2 + rng.uniform(-side / 8, side / 8 + 1), side / 2 + rng.uniform(-side / 8, side / 8 + 1));
-  const int radius = std::max(2, side / 5 + rng.uniform(-side / 16, side / 16 + 1));
-  if (shape == 0)
-    cv::circle(image, centre, radius, object_colour, cv::FILLED);
-  else if (shape == 1)
-    cv::rectangle(image, centre - cv::Point(radius, radius), centre + cv::Point(radius, radius), object_colour,
-                  cv::FILLED);
-  else
-    cv::ellipse(image, centre, cv::Size(radius, radius / 2 + 1), rng.uniform(0, 180), 0, 360, object_colour,
-                cv::FILLED);
-  cv::Mat noise(side, side, CV_8UC3);
-  rng.fill(noise, cv::RNG::UNIFORM, 0, 24);
-  image += noise;
-  return image;
-}
-
 // The synthetic workload: a memory of stored views (labels 0..L-1, at most S each, decoded, as a memory holds
 // them), a new batch of one new label and a test set over all labels (PNG files unless in_memory).
 struct Workload {
@@ -159,7 +160,7 @@ Workload make_workload(const StepBench& b, const fs::path& dir) {
     const std::size_t count = std::min(per_label, prefill - done);
     for (std::size_t i = 0; i < count; ++i, ++done) {
       data::Sample sample;
-      sample.image = make_view(label, i, b.image_size, b.seed);
+      sample.image = synthetic_view(label, i, b.image_size, b.seed);
       sample.label = label;
       sample.origin = "stored view " + std::to_string(done);
       stored.write(reinterpret_cast<const char*>(sample.image.data), std::streamsize(sample.image.total() * 3));
@@ -173,7 +174,7 @@ Workload make_workload(const StepBench& b, const fs::path& dir) {
                  nlohmann::json& list) {
     data::Sample sample;
     sample.label = view_label;
-    const cv::Mat image = make_view(view_label, 100000 + index, b.image_size, b.seed);
+    const cv::Mat image = synthetic_view(view_label, 100000 + index, b.image_size, b.seed);
     const fs::path file = dir / folder / (std::to_string(index) + ".png");
     if (!cv::imwrite(file.string(), image)) throw std::runtime_error("cannot write " + file.string());
     sample.path = file.string();

@@ -14,6 +14,8 @@ void add_bench_command(CLI::App& app);
 void add_dataset_benchmarks(CLI::App& bench);
 // bench step and bench project-core50, under `bench`.
 void add_step_benchmarks(CLI::App& bench);
+// bench dist, under `bench`.
+void add_dist_benchmark(CLI::App& bench);
 void add_data_command(CLI::App& app);
 // export, classify and teach on `app`, and bench classify under `bench`.
 void add_export_commands(CLI::App& app, CLI::App& bench);

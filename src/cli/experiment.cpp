@@ -1,5 +1,6 @@
 #include "experiment.h"
 
+#include "distributed.h"
 #include "progress.h"
 #include "runtime.h"
 
@@ -332,6 +333,7 @@ std::vector<data::Stream> load_folds(const ExperimentConfig& c) {
 
 nlohmann::json runtime_json(int threads) {
   return {{"threads", threads},
+          {"ranks", dist::world().size()},
           {"allocator", allocator_summary()},
           {"denormals", flush_denormals() ? "flushed to zero" : "kept"},
           {"onednn_isa", encoders::onednn_cpu_isa()}};
@@ -547,10 +549,15 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
   const int threads = configure_threads(c.threads);
   // Everything that can be checked before the run is, so that a bad input fails before anything is written.
   const data::Stream stream = load_stream(c);
-  const io::RunFolder folder(c.output_dir);
-  require_usable(folder, c, resume_folder);
+  // Of several ranks only rank 0 writes (and locks output.dir); the others read a checkpoint to resume.
+  const bool writes = dist::world().is_root();
+  std::optional<io::RunFolder> folder;
+  if (writes) {
+    folder.emplace(c.output_dir);
+    require_usable(*folder, c, resume_folder);
+  }
   Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
-                              c.checkpoint_every, experiment_config(command, c), std::nullopt};
+                              writes ? c.checkpoint_every : 0, experiment_config(command, c), std::nullopt};
   if (!c.resume.empty()) {
     auto found = checkpointing.folder.newest_valid([](const std::filesystem::path& file, const std::string& why) {
       spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
@@ -567,17 +574,20 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
     spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
     checkpointing.resume = std::move(found->second);
     // A failed resumed run must leave no results.json behind: the one there may be of an earlier end.
-    fs::remove(c.output_dir / "results.json");
-  } else if (c.overwrite && !folder.earlier_run_files().empty()) {
-    spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder.remove_earlier_run(),
+    if (writes) fs::remove(c.output_dir / "results.json");
+  } else if (writes && c.overwrite && !folder->earlier_run_files().empty()) {
+    spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder->remove_earlier_run(),
                  c.output_dir.string());
   }
   std::string name = command.get_name();  // "run", or "bench core50"
   for (const CLI::App* parent = command.get_parent(); parent != nullptr && parent->get_parent() != nullptr;
        parent = parent->get_parent())
     name = parent->get_name() + " " + name;
-  spdlog::info("ile {}: {} thread(s), output in {}", name, threads, c.output_dir.string());
+  spdlog::info("ile {}: {} thread(s){}, output in {}", name, threads,
+               dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
+               c.output_dir.string());
   const VariantRun run = run_variant(stream, c, c.variant, learner::RetrainData::stored_views, &checkpointing);
+  if (!writes) return {};
   const nlohmann::json context = {{"config", checkpointing.config},
                                   {"stream", stream.description},
                                   {"descriptor", run.descriptor},
@@ -619,7 +629,9 @@ nlohmann::json finished_seed(const CLI::App& command, const ExperimentConfig& on
 }  // namespace
 
 nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& given) {
-  const ExperimentConfig c = resolve_resume(command, given);
+  ExperimentConfig c = resolve_resume(command, given);
+  join_world(command, c.dist, experiment_config(command, c));
+  if (!dist::world().is_root()) c.quiet = true;
   if (c.seeds == 1) return run_one(command, c, c.output_dir);
   // Every seed's folder is checked, and a finished seed read back, before the first seed learns.
   std::vector<ExperimentConfig> runs = seeded_runs(c);
@@ -640,7 +652,7 @@ nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& g
       else
         one.overwrite = true;  // interrupted before its first checkpoint: leftovers of that start are replaced
     }
-    require_usable(io::RunFolder(one.output_dir), one, c.output_dir);
+    if (dist::world().is_root()) require_usable(io::RunFolder(one.output_dir), one, c.output_dir);
   }
   io::ComparedRun compared{c.variant, {}};
   for (std::size_t i = 0; i < c.seeds; ++i) {
@@ -648,8 +660,9 @@ nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& g
       log_seed(c, i, runs[i]);
       results[i] = run_one(command, runs[i], c.output_dir);
     }
-    compared.seeds.push_back(io::run_summary(results[i]));
+    if (dist::world().is_root()) compared.seeds.push_back(io::run_summary(results[i]));
   }
+  if (!dist::world().is_root()) return {};
   const std::string title = c.variant + " over " + std::to_string(c.seeds) + " seeds - " +
                             results.back().value("stream", "");
   io::write_comparison(c.output_dir, "seeds", {compared}, title, "seeds.png", "");

@@ -2,6 +2,7 @@
 #include "ile/data/core50.h"
 #include "ile/data/fashion_mnist.h"
 #include "ile/descriptors/factory.h"
+#include "ile/dist/world.h"
 #include "ile/eval/evaluator.h"
 #include "ile/io/checkpoint.h"
 #include "ile/learner/learner.h"
@@ -47,6 +48,7 @@ struct ExperimentConfig {
   bool overwrite = false;            // replace an earlier run's files in output.dir instead of refusing
   std::size_t seeds = 1;             // --seeds: runs per variant, the i-th with every seed moved by i
   bool quiet = false;                // --quiet: no progress line
+  dist::WorldConfig dist;            // --dist.*: the ranks that run this experiment together
 };
 
 // off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;

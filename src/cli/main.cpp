@@ -1,4 +1,5 @@
 #include "commands.h"
+#include "distributed.h"
 #include "runtime.h"
 
 #include <opencv2/core/utils/logger.hpp>
@@ -29,6 +30,7 @@ int main(int argc, char** argv) {
   ile::cli::add_vocab_command(app);
   ile::cli::add_weights_command(app);
   ile::cli::add_embed_command(app);
+  ile::cli::add_launch_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,4 +1,5 @@
 #include "commands.h"
+#include "distributed.h"
 #include "experiment.h"
 #include "runtime.h"
 
@@ -12,6 +13,7 @@ void add_run_command(CLI::App& app) {
   add_experiment_options(*command, *config);
   add_resume_option(*command, *config);
   add_seeds_option(*command, *config);
+  add_dist_options(*command, config->dist);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([command, config] { run_experiment(*command, *config); });

@@ -65,14 +65,19 @@ bool flush_denormals() {
 
 int configure_threads(int threads) {
   if (threads < 0) throw CLI::ValidationError("--threads", "must be 0 (all cores) or positive");
-  if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  if (threads == 0) {
+    // `ile launch` (as torchrun) gives each rank its share of the cores in OMP_NUM_THREADS.
+    const char* launched = std::getenv("OMP_NUM_THREADS");
+    const int given = launched != nullptr ? std::atoi(launched) : 0;
+    threads = given > 0 ? given : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  }
   at::set_num_threads(threads);  // also sets OpenMP's count, which OpenBLAS follows
   cv::setNumThreads(1);
   return threads;
 }
 
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name) {
-  return command.add_option(name, threads, "compute threads for LibTorch, OpenMP and BLAS (0 = all cores)")
+  return command.add_option(name, threads, "compute threads for LibTorch, OpenMP and BLAS (0 = $OMP_NUM_THREADS if set, else all cores)")
       ->capture_default_str()
       ->check(count_within(0, 1024));
 }

@@ -26,7 +26,8 @@ void configure_numerics();
 bool flush_denormals();
 
 // LibTorch starts with one thread here and OpenCV runs its own pool: give LibTorch (and OpenMP, which
-// OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = all cores.
+// OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = $OMP_NUM_THREADS
+// where set (ile launch sets each rank's share), else all cores.
 int configure_threads(int threads);
 
 inline double seconds_since(std::chrono::steady_clock::time_point start) {

@@ -31,7 +31,17 @@ std::string joined_archs() {
 }  // namespace
 
 torch::Tensor EncoderImpl::forward(const torch::Tensor& images) {
-  return head_->forward(torch::dropout(head_input(images), head_dropout(), is_training()));
+  return head_->forward(dropout(head_input(images), head_dropout()));
+}
+
+torch::Tensor EncoderImpl::dropout(const torch::Tensor& x, double p) {
+  if (!is_training() || p == 0 || slice_.size == 0 || slice_.size == x.size(0))
+    return torch::dropout(x, p, is_training());
+  // What torch::dropout draws for the whole minibatch (a Bernoulli mask scaled by 1 / (1 - p)), this slice's rows.
+  std::vector<int64_t> shape = x.sizes().vec();
+  shape[0] = slice_.size;
+  const torch::Tensor noise = torch::empty(shape, x.options()).bernoulli_(1 - p).div_(1 - p);
+  return x * noise.slice(0, slice_.begin, slice_.end);
 }
 
 int64_t EncoderImpl::num_classes() const { return head_->weight.size(0); }
@@ -52,6 +62,11 @@ void EncoderImpl::set_num_classes(int64_t n) {
     }
   }
   set_head(*head_owner_, head_name_, new_head);
+}
+
+void EncoderImpl::set_batch_norm_reducer(const StatisticsReducer* reducer) {
+  for (const auto& module : modules(/*include_self=*/false))
+    if (auto* norm = module->as<SyncableBatchNorm2dImpl>()) norm->set_reducer(reducer);
 }
 
 std::vector<torch::Tensor> EncoderImpl::backbone_parameters() {

@@ -319,16 +319,14 @@ Value InferenceGraph::conv(Value x, const torch::nn::Conv2dImpl& conv) {
   return append(std::move(node));
 }
 
-Value InferenceGraph::batch_norm(Value x, const torch::nn::BatchNorm2dImpl& norm) {
+Value InferenceGraph::batch_norm(Value x, const SyncableBatchNorm2dImpl& norm) {
   Node& node = convolution_output(x, "batch_norm");
   if (node.normalized || !node.post_ops.empty())
     throw std::logic_error("InferenceGraph::batch_norm: folds only into a convolution with nothing applied yet");
   torch::NoGradGuard no_grad;
-  const auto& options = norm.options;
-  const int64_t channels = node.weight.size(0);
-  const torch::Tensor gamma = options.affine() ? norm.weight.detach() : torch::ones({channels});
-  const torch::Tensor beta = options.affine() ? norm.bias.detach() : torch::zeros({channels});
-  const torch::Tensor scale = gamma / torch::sqrt(norm.running_var.detach() + options.eps());
+  const torch::Tensor gamma = norm.weight.detach();
+  const torch::Tensor beta = norm.bias.detach();
+  const torch::Tensor scale = gamma / torch::sqrt(norm.running_var.detach() + SyncableBatchNorm2dImpl::kEps);
   node.weight = (node.weight * scale.view({-1, 1, 1, 1})).contiguous();
   node.bias = ((node.bias - norm.running_mean.detach()) * scale + beta).contiguous();
   node.normalized = true;

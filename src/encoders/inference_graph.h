@@ -1,6 +1,6 @@
 #pragma once
 // Private to the encoders stage: keeps oneDNN's headers out of the public ones.
-#include <torch/nn/modules/batchnorm.h>
+#include "ile/encoders/batch_norm.h"
 #include <torch/nn/modules/conv.h>
 
 #include <functional>
@@ -27,7 +27,7 @@ class InferenceGraph {
 
   static Value input() { return 0; }
   Value conv(Value x, const torch::nn::Conv2dImpl& conv);
-  Value batch_norm(Value x, const torch::nn::BatchNorm2dImpl& norm);
+  Value batch_norm(Value x, const SyncableBatchNorm2dImpl& norm);
   Value hardtanh(Value x, double low, double high);
   Value relu(Value x);
   Value max_pool(Value x, int64_t kernel, int64_t stride, int64_t padding);

@@ -1,6 +1,7 @@
 #include "ile/encoders/mobilenet_v2.h"
 
 #include "inference_graph.h"
+#include "ile/encoders/batch_norm.h"
 
 #include <torch/torch.h>
 
@@ -43,7 +44,7 @@ class ConvBnRelu6Impl : public torch::nn::SequentialImpl {
                                     .padding((kernel_size - 1) / 2)
                                     .groups(groups)
                                     .bias(false)));
-    push_back(torch::nn::BatchNorm2d(out_channels));
+    push_back(SyncableBatchNorm2d(out_channels));
     push_back(Relu6());
   }
 
@@ -63,7 +64,7 @@ class InvertedResidualImpl : public torch::nn::Module {
     if (expand_ratio != 1) conv_->push_back(ConvBnRelu6(in_channels, hidden, 1));
     conv_->push_back(ConvBnRelu6(hidden, hidden, 3, stride, hidden));
     conv_->push_back(torch::nn::Conv2d(torch::nn::Conv2dOptions(hidden, out_channels, 1).bias(false)));
-    conv_->push_back(torch::nn::BatchNorm2d(out_channels));
+    conv_->push_back(SyncableBatchNorm2d(out_channels));
     register_module("conv", conv_);
   }
 
@@ -108,7 +109,7 @@ MobileNetV2Impl::MobileNetV2Impl(int64_t num_classes) : classifier(std::make_sha
   for (const auto& module : modules(/*include_self=*/false)) {
     if (auto* conv = module->as<torch::nn::Conv2d>()) {
       torch::nn::init::kaiming_normal_(conv->weight, 0, torch::kFanOut);
-    } else if (auto* norm = module->as<torch::nn::BatchNorm2d>()) {
+    } else if (auto* norm = module->as<SyncableBatchNorm2d>()) {
       torch::nn::init::ones_(norm->weight);
       torch::nn::init::zeros_(norm->bias);
     } else if (auto* linear = module->as<torch::nn::Linear>()) {
@@ -127,7 +128,7 @@ std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::optimized_em
   // Module::as, not Sequential::ptr<T>, which needs a forward() that BatchNorm's base hides.
   const auto conv_norm = [&](const torch::nn::SequentialImpl& layers, std::size_t conv, InferenceGraph::Value x) {
     return graph.batch_norm(graph.conv(x, *layers.ptr(conv)->as<torch::nn::Conv2dImpl>()),
-                            *layers.ptr(conv + 1)->as<torch::nn::BatchNorm2dImpl>());
+                            *layers.ptr(conv + 1)->as<SyncableBatchNorm2dImpl>());
   };
   const auto conv_norm_relu6 = [&](const torch::nn::SequentialImpl& layers, InferenceGraph::Value x) {
     return graph.hardtanh(conv_norm(layers, 0, x), 0, 6);

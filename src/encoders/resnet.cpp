@@ -25,11 +25,11 @@ class BottleneckImpl : public torch::nn::Module {
   // does, so that the same seed draws the same weights.
   BottleneckImpl(int64_t in_channels, int64_t width, int64_t stride, torch::nn::Sequential downsample)
       : conv1_(register_module("conv1", conv_no_bias(in_channels, width, 1, 1))),
-        bn1_(register_module("bn1", torch::nn::BatchNorm2d(width))),
+        bn1_(register_module("bn1", SyncableBatchNorm2d(width))),
         conv2_(register_module("conv2", conv_no_bias(width, width, 3, stride))),
-        bn2_(register_module("bn2", torch::nn::BatchNorm2d(width))),
+        bn2_(register_module("bn2", SyncableBatchNorm2d(width))),
         conv3_(register_module("conv3", conv_no_bias(width, width * kExpansion, 1, 1))),
-        bn3_(register_module("bn3", torch::nn::BatchNorm2d(width * kExpansion))),
+        bn3_(register_module("bn3", SyncableBatchNorm2d(width * kExpansion))),
         downsample_(std::move(downsample)) {
     if (downsample_) register_module("downsample", downsample_);
   }
@@ -49,18 +49,18 @@ class BottleneckImpl : public torch::nn::Module {
     out = graph.batch_norm(graph.conv(out, *conv3_), *bn3_);
     const InferenceGraph::Value identity =
         downsample_ ? graph.batch_norm(graph.conv(x, *downsample_->ptr(0)->as<torch::nn::Conv2dImpl>()),
-                                       *downsample_->ptr(1)->as<torch::nn::BatchNorm2dImpl>())
+                                       *downsample_->ptr(1)->as<SyncableBatchNorm2dImpl>())
                     : x;
     return graph.relu(graph.add(out, identity));
   }
 
  private:
   torch::nn::Conv2d conv1_;
-  torch::nn::BatchNorm2d bn1_;
+  SyncableBatchNorm2d bn1_;
   torch::nn::Conv2d conv2_;
-  torch::nn::BatchNorm2d bn2_;
+  SyncableBatchNorm2d bn2_;
   torch::nn::Conv2d conv3_;
-  torch::nn::BatchNorm2d bn3_;
+  SyncableBatchNorm2d bn3_;
   torch::nn::Sequential downsample_;
 };
 
@@ -70,7 +70,7 @@ TORCH_MODULE(Bottleneck);
 
 ResNet50Impl::ResNet50Impl(int64_t num_classes) {
   conv1 = register_module("conv1", conv_no_bias(3, inplanes_, 7, 2));
-  bn1 = register_module("bn1", torch::nn::BatchNorm2d(inplanes_));
+  bn1 = register_module("bn1", SyncableBatchNorm2d(inplanes_));
   layer1 = register_module("layer1", make_layer(64, 3, 1));
   layer2 = register_module("layer2", make_layer(128, 4, 2));
   layer3 = register_module("layer3", make_layer(256, 6, 2));
@@ -82,7 +82,7 @@ ResNet50Impl::ResNet50Impl(int64_t num_classes) {
   for (const auto& module : modules(/*include_self=*/false)) {
     if (auto* conv = module->as<torch::nn::Conv2d>()) {
       torch::nn::init::kaiming_normal_(conv->weight, 0, torch::kFanOut, torch::kReLU);
-    } else if (auto* norm = module->as<torch::nn::BatchNorm2d>()) {
+    } else if (auto* norm = module->as<SyncableBatchNorm2d>()) {
       torch::nn::init::ones_(norm->weight);
       torch::nn::init::zeros_(norm->bias);
     }
@@ -93,7 +93,7 @@ torch::nn::Sequential ResNet50Impl::make_layer(int64_t planes, int64_t blocks, i
   torch::nn::Sequential downsample{nullptr};
   if (stride != 1 || inplanes_ != planes * kExpansion) {
     downsample = torch::nn::Sequential(conv_no_bias(inplanes_, planes * kExpansion, 1, stride),
-                                       torch::nn::BatchNorm2d(planes * kExpansion));
+                                       SyncableBatchNorm2d(planes * kExpansion));
   }
   torch::nn::Sequential layer;
   layer->push_back(Bottleneck(inplanes_, planes, stride, downsample));

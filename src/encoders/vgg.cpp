@@ -55,7 +55,7 @@ torch::Tensor Vgg16Impl::head_input(const torch::Tensor& images) {
   check_images(images);
   torch::Tensor x = torch::adaptive_avg_pool2d(features->forward(images), {kPooledSide, kPooledSide});
   x = fc6->forward(x.flatten(1)).relu_();
-  x = torch::dropout(x, kDropout, is_training());
+  x = dropout(x, kDropout);
   return fc7->forward(x).relu_();
 }
 

@@ -417,7 +417,7 @@ std::optional<std::pair<fs::path, Checkpoint>> CheckpointFolder::newest_valid(
 
 std::vector<std::string> result_changing_differences(const nlohmann::json& stored, const nlohmann::json& given) {
   std::vector<std::string> differences;
-  const auto ignored = [](const std::string& section) { return section == "output" || section == "checkpoint"; };
+  const auto ignored = [](const std::string& section) { return section == "output" || section == "checkpoint" || section == "dist"; };
   for (const nlohmann::json* side : {&stored, &given}) {
     for (const auto& [section, keys] : side->items()) {
       if (ignored(section) || !keys.is_object()) continue;

@@ -1,5 +1,9 @@
 #include "ile/learner/learner.h"
 
+#include "ile/dist/world.h"
+
+#include <ATen/ATen.h>
+
 #include <chrono>
 #include <stdexcept>
 #include <string>
@@ -25,20 +29,52 @@ void require_memory_width(const memory::ClusterMemory& memory, const descriptors
                               "number of channels, so all images must be gray or all colour");
 }
 
-descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
-                                 const std::function<cv::Mat(std::size_t)>& image_at,
-                                 const data::Progress& progress) {
+namespace {
+
+descriptors::Matrix describe_range(descriptors::Descriptor& descriptor, std::size_t begin, std::size_t end,
+                                   const std::function<cv::Mat(std::size_t)>& image_at,
+                                   const data::Progress& progress) {
   descriptors::Matrix all;
   std::vector<cv::Mat> chunk;
+  const std::size_t count = end - begin;
   if (progress) progress(0, count);
   for (std::size_t start = 0; start < count; start += kDescribeChunk) {
     chunk.clear();
-    for (std::size_t i = start; i < std::min(count, start + kDescribeChunk); ++i) chunk.push_back(image_at(i));
+    for (std::size_t i = start; i < std::min(count, start + kDescribeChunk); ++i) chunk.push_back(image_at(begin + i));
     const descriptors::Matrix part = descriptor.describe(chunk);
     if (all.size() == 0) all.resize(static_cast<Eigen::Index>(count), part.cols());
     all.middleRows(static_cast<Eigen::Index>(start), part.rows()) = part;
     if (progress) progress(start + chunk.size(), count);
   }
+  return all;
+}
+
+}  // namespace
+
+descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
+                                 const std::function<cv::Mat(std::size_t)>& image_at,
+                                 const data::Progress& progress) {
+  dist::World& world = dist::world();
+  if (world.size() == 1 || count == 0) return describe_range(descriptor, 0, count, image_at, progress);
+  // Each rank describes its shard; all gather the rest, so that every rank ends with the same rows.
+  const auto size = static_cast<int64_t>(count);
+  const auto [begin, end] = dist::shard(size, world.rank(), world.size());
+  const descriptors::Matrix mine = describe_range(descriptor, static_cast<std::size_t>(begin),
+                                                  static_cast<std::size_t>(end), image_at, progress);
+  at::Tensor width = at::full({1}, static_cast<int64_t>(mine.cols()), at::kLong);
+  if (size < world.size()) world.all_reduce_max(width, "the descriptor width");  // some shards are empty
+  const int64_t columns = width.item<int64_t>();
+  std::vector<int64_t> rows;
+  for (int r = 0; r < world.size(); ++r) {
+    const auto [first, last] = dist::shard(size, r, world.size());
+    rows.push_back(last - first);
+  }
+  const at::Tensor part = mine.size() == 0 ? at::empty({0, columns}, at::kFloat)
+                                           : at::from_blob(const_cast<float*>(mine.data()), {mine.rows(), columns},
+                                                           at::kFloat);
+  const at::Tensor gathered = world.all_gather_rows(part, rows, "descriptors").contiguous();
+  descriptors::Matrix all(static_cast<Eigen::Index>(count), static_cast<Eigen::Index>(columns));
+  std::copy_n(gathered.data_ptr<float>(), gathered.numel(), all.data());
   return all;
 }
 
@@ -53,9 +89,12 @@ Learner::Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memor
 StepTimings Learner::learn(const data::Batch& batch) {
   StepTimings timings;
   auto start = std::chrono::steady_clock::now();
-  std::vector<cv::Mat> images(batch.size());
+  // All images are kept (as views), though with several ranks each describes only its shard of them.
+  std::vector<cv::Mat> images;
+  images.reserve(batch.size());
+  for (const data::Sample& sample : batch) images.push_back(data::load_image(sample));
   const descriptors::Matrix described = describe_all(descriptor_, batch.size(), [&](std::size_t i) {
-    return images[i] = data::load_image(batch[i]);
+    return images[i];
   }, progress_.describe);
   timings.describe = seconds_since(start);
 

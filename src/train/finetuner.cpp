@@ -1,5 +1,6 @@
 #include "ile/train/finetuner.h"
 
+#include "ile/dist/world.h"
 #include "ile/encoders/preprocess.h"
 
 #include <torch/torch.h>
@@ -19,6 +20,44 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 torch::optim::SGD make_sgd(std::vector<at::Tensor> parameters, double lr, const FinetuneConfig& config) {
   return torch::optim::SGD(std::move(parameters),
                            torch::optim::SGDOptions(lr).momentum(config.momentum).weight_decay(config.weight_decay));
+}
+
+// Phase 2 on several ranks uses SyncBatchNorm while it lives, unless dist.sync_batchnorm is off.
+class BatchNormSync {
+ public:
+  explicit BatchNormSync(encoders::EncoderImpl& encoder) : encoder_(encoder) {
+    if (dist::world().size() > 1 && dist::world().config().sync_batchnorm) encoder_.set_batch_norm_reducer(&reducer_);
+  }
+  ~BatchNormSync() { encoder_.set_batch_norm_reducer(nullptr); }
+  BatchNormSync(const BatchNormSync&) = delete;
+  BatchNormSync& operator=(const BatchNormSync&) = delete;
+
+ private:
+  encoders::EncoderImpl& encoder_;
+  encoders::StatisticsReducer reducer_ = [](const at::Tensor& local) {
+    return dist::differentiable_sum(dist::world(), local, "BatchNorm statistics");
+  };
+};
+
+// The views of a global minibatch of `count` that this rank computes, and the share of the minibatch's mean
+// loss they carry. A minibatch too small to give every rank two views is computed whole by every rank, each
+// with a 1/size share: the summed gradient and (with SyncBatchNorm) the statistics are then the same.
+struct Slice {
+  int64_t begin, end;
+  double share;
+};
+
+Slice rank_slice(int64_t count, const dist::World& world) {
+  if (world.size() == 1) return {0, count, 1.0};
+  if (count < 2 * world.size()) return {0, count, 1.0 / world.size()};
+  const auto [begin, end] = dist::shard(count, world.rank(), world.size());
+  return {begin, end, static_cast<double>(end - begin) / static_cast<double>(count)};
+}
+
+std::vector<at::Tensor> parameters_and_buffers(torch::nn::Module& module) {
+  std::vector<at::Tensor> tensors = module.parameters();
+  for (const at::Tensor& buffer : module.buffers()) tensors.push_back(buffer);
+  return tensors;
 }
 
 }  // namespace
@@ -59,14 +98,25 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
   at::Tensor features;
   {
     torch::NoGradGuard no_grad;
-    std::vector<at::Tensor> parts;
-    const auto views = static_cast<std::size_t>(inputs.size(0));
+    // Each rank computes its shard of the views; all gather the rest.
+    dist::World& world = dist::world();
+    const auto [begin, end] = dist::shard(inputs.size(0), world.rank(), world.size());
+    std::vector<at::Tensor> parts{torch::empty({0, encoder.head()->options.in_features()})};
+    const auto views = static_cast<std::size_t>(end - begin);
     if (progress_.features) progress_.features(0, views);
-    for (int64_t first = 0; first < inputs.size(0); first += config_.batch_size) {
-      parts.push_back(encoder.head_input(inputs.slice(0, first, first + config_.batch_size)));
-      if (progress_.features) progress_.features(std::min<std::size_t>(views, first + config_.batch_size), views);
+    for (int64_t first = begin; first < end; first += config_.batch_size) {
+      parts.push_back(encoder.head_input(inputs.slice(0, first, std::min(end, first + config_.batch_size))));
+      if (progress_.features) progress_.features(std::min<std::size_t>(views, first - begin + config_.batch_size), views);
     }
     features = torch::cat(parts);
+    if (world.size() > 1) {
+      std::vector<int64_t> rows;
+      for (int r = 0; r < world.size(); ++r) {
+        const auto [first, last] = dist::shard(inputs.size(0), r, world.size());
+        rows.push_back(last - first);
+      }
+      features = world.all_gather_rows(features, rows, "phase-1 features");
+    }
   }
   timings_.features += seconds_since(start);
 
@@ -95,24 +145,39 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
   encoders::EncoderImpl& encoder = descriptor_.encoder();
   const auto start = std::chrono::steady_clock::now();
   encoder.train();
+  dist::World& world = dist::world();
+  const BatchNormSync batch_norm_sync(encoder);
   torch::optim::SGD optimizer = make_sgd(encoder.parameters(), config_.all_lr, config_);
   const std::size_t total = static_cast<std::size_t>(inputs.size(0)) * config_.all_epochs;
   std::size_t done = 0;
   if (progress_.all) progress_.all(0, total);
   for (int epoch = 0; epoch < config_.all_epochs; ++epoch) {
-    for (const at::Tensor& batch : epoch_batches(inputs.size(0))) {
+    for (const at::Tensor& minibatch : epoch_batches(inputs.size(0))) {
+      // Every rank draws the whole minibatch's flips, so that the random stream stays the same on all.
+      const at::Tensor flip = config_.augment ? torch::rand({minibatch.size(0)}) < 0.5 : at::Tensor();
+      const Slice slice = rank_slice(minibatch.size(0), world);
+      const at::Tensor batch = minibatch.slice(0, slice.begin, slice.end);
       at::Tensor input = inputs.index_select(0, batch);
       if (config_.augment) {
-        const at::Tensor flip = torch::rand({input.size(0)}) < 0.5;
-        input = torch::where(flip.view({-1, 1, 1, 1}), input.flip({3}), input);
+        input = torch::where(flip.slice(0, slice.begin, slice.end).view({-1, 1, 1, 1}), input.flip({3}), input);
       }
       if (descriptor_.config().channels_last) input = input.contiguous(at::MemoryFormat::ChannelsLast);
+      if (world.size() > 1) encoder.set_minibatch_slice({minibatch.size(0), slice.begin, slice.end});
       clear_gradients(optimizer);
-      torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch)).backward();
+      at::Tensor loss = torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch));
+      if (world.size() > 1) loss = loss * slice.share;
+      loss.backward();
+      dist::all_reduce_gradients(world, encoder.parameters());
       optimizer.step();
-      done += static_cast<std::size_t>(batch.size(0));
+      done += static_cast<std::size_t>(minibatch.size(0));
       if (progress_.all) progress_.all(done, total);
     }
+  }
+  encoder.set_minibatch_slice({});
+  // Without SyncBatchNorm each rank's running statistics saw only its slices: rank 0's are kept by all.
+  if (world.size() > 1 && !world.config().sync_batchnorm) {
+    std::vector<at::Tensor> buffers = encoder.buffers();
+    world.broadcast_from_root(buffers, "BatchNorm running statistics");
   }
   encoder.eval();
   timings_.all += seconds_since(start);
@@ -128,6 +193,11 @@ bool TwoPhaseFinetuner::update(const std::vector<cv::Mat>& views, const std::vec
   const at::Tensor targets = torch::tensor(std::vector<int64_t>(labels.begin(), labels.end()), torch::kLong);
   timings_.preprocess = seconds_since(start);
   descriptor_.encoder().set_num_classes(*std::max_element(labels.begin(), labels.end()) + 1);
+  if (dist::world().size() > 1) {  // every rank starts from rank 0's network, so that all take the same steps
+    std::vector<at::Tensor> state = parameters_and_buffers(descriptor_.encoder());
+    torch::NoGradGuard no_grad;
+    dist::world().broadcast_from_root(state, "the network before finetuning");
+  }
   train_head(inputs, targets);
   train_all(inputs, targets);
   descriptor_.mark_changed();

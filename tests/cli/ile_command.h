@@ -9,7 +9,14 @@
 #include <stdexcept>
 #include <string>
 
+#include <fcntl.h>
 #include <sys/wait.h>
+#include <unistd.h>
+
+#include <sstream>
+#include <vector>
+
+extern char** environ;
 
 // Runs the `ile` binary under test (ILE_BINARY, set by CTest) and captures what it prints.
 namespace ile::testing {
@@ -48,6 +55,32 @@ inline Command run_ile(const std::string& arguments, const std::string& environm
 // is what the terminal received.
 inline Command run_ile_on_terminal(const std::string& arguments) {
   return run_shell("script -qefc '" + ile_binary() + " " + arguments + "' /dev/null");
+}
+
+// Starts `ile arguments` (split at spaces) in the background, stdout and stderr into `log`, with `environment`
+// ("NAME=value") added to this process's; returns its pid.
+inline pid_t start_ile(const std::string& arguments, const std::filesystem::path& log,
+                       const std::vector<std::string>& environment = {}) {
+  const std::string binary = ile_binary();
+  std::vector<std::string> words{binary};
+  std::istringstream in(arguments);
+  for (std::string word; in >> word;) words.push_back(word);
+  std::vector<char*> argv, envp;
+  for (std::string& word : words) argv.push_back(word.data());
+  argv.push_back(nullptr);
+  std::vector<std::string> entries = environment;
+  for (char** entry = environ; *entry != nullptr; ++entry) entries.emplace_back(*entry);
+  for (std::string& entry : entries) envp.push_back(entry.data());
+  envp.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fd, 1);
+    dup2(fd, 2);
+    execve(binary.c_str(), argv.data(), envp.data());
+    _exit(127);
+  }
+  return pid;
 }
 
 inline nlohmann::json read_json(const std::filesystem::path& path) {

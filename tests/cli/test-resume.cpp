@@ -23,6 +23,7 @@ namespace {
 namespace fs = std::filesystem;
 using ile::testing::read_json;
 using ile::testing::run_ile;
+using ile::testing::start_ile;
 using ile::testing::TempDir;
 
 // A small CNN run that finetunes after every batch, so that every kind of state is in play.
@@ -30,32 +31,6 @@ const std::string kRun =
     "run --data.train_per_class 20 --data.test_per_class 10 --descriptor.kind mobilenet_v2 --encoder.input_size 32"
     " --learner.variant inc+d+r --memory.cap 10 --memory.policy random --train.head_epochs 1 --train.all_epochs 3"
     " --train.augment true --checkpoint.keep 3";
-
-std::vector<std::string> split(const std::string& text) {
-  std::istringstream in(text);
-  std::vector<std::string> words;
-  for (std::string word; in >> word;) words.push_back(word);
-  return words;
-}
-
-// Starts `ile ARGS` with output into `log`; returns its pid.
-pid_t start_ile(const std::string& arguments, const fs::path& log) {
-  std::vector<std::string> words = split(arguments);
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    dup2(fd, 1);
-    dup2(fd, 2);
-    std::vector<char*> argv;
-    const char* binary = std::getenv("ILE_BINARY");
-    argv.push_back(const_cast<char*>(binary));
-    for (std::string& word : words) argv.push_back(word.data());
-    argv.push_back(nullptr);
-    execv(binary, argv.data());
-    _exit(127);
-  }
-  return pid;
-}
 
 std::string read_text(const fs::path& file) {
   std::ifstream in(file);

@@ -2,6 +2,8 @@
 #include <torch/nn/module.h>
 #include <torch/nn/modules/linear.h>
 
+#include "ile/encoders/batch_norm.h"
+
 #include <functional>
 #include <memory>
 #include <string>
@@ -36,6 +38,16 @@ class EncoderImpl : public torch::nn::Module {
   torch::nn::Linear& head() { return head_; }
   // Parameters of the backbone only (everything but the head).
   std::vector<torch::Tensor> backbone_parameters();
+  // Every BatchNorm layer normalises with statistics summed by `reducer` while training (SyncBatchNorm), or
+  // with its own minibatch's again for nullptr. `reducer` must outlive that use.
+  void set_batch_norm_reducer(const StatisticsReducer* reducer);
+  // Rows [begin, end) of a minibatch of `size` views that ranks split, the rows this rank computes: dropout then
+  // draws the whole minibatch's mask, as one rank would, and applies these rows of it. {0, 0, 0}: the input is
+  // the whole minibatch.
+  struct MinibatchSlice {
+    int64_t size = 0, begin = 0, end = 0;
+  };
+  void set_minibatch_slice(MinibatchSlice slice) { slice_ = slice; }
 
  protected:
   // Registers `head` under `name` inside `owner` (the module holding it in torchvision, e.g. `classifier`).
@@ -47,11 +59,14 @@ class EncoderImpl : public torch::nn::Module {
   // `embed`, with check_images first.
   static std::function<torch::Tensor(const torch::Tensor&)> checking_images(
       std::function<torch::Tensor(const torch::Tensor&)> embed);
+  // torch::dropout in training, the mask drawn for the whole minibatch of set_minibatch_slice.
+  torch::Tensor dropout(const torch::Tensor& x, double p);
 
  private:
   torch::nn::Linear head_{nullptr};
   torch::nn::Module* head_owner_ = nullptr;
   std::string head_name_;
+  MinibatchSlice slice_;
 };
 
 using Encoder = std::shared_ptr<EncoderImpl>;

@@ -1,7 +1,7 @@
 #pragma once
 #include "ile/encoders/encoder.h"
 
-#include <torch/nn/modules/batchnorm.h>
+#include "ile/encoders/batch_norm.h"
 #include <torch/nn/modules/container/sequential.h>
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/pimpl.h>
@@ -24,7 +24,7 @@ class ResNet50Impl : public EncoderImpl {
   static constexpr int64_t kEmbeddingDim = 2048;
 
   torch::nn::Conv2d conv1{nullptr};
-  torch::nn::BatchNorm2d bn1{nullptr};
+  SyncableBatchNorm2d bn1{nullptr};
   torch::nn::Sequential layer1{nullptr}, layer2{nullptr}, layer3{nullptr}, layer4{nullptr};
 
  protected:

@@ -69,7 +69,8 @@ class CheckpointFolder {
 };
 
 // Keys of two effective configs that differ, ignoring those that cannot change results (output.*,
-// checkpoint.*), as "section.key: stored -> given".
+// checkpoint.*, and dist.*: N ranks compute what one does, so a checkpoint of N ranks resumes on M), as
+// "section.key: stored -> given".
 std::vector<std::string> result_changing_differences(const nlohmann::json& stored, const nlohmann::json& given);
 
 }  // namespace ile::io

@@ -1,0 +1,77 @@
+#pragma once
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+// A world of ranks that run one experiment together (data parallel), on LibTorch's own distributed stack:
+// rendezvous through c10d's TCPStore, collectives through c10d's ProcessGroupGloo. The process has one world,
+// as torch.distributed has one default group; a process that joins none is a world of one, where every
+// collective is the identity and nothing is sent.
+namespace ile::dist {
+
+struct WorldConfig {
+  int world_size = 1;
+  int rank = 0;
+  std::string master_addr = "127.0.0.1";
+  int master_port = 29500;
+  int timeout_seconds = 120;  // a collective or the rendezvous waiting longer than this fails
+  // Phase 2's BatchNorm statistics over the whole minibatch (SyncBatchNorm), not per rank. Off by default:
+  // `ile bench dist` measured it costing 89 % of phase 2's time on 2 ranks here (README).
+  bool sync_batchnorm = false;
+};
+
+// torchrun's environment contract: WORLD_SIZE, RANK, MASTER_ADDR and MASTER_PORT, each where set, over
+// `defaults`. A value that is not a number in range throws std::invalid_argument naming the variable.
+WorldConfig from_environment(WorldConfig defaults);
+
+// Rows [begin, end) of `count` that `rank` of `size` takes: contiguous, the first count % size ranks one more.
+std::pair<int64_t, int64_t> shard(int64_t count, int rank, int size);
+
+class World {
+ public:
+  virtual ~World() = default;
+  virtual int rank() const = 0;
+  virtual int size() const = 0;
+  bool is_root() const { return rank() == 0; }
+  const WorldConfig& config() const { return config_; }
+
+  // Collectives, in place, named by `what` in the error a failed or timed-out peer raises
+  // ("all_reduce of phase-2 gradients on rank 1 of 2: ..."). Every rank must call the same ones in order.
+  virtual void all_reduce_sum(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
+  virtual void all_reduce_max(at::Tensor& tensor, const std::string& what) = 0;
+  virtual void broadcast_from_root(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
+  // Every rank's `part` stacked along dim 0 in rank order; `rows[r]` is how many rows rank r gives.
+  virtual at::Tensor all_gather_rows(const at::Tensor& part, const std::vector<int64_t>& rows,
+                                     const std::string& what) = 0;
+  // Each rank's `text` (rank order), exchanged through the store.
+  virtual std::vector<std::string> all_gather_text(const std::string& key, const std::string& text) = 0;
+
+ protected:
+  explicit World(WorldConfig config) : config_(std::move(config)) {}
+  WorldConfig config_;
+};
+
+// The process's world: a world of one until join() succeeds.
+World& world();
+
+// Connects to the world `config` describes (a world of one needs no peers): every rank waits for the others at
+// master_addr:master_port, rank 0 serving the store, for at most config.timeout_seconds. Throws
+// std::runtime_error naming the rank and the address on failure.
+std::unique_ptr<World> connect(const WorldConfig& config);
+// connect(), and the result becomes the process's world().
+void join(const WorldConfig& config);
+
+// The gradient sum of a minibatch split over ranks: call after each rank's backward of (its slice's mean loss x
+// its share of the minibatch). Sums every parameter's gradient over ranks in buckets of about 25 MB (one
+// collective per bucket, as DDP's default); a parameter without a gradient on this rank counts as zeros.
+void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameters);
+
+// `local` summed over the ranks of `world`, differentiably: the backward sums the gradients over ranks too
+// (SyncBatchNorm's statistics). Every rank must call it, and its backward, in the same order.
+at::Tensor differentiable_sum(World& world, const at::Tensor& local, const std::string& what);
+
+}  // namespace ile::dist

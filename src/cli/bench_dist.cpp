@@ -1,0 +1,358 @@
+// `ile bench dist`: what data parallelism costs and gains here. Gloo's all-reduce of whole networks' gradients
+// on loopback; phase 2 on 1 rank x 2 threads against 2 ranks x 1 thread (same run, alternating) and what
+// SyncBatchNorm adds; phase-2 steps on the smaller slices that more machines give each rank; and from those,
+// with a stated network model, the faithful CORe50 run's hours on N machines.
+#include "commands.h"
+#include "distributed.h"
+#include "runtime.h"
+#include "synthetic_views.h"
+
+#include "ile/descriptors/encoder_descriptor.h"
+#include "ile/encoders/encoder.h"
+#include "ile/encoders/preprocess.h"
+#include "ile/io/atomic_file.h"
+#include "ile/train/finetuner.h"
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <future>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace ile::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct DistBench {
+  std::string arch = "mobilenet_v2";
+  int size = 64;            // network input side
+  int views = 256;          // stored views phase 2 trains on
+  int epochs = 2;           // phase-2 epochs per measurement
+  int train_batch = 32;     // views per SGD step
+  int repeats = 2;          // rounds of the phase-2 measurements, alternating their order
+  int allreduce_repeats = 5;
+  fs::path projection;      // `ile bench project-core50 --out` JSON of the run to project onto N machines
+  double latency_us = 100;  // per message, in the network model of the projection
+  int classes = 50;         // head size of the projected run's network (CORe50: 50)
+  fs::path out;
+  bool force = false;
+  // --worker: one measurement of phase 2 on the world from the environment; rank 0 prints it as JSON.
+  bool worker = false;
+  bool sync_batchnorm = true;
+  int threads = 0;
+};
+
+double median(std::vector<double> values) {
+  std::sort(values.begin(), values.end());
+  return values[values.size() / 2];
+}
+
+int loopback_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t length = sizeof(address);
+  ::bind(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address));
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&address), &length);
+  ::close(fd);
+  return ntohs(address.sin_port);
+}
+
+int64_t parameter_count(const std::string& arch, int64_t classes) {
+  encoders::EncoderOptions options;
+  options.num_classes = classes;
+  int64_t count = 0;
+  for (const at::Tensor& p : encoders::make_encoder(arch, options)->parameters()) count += p.numel();
+  return count;
+}
+
+int64_t batch_norm_layers(const std::string& arch) {
+  int64_t count = 0;
+  for (const auto& module : encoders::make_encoder(arch)->modules(false))
+    if (module->as<encoders::SyncableBatchNorm2dImpl>() != nullptr) ++count;
+  return count;
+}
+
+// Median seconds of one all-reduce of `floats` floats between two ranks (threads of this process) on loopback.
+double allreduce_seconds(int64_t floats, int repeats) {
+  const int port = loopback_port();
+  auto rank = [&](int r) {
+    dist::WorldConfig config;
+    config.world_size = 2;
+    config.rank = r;
+    config.master_port = port;
+    config.timeout_seconds = 120;
+    const std::unique_ptr<dist::World> world = dist::connect(config);
+    std::vector<at::Tensor> tensors{torch::ones({floats})};
+    std::vector<double> seconds;
+    for (int i = 0; i <= repeats; ++i) {  // the first is a warm-up
+      const auto start = std::chrono::steady_clock::now();
+      world->all_reduce_sum(tensors, "the benchmark tensor");
+      if (i > 0) seconds.push_back(seconds_since(start));
+    }
+    return median(seconds);
+  };
+  auto other = std::async(std::launch::async, rank, 1);
+  const double mine = rank(0);
+  other.get();
+  return mine;
+}
+
+void phase2_worker(const DistBench& b) {
+  dist::WorldConfig world = dist::from_environment({});
+  world.sync_batchnorm = b.sync_batchnorm;
+  dist::join(world);
+  const int threads = configure_threads(b.threads);
+  descriptors::EncoderConfig encoder_config;
+  encoder_config.input_size = b.size;
+  descriptors::EncoderDescriptor descriptor(b.arch, encoder_config);
+  constexpr int kLabels = 4;
+  std::vector<cv::Mat> views;
+  std::vector<int64_t> labels;
+  for (int i = 0; i < b.views; ++i) {
+    views.push_back(synthetic_view(i % kLabels, static_cast<std::size_t>(i), 128, 0));
+    labels.push_back(i % kLabels);
+  }
+  const at::Tensor inputs = encoders::to_input_batch(views, b.size, encoder_config.channels_last);
+  const at::Tensor targets = torch::tensor(labels, torch::kLong);
+  descriptor.encoder().set_num_classes(kLabels);
+  train::FinetuneConfig finetune;
+  finetune.head_epochs = 0;
+  finetune.all_epochs = b.epochs;
+  finetune.batch_size = b.train_batch;
+  train::TwoPhaseFinetuner finetuner(descriptor, finetune);
+  const auto start = std::chrono::steady_clock::now();
+  finetuner.train_all(inputs, targets);
+  const double seconds = seconds_since(start);
+  if (!dist::world().is_root()) return;
+  const int64_t steps = b.epochs * static_cast<int64_t>(finetuner.epoch_batches(b.views).size());
+  const nlohmann::json result = {{"ranks", dist::world().size()}, {"threads", threads},
+                                 {"train_batch", b.train_batch}, {"sync_batchnorm", b.sync_batchnorm},
+                                 {"views", b.views},             {"epochs", b.epochs},
+                                 {"seconds", seconds},           {"steps", steps},
+                                 {"images_per_second", b.views * b.epochs / seconds}};
+  std::printf("%s\n", result.dump().c_str());
+}
+
+// Runs one worker (through `ile launch` for several ranks) and returns rank 0's JSON.
+nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_batch, bool sync) {
+  const std::string self = fs::read_symlink("/proc/self/exe").string();
+  const std::string worker = self + " bench dist --worker --arch " + b.arch + " --size " + std::to_string(b.size) +
+                             " --views " + std::to_string(b.views) + " --epochs " + std::to_string(b.epochs) +
+                             " --train-batch " + std::to_string(train_batch) + " --sync-batchnorm " +
+                             (sync ? "true" : "false");
+  const std::string command =
+      ranks == 1 ? worker + " --threads " + std::to_string(threads)
+                 : self + " launch --nproc " + std::to_string(ranks) + " --threads-per-rank " +
+                       std::to_string(threads) + " -- " + worker;
+  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
+  if (pipe == nullptr) throw std::runtime_error("bench dist: cannot start " + command);
+  std::string output, figures;
+  char buffer[4096];
+  while (std::fgets(buffer, sizeof(buffer), pipe) != nullptr) {
+    std::string line = buffer;
+    output += line;
+    if (line.rfind("[rank 0] ", 0) == 0) line.erase(0, 9);  // the launcher's prefix
+    if (line.rfind('{', 0) == 0) figures = line;
+  }
+  const int status = pclose(pipe);
+  if (status != 0 || figures.empty())
+    throw std::runtime_error("bench dist: the worker failed (" + command + "):\n" + output);
+  return nlohmann::json::parse(figures);
+}
+
+void bench_dist(const DistBench& b) {
+  std::optional<io::StagedOutput> staged;
+  if (!b.out.empty()) staged.emplace(b.out, bench_json_output(), b.force);
+  configure_threads(0);
+  nlohmann::json out = {{"arch", b.arch}, {"size", b.size}, {"views", b.views}, {"epochs", b.epochs}};
+
+  std::printf("Gloo all-reduce of a network's gradients, 2 ranks on 127.0.0.1 (median of %d)\n",
+              b.allreduce_repeats);
+  std::printf("| network | floats | ms | GB/s on the wire |\n|---|---:|---:|---:|\n");
+  for (const std::string arch : {"mobilenet_v2", "resnet50"}) {
+    const int64_t floats = parameter_count(arch, 1000);
+    const double seconds = allreduce_seconds(floats, b.allreduce_repeats);
+    // A 2-rank ring sends each rank's half once each way: bytes x 2 (N - 1) / N on the wire per rank.
+    const double wire_gb_per_s = 4.0 * static_cast<double>(floats) / seconds / 1e9;
+    std::printf("| %s | %lld | %.1f | %.2f |\n", arch.c_str(), static_cast<long long>(floats), seconds * 1e3,
+                wire_gb_per_s);
+    out["allreduce"][arch] = {{"floats", floats}, {"seconds", seconds}};
+  }
+
+  spdlog::info("phase 2: {} views at {} px, {} epochs, {} round(s) alternating", b.views, b.size, b.epochs,
+               b.repeats);
+  std::map<std::string, std::vector<double>> rates, step_seconds;
+  const std::vector<int> slices = {b.train_batch / 2, b.train_batch / 4, b.train_batch / 8};
+  for (int round = 0; round < b.repeats; ++round) {
+    std::vector<std::pair<std::string, std::function<nlohmann::json()>>> runs = {
+        {"1 rank x 2 threads", [&] { return run_worker(b, 1, 2, b.train_batch, true); }},
+        {"2 ranks x 1 thread, SyncBatchNorm", [&] { return run_worker(b, 2, 1, b.train_batch, true); }},
+        {"2 ranks x 1 thread, per-rank BatchNorm", [&] { return run_worker(b, 2, 1, b.train_batch, false); }}};
+    for (int slice : slices)
+      if (slice >= 2)
+        runs.push_back({"slice " + std::to_string(slice), [&, slice] { return run_worker(b, 1, 2, slice, true); }});
+    if (round % 2 == 1) std::reverse(runs.begin(), runs.end());
+    for (const auto& [name, run] : runs) {
+      const nlohmann::json r = run();
+      rates[name].push_back(r["images_per_second"].get<double>());
+      step_seconds[name].push_back(r["seconds"].get<double>() / r["steps"].get<double>());
+      spdlog::info("round {}: {}: {:.1f} img/s", round + 1, name, rates[name].back());
+    }
+  }
+  const double one = median(rates["1 rank x 2 threads"]);
+  const double synced = median(rates["2 ranks x 1 thread, SyncBatchNorm"]);
+  const double unsynced = median(rates["2 ranks x 1 thread, per-rank BatchNorm"]);
+  std::printf("phase 2 on this machine (%s at %d px, %d views, batch %d, median of %d rounds)\n", b.arch.c_str(),
+              b.size, b.views, b.train_batch, b.repeats);
+  std::printf("| layout | img/s | ratio to 1 x 2 |\n|---|---:|---:|\n");
+  std::printf("| 1 rank x 2 threads | %.1f | 1.00 |\n", one);
+  std::printf("| 2 ranks x 1 thread, SyncBatchNorm | %.1f | %.2f |\n", synced, synced / one);
+  std::printf("| 2 ranks x 1 thread, per-rank BatchNorm | %.1f | %.2f |\n", unsynced, unsynced / one);
+  const double sync_cost = unsynced / synced - 1;
+  const int64_t bn_layers = batch_norm_layers(b.arch);
+  // Its extra time per SGD step, over the 2 small all-reduces (forward and backward) of every BatchNorm layer.
+  const double sync_step_seconds = b.train_batch / synced - b.train_batch / unsynced;
+  const double sync_collective_us = 1e6 * sync_step_seconds / (2.0 * static_cast<double>(bn_layers));
+  std::printf("SyncBatchNorm costs %.1f%% of phase 2's time on 2 ranks here: %.0f ms per step, %.0f us per small "
+              "all-reduce (%lld layers, forward and backward)\n",
+              100 * sync_cost, 1e3 * sync_step_seconds, sync_collective_us, static_cast<long long>(bn_layers));
+  out["phase2"] = {{"one_rank_two_threads", one},
+                   {"two_ranks_sync_batchnorm", synced},
+                   {"two_ranks_per_rank_batchnorm", unsynced},
+                   {"sync_batchnorm_cost", sync_cost},
+                   {"sync_batchnorm_us_per_allreduce", sync_collective_us}};
+
+  // Seconds of one SGD step on a slice of the minibatch, relative to the whole minibatch (1 rank x 2 threads).
+  const double whole_step = median(step_seconds["1 rank x 2 threads"]);
+  std::map<int, double> slice_ratio = {{1, 1.0}};
+  std::printf("| views per rank and step | ms per step | ratio to %d |\n|---:|---:|---:|\n", b.train_batch);
+  std::printf("| %d | %.1f | 1.00 |\n", b.train_batch, whole_step * 1e3);
+  for (int slice : slices) {
+    if (slice < 2) continue;
+    const double s = median(step_seconds["slice " + std::to_string(slice)]);
+    slice_ratio[b.train_batch / slice] = s / whole_step;
+    std::printf("| %d | %.1f | %.2f |\n", slice, s * 1e3, s / whole_step);
+    out["phase2"]["slice_step_ratio"][std::to_string(slice)] = s / whole_step;
+  }
+
+  if (!b.projection.empty()) {
+    const nlohmann::json p = io::read_json_file(b.projection);
+    std::map<std::string, double> stages;
+    std::vector<std::size_t> stored;
+    int epochs_all = 0;
+    try {
+      stages = p.at("projected_seconds").get<std::map<std::string, double>>();
+      stored = p.at("stored").get<std::vector<std::size_t>>();
+      epochs_all = p.at("epochs_all").get<int>();
+    } catch (const std::exception& e) {
+      throw std::runtime_error(b.projection.string() + ": not the JSON of `ile bench project-core50 --out` (" +
+                               e.what() + ")");
+    }
+    double sgd_steps = 0;
+    for (std::size_t n : stored) sgd_steps += epochs_all * std::ceil(static_cast<double>(n) / b.train_batch);
+    const double bytes = 4.0 * static_cast<double>(parameter_count(b.arch, b.classes));
+    const double bn_count = static_cast<double>(bn_layers);
+    const double latency = b.latency_us * 1e-6;
+    std::printf("projection of %s (%s, %.0f SGD steps of %d views; 1 machine: %.2f h)\n", b.projection.string().c_str(),
+                p.value("scenario", "?").c_str(), sgd_steps, b.train_batch,
+                [&] { double t = 0; for (const auto& [k, v] : stages) t += v; return t / 3600; }());
+    std::printf("model: N machines x 2 cores, 1 rank x 2 threads each; describe, phase-1 features, re-embedding "
+                "and test description split N ways; phase 2 per step = the measured step on a 1/N slice + a ring "
+                "all-reduce of the %.0f MB of gradients (2 (N-1)/N x bytes / bandwidth + 2 (N-1) x %.0f us) + "
+                "with SyncBatchNorm its %.0f small all-reduces each way (2 (N-1) x %.0f us each); the rest as on 1 "
+                "machine\n",
+                bytes / 1e6, b.latency_us, bn_count, b.latency_us);
+    std::printf("| machines | 1 Gbit/s h | 10 Gbit/s h | 1 Gbit/s h, SyncBatchNorm | 10 Gbit/s h, SyncBatchNorm |\n"
+                "|---:|---:|---:|---:|---:|\n");
+    for (int machines : {1, 2, 4, 8}) {
+      std::vector<double> hours;
+      for (const auto& [gbit, synced_norm] : std::vector<std::pair<double, bool>>{{1.0, false}, {10.0, false},
+                                                                                 {1.0, true}, {10.0, true}}) {
+        const double n = machines;
+        double total = 0;
+        for (const auto& [stage, seconds] : stages) {
+          const bool split = stage == "describe" || stage == "phase1_features" || stage == "reembed" ||
+                             stage == "test_describe";
+          if (stage == "phase2") {
+            const double ratio = slice_ratio.count(machines) ? slice_ratio[machines] : 1.0 / n;  // unmeasured: ideal
+            const double allreduce =
+                machines == 1 ? 0.0 : 2 * (n - 1) / n * bytes / (gbit * 1e9 / 8) + 2 * (n - 1) * latency;
+            const double sync = machines == 1 || !synced_norm ? 0.0 : 2 * bn_count * 2 * (n - 1) * latency;
+            total += seconds * ratio + sgd_steps * (allreduce + sync);
+          } else {
+            total += split ? seconds / n : seconds;
+          }
+        }
+        hours.push_back(total / 3600);
+      }
+      std::printf("| %d | %.2f | %.2f | %.2f | %.2f |\n", machines, hours[0], hours[1], hours[2], hours[3]);
+      out["projection"][std::to_string(machines)] = {{"hours_1gbit", hours[0]},
+                                                     {"hours_10gbit", hours[1]},
+                                                     {"hours_1gbit_sync_batchnorm", hours[2]},
+                                                     {"hours_10gbit_sync_batchnorm", hours[3]}};
+    }
+  }
+  if (staged) {
+    write_bench_json(*staged, out, "dist");
+    std::printf("wrote %s\n", b.out.string().c_str());
+  }
+}
+
+}  // namespace
+
+void add_dist_benchmark(CLI::App& bench) {
+  auto* command = bench.add_subcommand(
+      "dist", "data parallelism here: Gloo all-reduce, phase 2 on 1 x 2 against 2 x 1, SyncBatchNorm's cost, and "
+              "a projection onto N machines (--projection)");
+  auto b = std::make_shared<DistBench>();
+  command->add_option("--arch", b->arch, "mobilenet_v2 or resnet50")
+      ->check(CLI::IsMember(std::vector<std::string>{"mobilenet_v2", "resnet50"}))
+      ->capture_default_str();
+  command->add_option("--size", b->size, "network input side in pixels")->check(count_within(32, 1024))->capture_default_str();
+  command->add_option("--views", b->views, "views phase 2 trains on")->check(count_within(8, 1e6))->capture_default_str();
+  command->add_option("--epochs", b->epochs, "phase-2 epochs per measurement")->check(count_within(1, 1000))->capture_default_str();
+  command->add_option("--train-batch", b->train_batch, "views per SGD step")->check(count_within(2, 4096))->capture_default_str();
+  command->add_option("--repeats", b->repeats, "rounds of the phase-2 measurements (median reported)")
+      ->check(count_within(1, 100))
+      ->capture_default_str();
+  command->add_option("--allreduce-repeats", b->allreduce_repeats, "timed all-reduces per network (median)")
+      ->check(count_within(1, 1000))
+      ->capture_default_str();
+  command->add_option("--projection", b->projection,
+                      "JSON of `ile bench project-core50 --out`: project that run onto 1, 2, 4 and 8 machines");
+  command->add_option("--latency-us", b->latency_us, "network latency per message in the projection's model")
+      ->check(within(0, 1e6))
+      ->capture_default_str();
+  command->add_option("--classes", b->classes, "head size of the projected run's network (CORe50: 50)")
+      ->check(count_within(1, 1e6))
+      ->capture_default_str();
+  command->add_option("--out", b->out, "write the figures as JSON");
+  add_force_flag(*command, b->force);
+  command->add_flag("--worker", b->worker, "(internal) one phase-2 measurement on the world of the environment");
+  command->add_option("--sync-batchnorm", b->sync_batchnorm, "(with --worker) SyncBatchNorm on several ranks")
+      ->capture_default_str();
+  add_threads_option(*command, b->threads);
+  command->callback([b] { b->worker ? phase2_worker(*b) : bench_dist(*b); });
+}
+
+}  // namespace ile::cli

@@ -1,0 +1,254 @@
+#include "ile/dist/world.h"
+
+#include <ATen/ATen.h>
+#include <torch/csrc/autograd/custom_function.h>
+#include <torch/csrc/distributed/c10d/PrefixStore.hpp>
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstdlib>
+#include <limits>
+#include <stdexcept>
+
+namespace ile::dist {
+
+namespace {
+
+int environment_int(const char* name, int fallback, long low, long high) {
+  const char* text = std::getenv(name);
+  if (text == nullptr || *text == '\0') return fallback;
+  char* end = nullptr;
+  errno = 0;
+  const long value = std::strtol(text, &end, 10);
+  if (errno != 0 || *end != '\0' || value < low || value > high)
+    throw std::invalid_argument(std::string("environment variable ") + name + "=" + text +
+                                ": expected a whole number in [" + std::to_string(low) + ", " +
+                                std::to_string(high) + "]");
+  return static_cast<int>(value);
+}
+
+// Tensors of any shapes as one contiguous buffer, and back: Gloo's collectives take one tensor per call (a
+// list means replicas of one tensor), and one large message beats many small ones.
+at::Tensor flatten(const std::vector<at::Tensor>& tensors) {
+  std::vector<at::Tensor> flat;
+  flat.reserve(tensors.size());
+  for (const at::Tensor& tensor : tensors) flat.push_back(tensor.reshape({-1}));
+  return at::cat(flat);
+}
+
+void unflatten_into(const at::Tensor& flat, std::vector<at::Tensor>& tensors) {
+  int64_t offset = 0;
+  for (at::Tensor& tensor : tensors) {
+    tensor.copy_(flat.slice(0, offset, offset + tensor.numel()).view(tensor.sizes()));
+    offset += tensor.numel();
+  }
+}
+
+class SoloWorld final : public World {
+ public:
+  SoloWorld() : World(WorldConfig{}) {}
+  int rank() const override { return 0; }
+  int size() const override { return 1; }
+  void all_reduce_sum(std::vector<at::Tensor>&, const std::string&) override {}
+  void all_reduce_max(at::Tensor&, const std::string&) override {}
+  void broadcast_from_root(std::vector<at::Tensor>&, const std::string&) override {}
+  at::Tensor all_gather_rows(const at::Tensor& part, const std::vector<int64_t>&, const std::string&) override {
+    return part;
+  }
+  std::vector<std::string> all_gather_text(const std::string&, const std::string& text) override { return {text}; }
+};
+
+bool is_loopback(const std::string& address) {
+  return address == "localhost" || address.rfind("127.", 0) == 0 || address == "::1";
+}
+
+class GlooWorld final : public World {
+ public:
+  explicit GlooWorld(const WorldConfig& config) : World(config) {
+    const std::string where = config.master_addr + ":" + std::to_string(config.master_port);
+    try {
+      c10d::TCPStoreOptions options;
+      options.port = static_cast<std::uint16_t>(config.master_port);
+      options.isServer = config.rank == 0;
+      options.numWorkers = static_cast<std::size_t>(config.world_size);
+      options.waitWorkers = true;
+      options.timeout = std::chrono::seconds(config.timeout_seconds);
+      store_ = c10::make_intrusive<c10d::TCPStore>(config.master_addr, options);
+      auto gloo_options = c10d::ProcessGroupGloo::Options::create(std::chrono::seconds(config.timeout_seconds));
+      // GLOO_SOCKET_IFNAME picks the interface, as in PyTorch; on one host the loopback one.
+      if (const char* interface = std::getenv("GLOO_SOCKET_IFNAME"); interface != nullptr && *interface != '\0')
+        gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(interface));
+      else if (is_loopback(config.master_addr))
+        gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
+      else
+        gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+      gloo_options->threads = 1;
+      group_ = c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("gloo", store_),
+                                                           config.rank, config.world_size, gloo_options);
+    } catch (const std::exception& e) {
+      throw std::runtime_error("dist: rank " + std::to_string(config.rank) + " of " +
+                               std::to_string(config.world_size) + " could not join the world at " + where +
+                               " within " + std::to_string(config.timeout_seconds) + " s: " + e.what());
+    }
+  }
+
+  int rank() const override { return config_.rank; }
+  int size() const override { return config_.world_size; }
+
+  void all_reduce_sum(std::vector<at::Tensor>& tensors, const std::string& what) override {
+    if (tensors.empty()) return;
+    run("all_reduce of " + what, [&] {
+      std::vector<at::Tensor> flat{tensors.size() == 1 && tensors[0].is_contiguous() ? tensors[0]
+                                                                                     : flatten(tensors)};
+      group_->allreduce(flat)->wait();
+      if (!flat[0].is_same(tensors[0])) unflatten_into(flat[0], tensors);
+    });
+  }
+
+  void all_reduce_max(at::Tensor& tensor, const std::string& what) override {
+    run("all_reduce (max) of " + what, [&] {
+      std::vector<at::Tensor> one{tensor};
+      c10d::AllreduceOptions options;
+      options.reduceOp = c10d::ReduceOp::MAX;
+      group_->allreduce(one, options)->wait();
+    });
+  }
+
+  void broadcast_from_root(std::vector<at::Tensor>& tensors, const std::string& what) override {
+    if (tensors.empty()) return;
+    run("broadcast of " + what, [&] {
+      std::vector<at::Tensor> flat{flatten(tensors)};
+      group_->broadcast(flat)->wait();
+      unflatten_into(flat[0], tensors);
+    });
+  }
+
+  at::Tensor all_gather_rows(const at::Tensor& part, const std::vector<int64_t>& rows,
+                             const std::string& what) override {
+    at::Tensor gathered;
+    run("all_gather of " + what, [&] {
+      // Gloo gathers equal shapes: every part is padded to the longest.
+      const int64_t longest = *std::max_element(rows.begin(), rows.end());
+      std::vector<int64_t> shape = part.sizes().vec();
+      shape[0] = longest;
+      std::vector<at::Tensor> input{at::zeros(shape, part.options())};
+      input[0].slice(0, 0, part.size(0)).copy_(part);
+      std::vector<std::vector<at::Tensor>> output(1);
+      for (int r = 0; r < size(); ++r) output[0].push_back(at::empty(shape, part.options()));
+      group_->allgather(output, input)->wait();
+      std::vector<at::Tensor> parts;
+      for (int r = 0; r < size(); ++r) parts.push_back(output[0][r].slice(0, 0, rows[r]));
+      gathered = at::cat(parts);
+    });
+    return gathered;
+  }
+
+  std::vector<std::string> all_gather_text(const std::string& key, const std::string& text) override {
+    std::vector<std::string> texts;
+    run("the exchange of " + key, [&] {
+      store_->set(key + "/" + std::to_string(rank()), std::vector<std::uint8_t>(text.begin(), text.end()));
+      for (int r = 0; r < size(); ++r) {
+        const std::vector<std::uint8_t> bytes = store_->get(key + "/" + std::to_string(r));
+        texts.emplace_back(bytes.begin(), bytes.end());
+      }
+    });
+    return texts;
+  }
+
+ private:
+  template <typename Body>
+  void run(const std::string& what, Body body) {
+    try {
+      body();
+    } catch (const std::exception& e) {
+      throw std::runtime_error("dist: " + what + " failed on rank " + std::to_string(rank()) + " of " +
+                               std::to_string(size()) + " (a peer died, hung past dist.timeout = " +
+                               std::to_string(config_.timeout_seconds) + " s, or left): " + e.what());
+    }
+  }
+
+  c10::intrusive_ptr<c10d::TCPStore> store_;
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> group_;
+};
+
+struct DifferentiableSum : torch::autograd::Function<DifferentiableSum> {
+  static at::Tensor forward(torch::autograd::AutogradContext* context, const at::Tensor& local, World* world,
+                            const std::string& what) {
+    context->saved_data["world"] = reinterpret_cast<int64_t>(world);
+    context->saved_data["what"] = what;
+    std::vector<at::Tensor> sum{local.contiguous().clone()};
+    world->all_reduce_sum(sum, what);
+    return sum[0];
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* context,
+                                                 torch::autograd::variable_list gradients) {
+    auto* world = reinterpret_cast<World*>(context->saved_data["world"].toInt());
+    std::vector<at::Tensor> sum{gradients[0].contiguous().clone()};
+    world->all_reduce_sum(sum, "the gradients of " + context->saved_data["what"].toStringRef());
+    return {sum[0], at::Tensor(), at::Tensor()};
+  }
+};
+
+std::unique_ptr<World>& current() {
+  static std::unique_ptr<World> world = std::make_unique<SoloWorld>();
+  return world;
+}
+
+}  // namespace
+
+WorldConfig from_environment(WorldConfig c) {
+  c.world_size = environment_int("WORLD_SIZE", c.world_size, 1, 65536);
+  c.rank = environment_int("RANK", c.rank, 0, 65535);
+  if (const char* address = std::getenv("MASTER_ADDR"); address != nullptr && *address != '\0')
+    c.master_addr = address;
+  c.master_port = environment_int("MASTER_PORT", c.master_port, 1, 65535);
+  return c;
+}
+
+std::pair<int64_t, int64_t> shard(int64_t count, int rank, int size) {
+  const int64_t base = count / size, extra = count % size;
+  const int64_t begin = rank * base + std::min<int64_t>(rank, extra);
+  return {begin, begin + base + (rank < extra ? 1 : 0)};
+}
+
+World& world() { return *current(); }
+
+std::unique_ptr<World> connect(const WorldConfig& config) {
+  if (config.world_size < 1 || config.rank < 0 || config.rank >= config.world_size)
+    throw std::invalid_argument("dist: rank " + std::to_string(config.rank) + " is not in a world of " +
+                                std::to_string(config.world_size));
+  if (config.world_size == 1) return std::make_unique<SoloWorld>();
+  return std::make_unique<GlooWorld>(config);
+}
+
+void join(const WorldConfig& config) { current() = connect(config); }
+
+at::Tensor differentiable_sum(World& world, const at::Tensor& local, const std::string& what) {
+  return DifferentiableSum::apply(local, &world, what);
+}
+
+void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameters) {
+  if (world.size() == 1) return;
+  constexpr int64_t kBucketBytes = 25 << 20;
+  std::vector<at::Tensor> bucket;
+  int64_t bytes = 0;
+  const auto reduce = [&] {
+    world.all_reduce_sum(bucket, "gradients");
+    bucket.clear();
+    bytes = 0;
+  };
+  for (at::Tensor parameter : parameters) {
+    if (!parameter.requires_grad()) continue;
+    at::Tensor& grad = parameter.mutable_grad();
+    if (!grad.defined()) grad = at::zeros_like(parameter);
+    bucket.push_back(grad);
+    bytes += grad.numel() * static_cast<int64_t>(grad.element_size());
+    if (bytes >= kBucketBytes) reduce();
+  }
+  if (!bucket.empty()) reduce();
+}
+
+}  // namespace ile::dist

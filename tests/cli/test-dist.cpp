@@ -1,0 +1,207 @@
+// End to end on 127.0.0.1: `ile launch`, one run on two ranks against the same run on one, a rank with another
+// config, and a rank that dies mid-run.
+#include "cli/ile_command.h"
+#include "free_port.h"
+#include "ile/io/checkpoint.h"
+#include "temp_dir.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <signal.h>
+#include <sys/wait.h>
+
+#include <chrono>
+#include <fstream>
+#include <thread>
+
+namespace {
+
+namespace fs = std::filesystem;
+using ile::testing::free_port;
+using ile::testing::read_json;
+using ile::testing::run_ile;
+using ile::testing::start_ile;
+using ile::testing::TempDir;
+
+// A small CNN run that finetunes after every batch (random flips, random memory policy): 5 batches.
+const std::string kRun =
+    "run --data.train_per_class 20 --data.test_per_class 10 --descriptor.kind mobilenet_v2 --encoder.input_size 32"
+    " --learner.variant inc+d+r --memory.cap 10 --memory.policy random --train.head_epochs 1 --train.all_epochs 3"
+    " --train.augment true --quiet";
+
+std::string read_text(const fs::path& file) {
+  std::ifstream in(file);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+// Waits for `pid` for at most `limit`; returns its wait status, or nullopt (and kills it) on time-out.
+std::optional<int> wait_for(pid_t pid, std::chrono::seconds limit) {
+  const auto deadline = std::chrono::steady_clock::now() + limit;
+  while (std::chrono::steady_clock::now() < deadline) {
+    int status = 0;
+    if (waitpid(pid, &status, WNOHANG) == pid) return status;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+  return std::nullopt;
+}
+
+std::vector<std::string> rank_environment(int rank, int port) {
+  return {"WORLD_SIZE=2", "RANK=" + std::to_string(rank), "MASTER_ADDR=127.0.0.1",
+          "MASTER_PORT=" + std::to_string(port), "OMP_NUM_THREADS=1"};
+}
+
+TEST(Launch, GivesEachRankTorchrunsEnvironmentAndPrefixesItsLines) {
+  const auto command = run_ile(
+      "launch --nproc 2 --threads-per-rank 1 -- sh -c "
+      "'echo env $WORLD_SIZE $RANK $LOCAL_RANK $LOCAL_WORLD_SIZE $OMP_NUM_THREADS $MASTER_ADDR; echo to-stderr >&2'");
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("[rank 0] env 2 0 0 2 1 127.0.0.1\n"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("[rank 1] env 2 1 1 2 1 127.0.0.1\n"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("[rank 1] to-stderr\n"), std::string::npos) << command.output;
+}
+
+TEST(Launch, StopsEveryRankWhenOneFailsAndLeavesNoOrphan) {
+  const auto start = std::chrono::steady_clock::now();
+  // Rank 0's shell waits on a child: the launcher must stop that grandchild too.
+  const auto command = run_ile(
+      "launch --nproc 2 --grace 2 -- sh -c 'if [ \"$RANK\" = 1 ]; then exit 3; fi; sleep 3517; echo unreachable'");
+  EXPECT_EQ(command.status, 3) << command.output;
+  EXPECT_NE(command.output.find("rank 1 failed (exit status 3)"), std::string::npos) << command.output;
+  EXPECT_EQ(command.output.find("unreachable"), std::string::npos) << command.output;
+  EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(30));
+  EXPECT_NE(ile::testing::run_shell("pgrep -f 'sleep 351[7]' >/dev/null; echo $?").output, "0\n")
+      << "a rank's child outlived the launcher";
+}
+
+TEST(Launch, RefusesAMissingCommandAndAMultiHostRunWithoutAPort) {
+  EXPECT_NE(run_ile("launch --nproc 2").status, 0);
+  const auto command = run_ile("launch --nproc 1 --nnodes 2 --node_rank 0 --master_addr 10.0.0.1 -- true");
+  EXPECT_NE(command.status, 0);
+  EXPECT_NE(command.output.find("--master_port"), std::string::npos) << command.output;
+}
+
+// Two ranks take the same SGD steps as one, up to float rounding: sharded descriptors and phase-1 features,
+// the minibatch split with its gradients all-reduced and its dropout masks drawn whole, re-embedding, test.
+// VGG16, which has no BatchNorm: a randomly initialised network with BatchNorm in training mode turns any
+// rounding into large differences (1 against 2 threads does too), so SyncBatchNorm is checked on its own in
+// tests/dist/test-world.cpp.
+TEST(DataParallel, TwoRanksLearnWhatOneRankLearns) {
+  TempDir dir("ile-test-dist");
+  const fs::path one = dir.path() / "one", two = dir.path() / "two";
+  const std::string run =
+      "run --data.train_per_class 20 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
+      " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 10 --memory.policy random"
+      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --quiet";
+  const auto single = run_ile(run + " --run.threads 1 --output.dir " + one.string());
+  ASSERT_EQ(single.status, 0) << single.output;
+  const auto launched = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + run + " --output.dir " +
+                                two.string());
+  ASSERT_EQ(launched.status, 0) << launched.output;
+  EXPECT_NE(launched.output.find("[rank 0]"), std::string::npos);
+
+  const nlohmann::json a = read_json(one / "results.json"), b = read_json(two / "results.json");
+  EXPECT_EQ(a["runtime"]["ranks"], 1);
+  EXPECT_EQ(b["runtime"]["ranks"], 2);
+  ASSERT_EQ(a["steps"].size(), 2U);
+  ASSERT_EQ(b["steps"].size(), 2U);
+  for (std::size_t i = 0; i < 2; ++i) {
+    // 100 test images: float rounding may move a near tie of k-NN, not more.
+    EXPECT_NEAR(a["steps"][i]["accuracy"].get<double>(), b["steps"][i]["accuracy"].get<double>(), 0.011)
+        << "step " << i + 1;
+    EXPECT_EQ(a["steps"][i]["clusters"], b["steps"][i]["clusters"]) << "step " << i + 1;
+  }
+  const ile::io::Checkpoint x = ile::io::read_checkpoint(one / "checkpoints" / "step-000002.h5");
+  const ile::io::Checkpoint y = ile::io::read_checkpoint(two / "checkpoints" / "step-000002.h5");
+  ASSERT_EQ(x.encoder_tensors.size(), y.encoder_tensors.size());
+  double worst = 0;
+  std::string worst_name;
+  for (std::size_t i = 0; i < x.encoder_tensors.size(); ++i) {
+    const at::Tensor& p = x.encoder_tensors[i].second;
+    const at::Tensor& q = y.encoder_tensors[i].second;
+    if (!p.is_floating_point()) {
+      EXPECT_TRUE(p.equal(q)) << x.encoder_tensors[i].first;
+      continue;
+    }
+    const double scale = std::max(1.0, p.abs().max().item<double>());
+    const double difference = (p - q).abs().max().item<double>() / scale;
+    if (difference > worst) worst = difference, worst_name = x.encoder_tensors[i].first;
+  }
+  EXPECT_LT(worst, 1e-5) << "largest difference of a network tensor, relative to its largest value: " << worst_name;
+  EXPECT_TRUE(x.memory.centroids.isApprox(y.memory.centroids, 1e-4F));
+}
+
+TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKey) {
+  TempDir dir("ile-test-dist");
+  const int port = free_port();
+  const std::string run = kRun + " --dist.timeout 60 --output.dir " + dir.path().string();
+  const pid_t rank0 = start_ile(run, dir.path() / "rank0.log", rank_environment(0, port));
+  std::string other = run;
+  other.replace(other.find("--memory.cap 10"), 15, "--memory.cap 9");
+  const pid_t rank1 = start_ile(other, dir.path() / "rank1.log", rank_environment(1, port));
+  for (const pid_t pid : {rank0, rank1}) {
+    const std::optional<int> status = wait_for(pid, std::chrono::seconds(60));
+    ASSERT_TRUE(status.has_value()) << "a rank hung";
+    EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0);
+  }
+  for (const char* log : {"rank0.log", "rank1.log"}) {
+    const std::string text = read_text(dir.path() / log);
+    EXPECT_NE(text.find("rank 1:"), std::string::npos) << text;
+    EXPECT_NE(text.find("memory.cap: 10 -> 9"), std::string::npos) << text;
+  }
+  EXPECT_FALSE(fs::exists(dir.path() / "results.json"));
+}
+
+TEST(DataParallel, ADeadRankStopsItsPeerAndTheCheckpointResumesOnOneRank) {
+  TempDir dir("ile-test-dist");
+  const int port = free_port();
+  const std::string run = kRun + " --dist.timeout 20 --output.dir " + dir.path().string();
+  const pid_t rank0 = start_ile(run, dir.path() / "rank0.log", rank_environment(0, port));
+  const pid_t rank1 = start_ile(run, dir.path() / "rank1.log", rank_environment(1, port));
+  const fs::path first = dir.path() / "checkpoints" / "step-000001.h5";
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (!fs::exists(first) && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  ASSERT_TRUE(fs::exists(first)) << read_text(dir.path() / "rank0.log");
+  kill(rank1, SIGKILL);
+  waitpid(rank1, nullptr, 0);
+  const auto killed = std::chrono::steady_clock::now();
+  const std::optional<int> status = wait_for(rank0, std::chrono::seconds(90));
+  ASSERT_TRUE(status.has_value()) << "rank 0 outlived its dead peer by 90 s";
+  EXPECT_LT(std::chrono::steady_clock::now() - killed, std::chrono::seconds(45));  // dist.timeout 20 s + a step
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0);
+  const std::string log = read_text(dir.path() / "rank0.log");
+  EXPECT_NE(log.find("dist: "), std::string::npos) << log;
+  EXPECT_NE(log.find("failed on rank 0 of 2"), std::string::npos) << log;
+
+  const auto resumed = run_ile(kRun + " --resume " + dir.path().string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_EQ(read_json(dir.path() / "results.json")["steps"].size(), 5U);
+}
+
+}  // namespace
+
+namespace {
+
+// A tiny `ile bench dist`: every table printed, and its JSON holding positive figures. What the figures are on
+// this machine is the README's business, not a test's.
+TEST(BenchDist, PrintsItsTablesAndWritesTheirFigures) {
+  TempDir dir("ile-test-dist");
+  const fs::path out = dir.path() / "dist.json";
+  const auto command = run_ile("bench dist --size 32 --views 32 --epochs 1 --repeats 1 --allreduce-repeats 1 --out " +
+                               out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  for (const char* table : {"| mobilenet_v2 |", "| resnet50 |", "| 2 ranks x 1 thread, SyncBatchNorm |",
+                            "| views per rank and step |", "SyncBatchNorm costs"})
+    EXPECT_NE(command.output.find(table), std::string::npos) << table << "\n" << command.output;
+  const nlohmann::json figures = read_json(out);
+  EXPECT_EQ(figures["bench"], "dist");
+  EXPECT_GT(figures["allreduce"]["resnet50"]["floats"].get<double>(), 2.5e7);
+  EXPECT_GT(figures["allreduce"]["mobilenet_v2"]["seconds"].get<double>(), 0);
+  for (const char* key : {"one_rank_two_threads", "two_ranks_sync_batchnorm", "two_ranks_per_rank_batchnorm"})
+    EXPECT_GT(figures["phase2"][key].get<double>(), 0) << key;
+}
+
+}  // namespace
