@@ -167,7 +167,7 @@ add_dependencies(test-bench-step ile)
 add_dependencies(test-outputs ile)
 add_dependencies(test-dist ile)
 # The libFuzzer targets of tests/fuzz (clang, ASan, UBSan; built by scripts/fuzz.sh into build/fuzz): replay
-# every seed corpus, then fuzz each parser for 10 s. Alone, as the clang build and the fuzzers use both cores.
+# every seed corpus, then fuzz each parser for 10 s from a fixed seed, so that a run repeats (README). Alone, as the clang build and the fuzzers use both cores.
 add_test(NAME fuzz-parsers COMMAND ${PROJECT_SOURCE_DIR}/scripts/fuzz.sh 10)
 set_tests_properties(fuzz-parsers PROPERTIES RUN_SERIAL TRUE TIMEOUT 1500
-                     ENVIRONMENT "FUZZ_NICE=0;FUZZ_BUILD_JOBS=2;ILE_BUILD_DIR=${CMAKE_BINARY_DIR}")
+                     ENVIRONMENT "FUZZ_NICE=0;FUZZ_BUILD_JOBS=2;ILE_BUILD_DIR=${CMAKE_BINARY_DIR};FUZZ_ARGS=-seed=3")
