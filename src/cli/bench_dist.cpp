@@ -17,11 +17,6 @@
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -65,18 +60,6 @@ double median(std::vector<double> values) {
   return values[values.size() / 2];
 }
 
-int loopback_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in address{};
-  address.sin_family = AF_INET;
-  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  socklen_t length = sizeof(address);
-  ::bind(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address));
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&address), &length);
-  ::close(fd);
-  return ntohs(address.sin_port);
-}
-
 int64_t parameter_count(const std::string& arch, int64_t classes) {
   encoders::EncoderOptions options;
   options.num_classes = classes;
@@ -94,7 +77,7 @@ int64_t batch_norm_layers(const std::string& arch) {
 
 // Median seconds of one all-reduce of `floats` floats between two ranks (threads of this process) on loopback.
 double allreduce_seconds(int64_t floats, int repeats) {
-  const int port = loopback_port();
+  const int port = dist::free_port();
   auto rank = [&](int r) {
     dist::WorldConfig config;
     config.world_size = 2;

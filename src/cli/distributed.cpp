@@ -6,12 +6,9 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
-#include <arpa/inet.h>
 #include <fcntl.h>
-#include <netinet/in.h>
 #include <poll.h>
 #include <sys/prctl.h>
-#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -97,20 +94,6 @@ struct LaunchOptions {
   int grace_seconds = 10;
 };
 
-// A port nobody listens on now, as torchrun --standalone picks one.
-int free_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in address{};
-  address.sin_family = AF_INET;
-  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  socklen_t length = sizeof(address);
-  if (fd < 0 || ::bind(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address)) != 0 ||
-      ::getsockname(fd, reinterpret_cast<sockaddr*>(&address), &length) != 0)
-    throw std::runtime_error(std::string("launch: no free port on 127.0.0.1: ") + std::strerror(errno));
-  ::close(fd);
-  return ntohs(address.sin_port);
-}
-
 std::atomic<int> forwarded_signal{0};
 void remember_signal(int signal) { forwarded_signal = signal; }
 
@@ -177,7 +160,7 @@ int launch(const LaunchOptions& o, const std::vector<std::string>& command) {
                                                   std::to_string(o.nnodes));
   if (o.nnodes > 1 && o.master_port == 0)
     throw CLI::ValidationError("--master_port", "several hosts must agree on a port: give --master_port");
-  const int port = o.master_port != 0 ? o.master_port : free_port();
+  const int port = o.master_port != 0 ? o.master_port : dist::free_port();
   const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   const int threads = o.threads_per_rank > 0 ? o.threads_per_rank : std::max(1, cores / o.nproc);
   const int world_size = o.nproc * o.nnodes;

@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <stdexcept>
 #include <string>
 
@@ -81,6 +82,18 @@ inline pid_t start_ile(const std::string& arguments, const std::filesystem::path
     _exit(127);
   }
   return pid;
+}
+
+// A small CNN run that finetunes after every batch (random flips, the random memory policy), so that every kind
+// of state is in play: 5 batches of Fashion-MNIST, MobileNetV2 at 32 px.
+inline const std::string kSmallFinetuningRun =
+    "run --data.train_per_class 20 --data.test_per_class 10 --descriptor.kind mobilenet_v2 --encoder.input_size 32"
+    " --learner.variant inc+d+r --memory.cap 10 --memory.policy random --train.head_epochs 1 --train.all_epochs 3"
+    " --train.augment true";
+
+inline std::string read_text(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  return {std::istreambuf_iterator<char>(in), {}};
 }
 
 inline nlohmann::json read_json(const std::filesystem::path& path) {

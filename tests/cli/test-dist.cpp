@@ -1,7 +1,7 @@
 // End to end on 127.0.0.1: `ile launch`, one run on two ranks against the same run on one, a rank with another
 // config, and a rank that dies mid-run.
 #include "cli/ile_command.h"
-#include "free_port.h"
+#include "ile/dist/world.h"
 #include "ile/io/checkpoint.h"
 #include "temp_dir.h"
 
@@ -18,22 +18,14 @@
 namespace {
 
 namespace fs = std::filesystem;
-using ile::testing::free_port;
+using ile::dist::free_port;
 using ile::testing::read_json;
+using ile::testing::read_text;
 using ile::testing::run_ile;
 using ile::testing::start_ile;
 using ile::testing::TempDir;
 
-// A small CNN run that finetunes after every batch (random flips, random memory policy): 5 batches.
-const std::string kRun =
-    "run --data.train_per_class 20 --data.test_per_class 10 --descriptor.kind mobilenet_v2 --encoder.input_size 32"
-    " --learner.variant inc+d+r --memory.cap 10 --memory.policy random --train.head_epochs 1 --train.all_epochs 3"
-    " --train.augment true --quiet";
-
-std::string read_text(const fs::path& file) {
-  std::ifstream in(file);
-  return {std::istreambuf_iterator<char>(in), {}};
-}
+const std::string kRun = ile::testing::kSmallFinetuningRun + " --quiet";
 
 // Waits for `pid` for at most `limit`; returns its wait status, or nullopt (and kills it) on time-out.
 std::optional<int> wait_for(pid_t pid, std::chrono::seconds limit) {

@@ -22,20 +22,12 @@ namespace {
 
 namespace fs = std::filesystem;
 using ile::testing::read_json;
+using ile::testing::read_text;
 using ile::testing::run_ile;
 using ile::testing::start_ile;
 using ile::testing::TempDir;
 
-// A small CNN run that finetunes after every batch, so that every kind of state is in play.
-const std::string kRun =
-    "run --data.train_per_class 20 --data.test_per_class 10 --descriptor.kind mobilenet_v2 --encoder.input_size 32"
-    " --learner.variant inc+d+r --memory.cap 10 --memory.policy random --train.head_epochs 1 --train.all_epochs 3"
-    " --train.augment true --checkpoint.keep 3";
-
-std::string read_text(const fs::path& file) {
-  std::ifstream in(file);
-  return {std::istreambuf_iterator<char>(in), {}};
-}
+const std::string kRun = ile::testing::kSmallFinetuningRun + " --checkpoint.keep 3";
 
 // Polls every `interval` until `ready()`, then SIGKILLs `pid`; returns false if the process ended first.
 // Polling takes CPU from the run: short intervals only for short windows.

@@ -1,5 +1,4 @@
 // Worlds of ranks on 127.0.0.1, each rank a thread with its own TCPStore client and Gloo group.
-#include "free_port.h"
 #include "ile/dist/world.h"
 #include "ile/encoders/batch_norm.h"
 
@@ -15,7 +14,7 @@ namespace {
 
 using ile::dist::World;
 using ile::dist::WorldConfig;
-using ile::testing::free_port;
+using ile::dist::free_port;
 
 WorldConfig rank_config(int rank, int size, int port, int timeout_seconds = 30) {
   WorldConfig config;

@@ -28,6 +28,10 @@ struct WorldConfig {
 // `defaults`. A value that is not a number in range throws std::invalid_argument naming the variable.
 WorldConfig from_environment(WorldConfig defaults);
 
+// A port of 127.0.0.1 that nobody listens on now (the kernel's pick for port 0), as torchrun --standalone picks
+// its rendezvous port. Throws std::runtime_error when no socket can be bound.
+int free_port();
+
 // Rows [begin, end) of `count` that `rank` of `size` takes: contiguous, the first count % size ranks one more.
 std::pair<int64_t, int64_t> shard(int64_t count, int rank, int size);
 
