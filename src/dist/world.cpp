@@ -250,6 +250,15 @@ at::Tensor differentiable_sum(World& world, const at::Tensor& local, const std::
   return DifferentiableSum::apply(local, &world, what);
 }
 
+at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count, const std::string& what) {
+  std::vector<int64_t> rows;
+  for (int r = 0; r < world.size(); ++r) {
+    const auto [first, last] = shard(count, r, world.size());
+    rows.push_back(last - first);
+  }
+  return world.all_gather_rows(part, rows, what);
+}
+
 void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameters) {
   if (world.size() == 1) return;
   constexpr int64_t kBucketBytes = 25 << 20;

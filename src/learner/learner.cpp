@@ -64,15 +64,10 @@ descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_
   at::Tensor width = at::full({1}, static_cast<int64_t>(mine.cols()), at::kLong);
   if (size < world.size()) world.all_reduce_max(width, "the descriptor width");  // some shards are empty
   const int64_t columns = width.item<int64_t>();
-  std::vector<int64_t> rows;
-  for (int r = 0; r < world.size(); ++r) {
-    const auto [first, last] = dist::shard(size, r, world.size());
-    rows.push_back(last - first);
-  }
   const at::Tensor part = mine.size() == 0 ? at::empty({0, columns}, at::kFloat)
                                            : at::from_blob(const_cast<float*>(mine.data()), {mine.rows(), columns},
                                                            at::kFloat);
-  const at::Tensor gathered = world.all_gather_rows(part, rows, "descriptors").contiguous();
+  const at::Tensor gathered = dist::all_gather_shards(world, part, size, "descriptors").contiguous();
   descriptors::Matrix all(static_cast<Eigen::Index>(count), static_cast<Eigen::Index>(columns));
   std::copy_n(gathered.data_ptr<float>(), gathered.numel(), all.data());
   return all;

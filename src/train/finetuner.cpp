@@ -109,14 +109,7 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
       if (progress_.features) progress_.features(std::min<std::size_t>(views, first - begin + config_.batch_size), views);
     }
     features = torch::cat(parts);
-    if (world.size() > 1) {
-      std::vector<int64_t> rows;
-      for (int r = 0; r < world.size(); ++r) {
-        const auto [first, last] = dist::shard(inputs.size(0), r, world.size());
-        rows.push_back(last - first);
-      }
-      features = world.all_gather_rows(features, rows, "phase-1 features");
-    }
+    if (world.size() > 1) features = dist::all_gather_shards(world, features, inputs.size(0), "phase-1 features");
   }
   timings_.features += seconds_since(start);
 

@@ -69,6 +69,9 @@ std::unique_ptr<World> connect(const WorldConfig& config);
 // connect(), and the result becomes the process's world().
 void join(const WorldConfig& config);
 
+// Every rank's `part`, rows shard(count, r, size) of a whole of `count` rows, stacked back into that whole.
+at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count, const std::string& what);
+
 // The gradient sum of a minibatch split over ranks: call after each rank's backward of (its slice's mean loss x
 // its share of the minibatch). Sums every parameter's gradient over ranks in buckets of about 25 MB (one
 // collective per bucket, as DDP's default); a parameter without a gradient on this rank counts as zeros.
