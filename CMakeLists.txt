@@ -62,7 +62,7 @@ target_link_libraries(ile_encoders PRIVATE ${DNNL_LIBRARY})
 target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
 # Torch's targets define USE_C10D_GLOO, which c10d's ProcessGroupGloo.hpp needs; Gloo is linked into libtorch.
 ile_add_stage(dist
-  SOURCES src/dist/world.cpp
+  SOURCES src/dist/world.cpp src/dist/jobs.cpp
   DEPS ${TORCH_LIBRARIES})
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
@@ -97,7 +97,8 @@ add_executable(ile
   src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
   src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp
   src/cli/bench_step.cpp src/cli/report.cpp src/cli/progress.cpp src/cli/distributed.cpp
-  src/cli/bench_dist.cpp)
+  src/cli/bench_dist.cpp
+  src/cli/bench_contention.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus ${TORCH_LIBRARIES})
 target_precompile_headers(ile PRIVATE <torch/torch.h>)

@@ -29,7 +29,9 @@ def main():
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--iterations", type=int, default=5)
     parser.add_argument("--threads", type=int, required=True)
+    parser.add_argument("--measures", default="", help="comma-separated names of the figures to take (default: all)")
     args = parser.parse_args()
+    wanted = set(filter(None, args.measures.split(",")))
 
     torch.set_num_threads(args.threads)
     # ile flushes denormals to zero unless ILE_DENORMALS=keep; the comparison uses the same setting.
@@ -40,17 +42,21 @@ def main():
     labels = torch.randint(0, 1000, (args.batch,))
     results = {}
 
+    def take(name, step):
+        if not wanted or name in wanted:
+            results[name] = images_per_second(step, args.batch, args.iterations)
+
     model.eval()
     for layout, name in ((torch.contiguous_format, "eager"), (torch.channels_last, "eager_channels_last")):
         net = model.to(memory_format=layout)
         x = inputs.contiguous(memory_format=layout)
         with torch.inference_mode():
-            results[name + "_inference"] = images_per_second(lambda: net(x), args.batch, args.iterations)
+            take(name + "_inference", lambda: net(x))
     model = model.to(memory_format=torch.contiguous_format)
-    with torch.no_grad():
-        scripted = torch.jit.optimize_for_inference(torch.jit.script(model.eval()))
-        results["torchscript_optimized_inference"] = images_per_second(
-            lambda: scripted(inputs), args.batch, args.iterations)
+    if not wanted or "torchscript_optimized_inference" in wanted:
+        with torch.no_grad():
+            scripted = torch.jit.optimize_for_inference(torch.jit.script(model.eval()))
+            take("torchscript_optimized_inference", lambda: scripted(inputs))
 
     for layout, name in ((torch.contiguous_format, "eager"), (torch.channels_last, "eager_channels_last")):
         net = model.to(memory_format=layout).train()
@@ -62,7 +68,7 @@ def main():
             torch.nn.functional.cross_entropy(net(x), labels).backward()
             optimizer.step()
 
-        results[name + "_train"] = images_per_second(train_step, args.batch, args.iterations)
+        take(name + "_train", train_step)
     print(json.dumps(results))
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Re-runs the jobs whose tables and pictures the README shows and copies the pictures into scripts/figures/.
 # About 30 minutes on 2 cores: the default job, the Fashion-MNIST ablation over 3 seeds, the forgetting probe
-# and the soak.
+# the soak and the shared-CPU benchmark.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build/ile run --config configs/default.toml --output.dir runs/readme-default --overwrite
@@ -16,4 +16,6 @@ build/ile forgetting --config configs/ablation-fashion.toml --output.dir runs/re
 cp runs/readme-forgetting/forgetting.png scripts/figures/forgetting.png
 /usr/bin/python3 scripts/soak.py --threads 1 --out runs/readme-soak
 cp runs/readme-soak/soak.png scripts/figures/soak.png
+mkdir -p runs/bench
+build/ile bench contention --out runs/bench/contention.json --force
 cat runs/readme-ablation/ablation.md runs/readme-forgetting/forgetting.md

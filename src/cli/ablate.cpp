@@ -2,12 +2,14 @@
 #include "experiment.h"
 #include "runtime.h"
 
+#include "ile/dist/jobs.h"
 #include "ile/io/report.h"
 #include "ile/io/results.h"
 
 #include <spdlog/spdlog.h>
 
 #include <memory>
+#include <optional>
 
 namespace ile::cli {
 
@@ -30,21 +32,49 @@ nlohmann::json write_variant(const CLI::App& command, const ExperimentConfig& c,
   return io::write_run_outputs(dir, run.record, context, run.variant + " - " + stream.description);
 }
 
+// The jobs are (seed, variant) in the order one process runs them; in jobs mode each rank runs the ones it
+// takes and writes their folders, and rank 0 writes the comparison from every job's results.json.
 void ablate(const CLI::App& command, const AblationOptions& o) {
   const ExperimentConfig& c = o.experiment;
   configure_threads(c.threads);
-  std::filesystem::remove(c.output_dir / "ablation.md");
+  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
+  // In data mode only rank 0 writes; in jobs mode the process's world is of one and each rank writes its jobs.
+  const bool writes = dist::world().is_root();
+  std::vector<ExperimentConfig> runs = seeded_runs(c);
+  std::vector<std::string> jobs;
+  for (const ExperimentConfig& run : runs)
+    for (const std::string& variant : o.variants)
+      jobs.push_back(c.seeds == 1 ? variant : variant + " seed " + std::to_string(run.seed));
+  if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "ablation.md");
+  dist::JobQueue queue(*sharing, "ablate", jobs);
+  std::optional<std::size_t> loaded;  // the seed whose stream is in `stream`
+  std::optional<data::Stream> stream;
+  while (const std::optional<std::size_t> job = queue.take()) {
+    const std::size_t i = *job / o.variants.size(), v = *job % o.variants.size();
+    ExperimentConfig& one = runs[i];
+    if (!dist::world().is_root()) one.quiet = true;
+    if (loaded != i) {
+      log_seed(c, i, one);
+      stream = load_stream(one);
+      loaded = i;
+    }
+    if (sharing->size() > 1) spdlog::info("job {}/{}: {}", *job + 1, jobs.size(), jobs[*job]);
+    const VariantRun run = run_variant(*stream, one, o.variants[v]);
+    const nlohmann::json results =
+        writes ? write_variant(command, one, *stream, run, seed_folder(c.output_dir / o.variants[v], c, i))
+               : nlohmann::json();
+    queue.finish(*job, results.dump());
+  }
+  if (!writes || !sharing->is_root()) return;
   std::vector<io::ComparedRun> compared;
   for (const std::string& variant : o.variants) compared.push_back({variant, {}});
-  const std::string description =
-      for_each_seed(c, [&](const ExperimentConfig& one, std::size_t i, const data::Stream& stream) {
-        for (std::size_t v = 0; v < o.variants.size(); ++v) {
-          const VariantRun run = run_variant(stream, one, o.variants[v]);
-          const nlohmann::json results =
-              write_variant(command, one, stream, run, seed_folder(c.output_dir / o.variants[v], c, i));
-          compared[v].seeds.push_back(io::run_summary(results));
-        }
-      });
+  const std::vector<std::string> texts = queue.results();
+  std::string description;
+  for (std::size_t job = 0; job < texts.size(); ++job) {
+    const nlohmann::json results = nlohmann::json::parse(texts[job]);
+    compared[job % o.variants.size()].seeds.push_back(io::run_summary(results));
+    description = results.value("stream", "");
+  }
   io::write_comparison(c.output_dir, "ablation", compared, "ablation: " + description, "accuracy.png", "time.png");
   spdlog::info("wrote {}", (c.output_dir / "ablation.md").string());
 }
@@ -57,6 +87,7 @@ void add_ablate_command(CLI::App& app) {
   auto o = std::make_shared<AblationOptions>();
   add_experiment_options(*command, o->experiment);
   add_seeds_option(*command, o->experiment);
+  add_dist_options(*command, o->experiment.dist, true);
   command->add_option("--variants", o->variants, "comma-separated variants")
       ->delimiter(',')
       ->check(CLI::IsMember(variant_names()))

@@ -102,18 +102,13 @@ double images_per_second(int batch, int iterations, const std::function<void()>&
 
 // torchvision's figures from scripts/bench_encoder.py, run with the same threads and allocator settings.
 std::map<std::string, double> python_figures(const EncoderBench& b, int threads) {
-  const char* source_dir = std::getenv("ILE_SOURCE_DIR");
-  const std::string script = std::string(source_dir ? source_dir : ".") + "/scripts/bench_encoder.py";
-  const std::string command = malloc_environment() + " /usr/bin/python3 " + script + " --arch " + b.arch +
+  const std::string script = source_dir() + "/scripts/bench_encoder.py";
+  const std::string command = malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
                               " --size " + std::to_string(b.size) + " --batch " + std::to_string(b.batch) +
                               " --iterations " + std::to_string(b.iterations) + " --threads " +
                               std::to_string(threads);
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) return {};
-  std::string output;
-  char buffer[4096];
-  while (std::fgets(buffer, sizeof buffer, pipe) != nullptr) output += buffer;
-  if (pclose(pipe) != 0) {
+  const auto [status, output] = run_command(command);
+  if (status != 0) {
     spdlog::warn("the PyTorch side failed ({}); run it by hand to see why", command);
     return {};
   }
@@ -259,6 +254,7 @@ void add_bench_command(CLI::App& app) {
   add_dataset_benchmarks(*bench);
   add_step_benchmarks(*bench);
   add_dist_benchmark(*bench);
+  add_contention_benchmark(*bench);
 }
 
 }  // namespace ile::cli

@@ -24,15 +24,21 @@ namespace {
 
 namespace fs = std::filesystem;
 
-void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
+void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
+  ExperimentConfig c = given;
   const int threads = configure_threads(c.threads);
-  std::filesystem::remove(c.output_dir / "mhri.md");  // exists only for a protocol that finished
+  join_world(command, c.dist, experiment_config(command, c));
+  // Several ranks learn each fold together; rank 0 writes.
+  const bool writes = dist::world().is_root();
+  if (!writes) c.quiet = true;
+  if (writes) std::filesystem::remove(c.output_dir / "mhri.md");  // exists only for a protocol that finished
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
   std::vector<io::FoldRun> runs;
   nlohmann::json fold_results = nlohmann::json::array();
   const std::vector<ExperimentConfig> seeds = seeded_runs(c);
   for (std::size_t i = 0; i < c.seeds; ++i) {
-    const ExperimentConfig& one = seeds[i];
+    ExperimentConfig one = seeds[i];
+    one.quiet = c.quiet;
     const std::vector<data::Stream> folds = load_folds(one);
     for (std::size_t f = 0; f < folds.size(); ++f) {
       const data::Stream& fold = folds[f];
@@ -49,6 +55,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
                                       {"descriptor", run.descriptor},
                                       {"memory", memory_table(run)},
                                       {"runtime", runtime_json(threads)}};
+      if (!writes) continue;
       const nlohmann::json results =
           io::write_run_outputs(dir, run.record, context, one.variant + " - " + fold.description);
       runs.push_back({name, run.record});
@@ -63,6 +70,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& c) {
                    100 * run.record.steps.back().evaluation.accuracy);
     }
   }
+  if (!writes) return;
   std::vector<double> finals;
   for (const io::FoldRun& run : runs) finals.push_back(run.record.steps.back().evaluation.accuracy);
   const io::MeanStd summary = io::mean_std(finals);
@@ -151,6 +159,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   mhri_config->output_dir = "runs/mhri";
   add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
   add_seeds_option(*mhri, *mhri_config);
+  add_dist_options(*mhri, mhri_config->dist);
   mhri->fallthrough();
   mhri->footer(kConfigFooter);
   mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });

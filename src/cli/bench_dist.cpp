@@ -27,6 +27,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -147,17 +148,13 @@ nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_
       ranks == 1 ? worker + " --threads " + std::to_string(threads)
                  : self + " launch --nproc " + std::to_string(ranks) + " --threads-per-rank " +
                        std::to_string(threads) + " -- " + worker;
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) throw std::runtime_error("bench dist: cannot start " + command);
-  std::string output, figures;
-  char buffer[4096];
-  while (std::fgets(buffer, sizeof(buffer), pipe) != nullptr) {
-    std::string line = buffer;
-    output += line;
+  const auto [status, output] = run_command(command + " 2>&1");
+  std::istringstream lines(output);
+  std::string line, figures;
+  while (std::getline(lines, line)) {
     if (line.rfind("[rank 0] ", 0) == 0) line.erase(0, 9);  // the launcher's prefix
     if (line.rfind('{', 0) == 0) figures = line;
   }
-  const int status = pclose(pipe);
   if (status != 0 || figures.empty())
     throw std::runtime_error("bench dist: the worker failed (" + command + "):\n" + output);
   return nlohmann::json::parse(figures);

@@ -267,28 +267,13 @@ Seconds ile_step(const StepBench& b, const Workload& w) {
   return s;
 }
 
-std::string python_binary() {
-  const char* python = std::getenv("ILE_PYTHON");
-  return python != nullptr && *python != '\0' ? python : "/usr/bin/python3";
-}
-
-std::string source_dir() {
-  const char* dir = std::getenv("ILE_SOURCE_DIR");
-  return dir != nullptr && *dir != '\0' ? dir : ".";
-}
-
 // scripts/reference_step.py on the same workload with the same threads and allocator settings; its JSON.
 nlohmann::json python_step(const Workload& w, int threads) {
   const std::string script = source_dir() + "/scripts/reference_step.py";
   const std::string command = malloc_environment() + " " + python_binary() + " " + script + " --spec " +
                               (w.dir / "spec.json").string() + " --threads " + std::to_string(threads);
   spdlog::info("PyTorch side: {}", command);
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) throw std::runtime_error("cannot start the PyTorch side: " + command);
-  std::string output;
-  char buffer[4096];
-  while (std::fgets(buffer, sizeof buffer, pipe) != nullptr) output += buffer;
-  const int status = pclose(pipe);
+  const auto [status, output] = run_command(command);
   const nlohmann::json result = nlohmann::json::parse(output, nullptr, false);
   if (status != 0 || !result.is_object())
     throw std::runtime_error("the PyTorch side (scripts/reference_step.py) failed with status " +

@@ -16,6 +16,7 @@ void add_dataset_benchmarks(CLI::App& bench);
 void add_step_benchmarks(CLI::App& bench);
 // bench dist, under `bench`.
 void add_dist_benchmark(CLI::App& bench);
+void add_contention_benchmark(CLI::App& bench);
 void add_data_command(CLI::App& app);
 // export, classify and teach on `app`, and bench classify under `bench`.
 void add_export_commands(CLI::App& app, CLI::App& bench);

@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <csignal>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -28,7 +29,8 @@ extern char** environ;
 
 namespace ile::cli {
 
-void add_dist_options(CLI::App& command, dist::WorldConfig& world) {
+void add_dist_options(CLI::App& command, DistOptions& options, bool jobs) {
+  dist::WorldConfig& world = options.world;
   command.add_option("--dist.world_size", world.world_size,
                      "ranks that run this experiment together (else $WORLD_SIZE, else 1); `ile launch` sets it")
       ->check(count_within(1, 65536))
@@ -50,9 +52,19 @@ void add_dist_options(CLI::App& command, dist::WorldConfig& world) {
                      "phase 2 normalises with the BatchNorm statistics of the whole minibatch, as one rank would "
                      "(SyncBatchNorm; costly here, see `ile bench dist`); false: each rank with its slice's")
       ->capture_default_str();
+  if (!jobs) return;
+  command
+      .add_option("--dist.mode", options.mode,
+                  "data: the ranks run each experiment together; jobs: each rank runs whole variants and seeds "
+                  "alone, the next one when it is free (same results as one process running them in turn)")
+      ->transform(CLI::CheckedTransformer(std::map<std::string, DistMode>{{"data", DistMode::data},
+                                                                          {"jobs", DistMode::jobs}}))
+      ->default_str("data");
 }
 
-void join_world(const CLI::App& command, const dist::WorldConfig& flags, const nlohmann::json& config) {
+std::unique_ptr<dist::World> join_world(const CLI::App& command, const DistOptions& options,
+                                        const nlohmann::json& config) {
+  const dist::WorldConfig& flags = options.world;
   dist::WorldConfig world = dist::from_environment(flags);
   // A flag given on the command line wins over the environment.
   if (command.get_option("--dist.world_size")->count() > 0) world.world_size = flags.world_size;
@@ -62,11 +74,15 @@ void join_world(const CLI::App& command, const dist::WorldConfig& flags, const n
   if (world.rank >= world.world_size)
     throw CLI::ValidationError("--dist.rank", "rank " + std::to_string(world.rank) + " is not in a world of " +
                                                   std::to_string(world.world_size));
-  if (world.world_size == 1) return;
-  spdlog::info("rank {} of {}: joining the world at {}:{} (timeout {} s)", world.rank, world.world_size,
-               world.master_addr, world.master_port, world.timeout_seconds);
-  dist::join(world);
-  const std::vector<std::string> configs = dist::world().all_gather_text("config", config.dump());
+  const bool jobs = options.mode == DistMode::jobs;
+  if (world.world_size == 1) return dist::connect(world);
+  spdlog::info("rank {} of {}: joining the world at {}:{} (timeout {} s){}", world.rank, world.world_size,
+               world.master_addr, world.master_port, world.timeout_seconds, jobs ? " to share jobs" : "");
+  // In data mode the world becomes the process's; in jobs mode each job runs in a world of one.
+  std::unique_ptr<dist::World> shared = dist::connect(jobs ? world : dist::WorldConfig{});
+  if (!jobs) dist::join(world);
+  dist::World& joined = jobs ? *shared : dist::world();
+  const std::vector<std::string> configs = joined.all_gather_text("config", config.dump());
   std::string refused;
   for (int r = 1; r < world.world_size; ++r) {
     const std::vector<std::string> differences =
@@ -78,8 +94,10 @@ void join_world(const CLI::App& command, const dist::WorldConfig& flags, const n
   if (!refused.empty())
     throw std::runtime_error("dist: ranks must run the same config; these differ from rank 0's (rank 0 -> rank r):" +
                              refused);
-  if (world.rank > 0) spdlog::set_level(spdlog::level::warn);
+  // Of one experiment run together, rank 0 tells the story; jobs are each rank's own.
+  if (world.rank > 0 && !jobs) spdlog::set_level(spdlog::level::warn);
   spdlog::info("rank 0 of {}: all ranks joined with the same config", world.world_size);
+  return shared;
 }
 
 namespace {

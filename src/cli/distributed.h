@@ -4,17 +4,34 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json_fwd.hpp>
 
-// How a command joins a world of ranks (ile run, ile bench core50) and how `ile launch` starts one.
+#include <memory>
+
+// How a command joins a world of ranks (ile run, ablate, bench core50, bench mhri) and how `ile launch` starts one.
 namespace ile::cli {
 
-// --dist.world_size, --dist.rank, --dist.master_addr, --dist.master_port, --dist.timeout, --dist.sync_batchnorm.
-void add_dist_options(CLI::App& command, dist::WorldConfig& world);
+// How the ranks of a world share a command. data: they run each experiment together (sharded describing,
+// all-reduced gradients). jobs: each rank runs whole independent jobs (ablation variants and seeds) alone,
+// taking the next one from a queue when it is free.
+enum class DistMode { data, jobs };
+
+struct DistOptions {
+  dist::WorldConfig world;
+  DistMode mode = DistMode::data;
+};
+
+// --dist.world_size, --dist.rank, --dist.master_addr, --dist.master_port, --dist.timeout, --dist.sync_batchnorm,
+// and with `jobs` (a command whose work splits into jobs) --dist.mode.
+void add_dist_options(CLI::App& command, DistOptions& options, bool jobs = false);
 
 // Joins the world that the --dist.* flags describe, each unset one taken from torchrun's environment
 // (WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT) where set. Then every rank's `config` is compared with rank 0's:
 // a rank that would compute something else is refused on every rank, naming the rank and the differing keys.
-// Ranks other than 0 log warnings and errors only. A world of one joins nothing.
-void join_world(const CLI::App& command, const dist::WorldConfig& flags, const nlohmann::json& config);
+// In data mode ranks other than 0 log warnings and errors only. A world of one joins nothing.
+// Returns the world that the command's jobs are shared in (a dist::JobQueue's): in jobs mode the joined one,
+// while the process's dist::world() stays a world of one; in data mode a world of one (every rank runs every
+// job), the joined world being the process's.
+std::unique_ptr<dist::World> join_world(const CLI::App& command, const DistOptions& flags,
+                                        const nlohmann::json& config);
 
 void add_launch_command(CLI::App& app);
 

@@ -333,6 +333,7 @@ std::vector<data::Stream> load_folds(const ExperimentConfig& c) {
 
 nlohmann::json runtime_json(int threads) {
   return {{"threads", threads},
+          {"threads_follow_load", threads_follow_load()},
           {"ranks", dist::world().size()},
           {"allocator", allocator_summary()},
           {"denormals", flush_denormals() ? "flushed to zero" : "kept"},
@@ -583,7 +584,8 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
   for (const CLI::App* parent = command.get_parent(); parent != nullptr && parent->get_parent() != nullptr;
        parent = parent->get_parent())
     name = parent->get_name() + " " + name;
-  spdlog::info("ile {}: {} thread(s){}, output in {}", name, threads,
+  spdlog::info("ile {}: {} thread(s){}{}, output in {}", name, threads,
+               threads_follow_load() ? " (auto: following the load)" : "",
                dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
                c.output_dir.string());
   const VariantRun run = run_variant(stream, c, c.variant, learner::RetrainData::stored_views, &checkpointing);

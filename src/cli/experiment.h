@@ -2,11 +2,12 @@
 #include "ile/data/core50.h"
 #include "ile/data/fashion_mnist.h"
 #include "ile/descriptors/factory.h"
-#include "ile/dist/world.h"
 #include "ile/eval/evaluator.h"
 #include "ile/io/checkpoint.h"
 #include "ile/learner/learner.h"
 #include "ile/train/finetuner.h"
+
+#include "distributed.h"
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -48,7 +49,7 @@ struct ExperimentConfig {
   bool overwrite = false;            // replace an earlier run's files in output.dir instead of refusing
   std::size_t seeds = 1;             // --seeds: runs per variant, the i-th with every seed moved by i
   bool quiet = false;                // --quiet: no progress line
-  dist::WorldConfig dist;            // --dist.*: the ranks that run this experiment together
+  DistOptions dist;                  // --dist.*: the ranks that run this experiment together
 };
 
 // off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
@@ -71,7 +72,7 @@ void add_seeds_option(CLI::App& command, ExperimentConfig& config);
 // CLI::ValidationError, before anything runs, when a moved seed would pass kMaxSeed.
 std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& config);
 // For each --seeds run (from 0): logs its seeds (with N > 1), loads its stream and calls `learn`. Returns the
-// last stream's description. For ablate and forgetting, whose runs share each seed's stream.
+// last stream's description. For forgetting, whose probes share each seed's stream.
 std::string for_each_seed(const ExperimentConfig& config,
                           const std::function<void(const ExperimentConfig& run, std::size_t i,
                                                    const data::Stream& stream)>& learn);

@@ -1,4 +1,5 @@
 #include "progress.h"
+#include "runtime.h"
 
 #include <spdlog/spdlog.h>
 
@@ -128,6 +129,7 @@ std::optional<double> RunProgress::predicted(std::size_t step, std::optional<Run
 }
 
 void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
+  adapt_threads();  // between minibatches and chunks, where changing the thread count is safe
   const auto now = std::chrono::steady_clock::now();
   if (done > last_done_) {  // a start (done = 0) only sets the clock
     seconds_[index(phase)] += std::chrono::duration<double>(now - last_time_).count();

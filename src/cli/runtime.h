@@ -27,8 +27,19 @@ bool flush_denormals();
 
 // LibTorch starts with one thread here and OpenCV runs its own pool: give LibTorch (and OpenMP, which
 // OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = $OMP_NUM_THREADS
-// where set (ile launch sets each rank's share), else all cores.
+// where set (ile launch sets each rank's share), else all cores; kAutoThreads = the cores other processes
+// leave idle, followed as they change (see adapt_threads). Returns the threads set now.
 int configure_threads(int threads);
+inline constexpr int kAutoThreads = -1;
+// Whether configure_threads was given kAutoThreads.
+bool threads_follow_load();
+// With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
+// idle since the last call (at least 1). OpenMP threads that outnumber the free cores spin waiting for peers
+// the scheduler parked (about 30x slower here); one fewer thread only loses that core. Otherwise nothing.
+void adapt_threads();
+// Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
+// less this process's own time (/proc/self/stat).
+double cores_used_by_others(std::chrono::milliseconds window);
 
 inline double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -49,8 +60,21 @@ io::OutputKind bench_json_output();
 // Writes `result` with its "bench" name into a staged --out and renames it into place.
 void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench);
 
-// Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores.
+// Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores; "auto" gives kAutoThreads.
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name = "--threads");
+
+// The Python that benchmarks compare against: $ILE_PYTHON, else /usr/bin/python3 (which has torch here).
+std::string python_binary();
+// Where scripts/ is: $ILE_SOURCE_DIR (CTest sets it), else the working directory.
+std::string source_dir();
+
+// A shell command's exit status and what it printed on stdout (add 2>&1 for stderr too).
+struct CommandOutput {
+  int status = 0;  // the shell's exit status, as pclose's WEXITSTATUS
+  std::string output;
+};
+// Runs `command` with /bin/sh and waits for it. Throws std::runtime_error when it cannot be started.
+CommandOutput run_command(const std::string& command);
 
 // The BLAS shared library actually mapped into this process, read from /proc/self/maps.
 std::string loaded_blas_library();

@@ -13,6 +13,7 @@
 
 #include <chrono>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
 namespace {
@@ -84,9 +85,10 @@ TEST(DataParallel, TwoRanksLearnWhatOneRankLearns) {
   TempDir dir("ile-test-dist");
   const fs::path one = dir.path() / "one", two = dir.path() / "two";
   const std::string run =
-      "run --data.train_per_class 20 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
-      " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 10 --memory.policy random"
-      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --quiet";
+      "run --data.train_per_class 10 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
+      " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 5 --memory.policy random"
+      " --train.head_epochs 1 --train.all_epochs 1 --train.augment true --dist.sync_batchnorm true --quiet"
+      " --checkpoint.every 2";  // VGG16's checkpoints are 546 MB: only the last one is compared
   const auto single = run_ile(run + " --run.threads 1 --output.dir " + one.string());
   ASSERT_EQ(single.status, 0) << single.output;
   const auto launched = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + run + " --output.dir " +
@@ -123,6 +125,11 @@ TEST(DataParallel, TwoRanksLearnWhatOneRankLearns) {
   }
   EXPECT_LT(worst, 1e-5) << "largest difference of a network tensor, relative to its largest value: " << worst_name;
   EXPECT_TRUE(x.memory.centroids.isApprox(y.memory.centroids, 1e-4F));
+  ASSERT_EQ(x.memory.clusters.size(), y.memory.clusters.size());
+  for (std::size_t i = 0; i < x.memory.clusters.size(); ++i) {  // the same clusters of the same views
+    EXPECT_EQ(x.memory.clusters[i].label, y.memory.clusters[i].label) << "cluster " << i;
+    EXPECT_EQ(x.memory.clusters[i].view_id, y.memory.clusters[i].view_id) << "cluster " << i;
+  }
 }
 
 TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKey) {
@@ -173,6 +180,85 @@ TEST(DataParallel, ADeadRankStopsItsPeerAndTheCheckpointResumesOnOneRank) {
   EXPECT_EQ(read_json(dir.path() / "results.json")["steps"].size(), 5U);
 }
 
+// A small ablation; its +r jobs take a few seconds on one thread with `kAblationEpochs`.
+const std::string kAblation =
+    "ablate --data.train_per_class 12 --data.test_per_class 6 --data.classes_per_batch 5 --descriptor.kind mobilenet_v2"
+    " --encoder.input_size 32 --memory.cap 5 --train.head_epochs 1 --quiet";
+const std::string kAblationEpochs = " --train.all_epochs 2";
+
+// ablation.csv without its columns of seconds and memory use, which differ from run to run.
+std::vector<std::string> ablation_numbers(const fs::path& csv) {
+  std::vector<std::string> rows;
+  std::istringstream lines(read_text(csv));
+  for (std::string line; std::getline(lines, line);) {
+    std::vector<std::string> cells;
+    std::istringstream fields(line);
+    for (std::string cell; std::getline(fields, cell, ',');) cells.push_back(cell);
+    // variant, runs, accuracy, std, forgetting, forgetting_std, bwt, bwt_std | train_seconds, test_seconds |
+    // stored_mb, network_mb | peak_rss_mb
+    if (cells.size() < 12) return {"short row: " + line};
+    std::string row;
+    for (std::size_t i : {0, 1, 2, 3, 4, 5, 6, 7, 10, 11}) row += cells[i] + ",";
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+TEST(Jobs, AnAblationSharedByTwoRanksWritesTheNumbersOfOneProcess) {
+  TempDir dir("ile-test-dist");
+  const std::string ablation = kAblation + kAblationEpochs + " --variants off,inc,inc+d,inc+r";
+  const auto single = run_ile(ablation + " --run.threads 1 --output.dir " + (dir.path() / "one").string());
+  ASSERT_EQ(single.status, 0) << single.output;
+  const auto shared = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + ablation +
+                              " --dist.mode jobs --output.dir " + (dir.path() / "two").string());
+  ASSERT_EQ(shared.status, 0) << shared.output;
+  // Both ranks ran jobs.
+  EXPECT_NE(shared.output.find("[rank 0] "), std::string::npos);
+  EXPECT_NE(shared.output.find("[rank 1] "), std::string::npos);
+  EXPECT_NE(shared.output.find("job 4/4"), std::string::npos) << shared.output;
+  const std::vector<std::string> one = ablation_numbers(dir.path() / "one" / "ablation.csv");
+  ASSERT_EQ(one.size(), 5U);  // the header and 4 variants
+  EXPECT_EQ(ablation_numbers(dir.path() / "two" / "ablation.csv"), one);
+  for (const char* variant : {"off", "inc", "inc+d", "inc+r"})
+    EXPECT_TRUE(fs::exists(dir.path() / "two" / variant / "results.json")) << variant;
+}
+
+TEST(Jobs, ARankThatDiesDuringItsJobStopsRankZeroNamingIt) {
+  TempDir dir("ile-test-dist");
+  const int port = free_port();
+  const std::string ablation = kAblation + " --variants inc+r,inc+d+r --train.all_epochs 6 --dist.mode jobs"
+                               " --dist.timeout 5 --output.dir " + dir.path().string();
+  const pid_t rank0 = start_ile(ablation, dir.path() / "rank0.log", rank_environment(0, port));
+  const pid_t rank1 = start_ile(ablation, dir.path() / "rank1.log", rank_environment(1, port));
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (read_text(dir.path() / "rank1.log").find("job ") == std::string::npos &&
+         std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  const std::string started = read_text(dir.path() / "rank1.log");
+  ASSERT_NE(started.find("job "), std::string::npos) << started << read_text(dir.path() / "rank0.log");
+  kill(rank1, SIGKILL);
+  waitpid(rank1, nullptr, 0);
+  const auto killed = std::chrono::steady_clock::now();
+  const std::optional<int> status = wait_for(rank0, std::chrono::seconds(60));
+  ASSERT_TRUE(status.has_value()) << "rank 0 outlived its dead peer by 60 s";
+  EXPECT_LT(std::chrono::steady_clock::now() - killed, std::chrono::seconds(5 + 10 + 10));  // timeout + its job
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0);
+  const std::string log = read_text(dir.path() / "rank0.log");
+  EXPECT_NE(log.find("rank 1 has been silent"), std::string::npos) << log;
+  EXPECT_FALSE(fs::exists(dir.path() / "ablation.md"));
+}
+
+TEST(SharedCpu, ThreadsAutoFollowTheLoadAndSaySo) {
+  TempDir dir("ile-test-dist");
+  const auto command = run_ile(kRun + " --run.threads auto --output.dir " + dir.path().string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("(auto: following the load)"), std::string::npos) << command.output;
+  const nlohmann::json runtime = read_json(dir.path() / "results.json")["runtime"];
+  EXPECT_TRUE(runtime["threads_follow_load"].get<bool>());
+  EXPECT_GE(runtime["threads"].get<int>(), 1);
+  EXPECT_NE(run_ile(kRun + " --run.threads -1 --output.dir " + dir.path().string()).status, 0);
+}
+
 }  // namespace
 
 namespace {
@@ -194,6 +280,32 @@ TEST(BenchDist, PrintsItsTablesAndWritesTheirFigures) {
   EXPECT_GT(figures["allreduce"]["mobilenet_v2"]["seconds"].get<double>(), 0);
   for (const char* key : {"one_rank_two_threads", "two_ranks_sync_batchnorm", "two_ranks_per_rank_batchnorm"})
     EXPECT_GT(figures["phase2"][key].get<double>(), 0) << key;
+}
+
+}  // namespace
+
+namespace {
+
+// A tiny `ile bench contention`: every load and subject measured, as ratios to alone, and the competitors it
+// started gone afterwards. (Run serially: it loads the CPU on purpose.)
+TEST(BenchContention, MeasuresEverySubjectUnderEveryLoadAndStopsItsCompetitors) {
+  TempDir dir("ile-test-dist");
+  const fs::path out = dir.path() / "contention.json";
+  const auto command = run_ile("bench contention --size 32 --views 4 --train-batch 4 --seconds 0.1 --python false"
+                               " --loads busy-thread,libtorch-job --out " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("| load | subject | describe img/s | ratio to alone |"), std::string::npos)
+      << command.output;
+  const nlohmann::json figures = read_json(out);
+  EXPECT_EQ(figures["bench"], "contention");
+  for (const char* load : {"alone", "busy-thread", "libtorch-job"})
+    for (const char* subject : {"ile, 2 threads", "ile, 2 threads, OMP_WAIT_POLICY=PASSIVE", "ile, threads auto"}) {
+      const nlohmann::json& r = figures["loads"][load][subject];
+      EXPECT_GT(r["describe"].get<double>(), 0) << load << ", " << subject;
+      EXPECT_GT(r["step_ratio"].get<double>(), 0) << load << ", " << subject;
+    }
+  EXPECT_DOUBLE_EQ(figures["loads"]["alone"]["ile, threads auto"]["describe_ratio"].get<double>(), 1.0);
+  EXPECT_EQ(ile::testing::run_shell("pgrep -f 'bench contention --[c]ompetitor' | wc -l").output, "0\n");
 }
 
 }  // namespace

@@ -48,6 +48,7 @@ find_package(HDF5 REQUIRED COMPONENTS CXX)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(tomlplusplus 3 REQUIRED)
+find_package(spdlog REQUIRED)
 find_package(Torch REQUIRED)
 find_path(DNNL_INCLUDE_DIR dnnl.hpp REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)
@@ -118,11 +119,11 @@ ile_fuzz_target(checkpoint SOURCES src/io/checkpoint.cpp src/io/hdf5_file.cpp ST
 # upstream marzer/tomlplusplus#295 (and #190), fixed after 3.3.0.
 if(ILE_FUZZ_TOML_HEADER_ONLY)
   get_target_property(TOML_INCLUDE_DIRS tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
-  ile_fuzz_target(config SOURCES src/cli/runtime.cpp STAGES ${ILE_STAGES} DEPS ${ILE_ALL_DEPS}
+  ile_fuzz_target(config SOURCES src/cli/runtime.cpp STAGES ${ILE_STAGES} DEPS ${ILE_ALL_DEPS} spdlog::spdlog
                   INCLUDES ${TOML_INCLUDE_DIRS} DEFINITIONS TOML_HEADER_ONLY=1)
 else()
   ile_fuzz_target(config SOURCES src/cli/runtime.cpp STAGES ${ILE_STAGES}
-                  DEPS ${ILE_ALL_DEPS} tomlplusplus::tomlplusplus)
+                  DEPS ${ILE_ALL_DEPS} tomlplusplus::tomlplusplus spdlog::spdlog)
 endif()
 
 get_property(_targets GLOBAL PROPERTY ILE_FUZZ_TARGETS)
