@@ -13,7 +13,7 @@ if(CCACHE_PROGRAM)
 endif()
 
 # Everywhere alike, so that the stages' precompiled headers stay compatible.
-add_compile_definitions(ILE_VERSION="${PROJECT_VERSION}" ILE_SCRIPTS_DIR="${PROJECT_SOURCE_DIR}/scripts")
+add_compile_definitions(ILE_VERSION="${PROJECT_VERSION}")
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(BLAS REQUIRED)

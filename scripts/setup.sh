@@ -8,6 +8,8 @@ packages=(
   libtorch-dev libopencv-dev libeigen3-dev libcli11-dev libhdf5-dev
   clang libfuzzer-14-dev libclang-rt-14-dev
   libgtest-dev libssl-dev libtomlplusplus-dev nlohmann-json3-dev libspdlog-dev libopenblas0-openmp libdnnl-dev libgloo-dev
+  # PyTorch for the tests' and benchmarks' reference side and for importing torchvision weights; ile itself
+  # (run, export, classify) needs no Python.
   python3-torch python3-torchvision python3-matplotlib python3-numpy
   dataset-fashion-mnist
 )

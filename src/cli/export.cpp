@@ -21,24 +21,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// One shell word, whatever `text` holds: single-quoted, each ' written as '\''.
-std::string shell_word(const std::string& text) {
-  std::string word = "'";
-  for (const char c : text) word += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return word + "'";
-}
-
-// scripts/export_torchscript.py with Debian's python, which has torch and torchvision.
-void make_torchscript(const fs::path& tensors, const fs::path& out) {
-  const char* source_dir = std::getenv("ILE_SOURCE_DIR");
-  const std::string script =
-      (source_dir ? std::string(source_dir) + "/scripts" : std::string(ILE_SCRIPTS_DIR)) + "/export_torchscript.py";
-  const std::string command = "/usr/bin/python3 " + shell_word(script) + " --tensors " + shell_word(tensors.string()) +
-                              " --out " + shell_word(out.string());
-  if (std::system(command.c_str()) != 0)
-    throw std::runtime_error("the TorchScript export failed: " + command);
-}
-
 // Decoded as training decodes images (gray stays gray), so that descriptors see the same input.
 cv::Mat read_image(const std::string& path) {
   data::Sample sample;
@@ -106,7 +88,7 @@ void add_export_commands(CLI::App& app, CLI::App& bench) {
   add_force_flag(*export_command, *force);
   export_command->callback([checkpoint, out, force] {
     const io::Checkpoint c = io::read_checkpoint(*checkpoint);
-    const nlohmann::json manifest = io::export_bundle(c, *out, make_torchscript, *force);
+    const nlohmann::json manifest = io::export_bundle(c, *out, *force);
     spdlog::info("wrote bundle {}: {} after {} batches, {} clusters, {} labels, descriptor {}", out->string(),
                  c.variant, c.record.steps.size(), c.memory.clusters.size(), c.label_names.size(),
                  manifest["descriptor"]["kind"].get<std::string>());

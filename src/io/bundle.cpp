@@ -182,8 +182,9 @@ nlohmann::json read_bundle_manifest(const fs::path& bundle) {
     const nlohmann::json& e = field(d, file, "encoder", "descriptor.encoder");
     text_of(e, file, "arch", "descriptor.encoder.arch");
     integer_in(e, file, "input_size", "descriptor.encoder.input_size", 16, 1024);
-    if (!field(e, file, "channels_last", "descriptor.encoder.channels_last").is_boolean())
-      bad_manifest(file, "descriptor.encoder.channels_last", "must be true or false");
+    for (const char* flag : {"channels_last", "normalize", "gap512", "optimize_inference"})
+      if (!field(e, file, flag, std::string("descriptor.encoder.") + flag).is_boolean())
+        bad_manifest(file, std::string("descriptor.encoder.") + flag, "must be true or false");
     field(files, file, "encoder", "files.encoder (a " + kind + " bundle needs its encoder)");
   } else if (d.contains("encoder") || files.contains("encoder")) {
     bad_manifest(file, "descriptor.encoder", "is given for the static descriptor " + kind);
@@ -226,8 +227,7 @@ bool is_bundle(const fs::path& folder) {
   }
 }
 
-nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, const TorchScriptMaker& make_torchscript,
-                             bool force) {
+nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, bool force) {
   const descriptors::DescriptorConfig descriptor = descriptor_config_from(checkpoint.config);
   const memory::MemoryConfig memory = memory_config_from(checkpoint.config, checkpoint.variant);
   if (is_cnn(descriptor.kind) != !checkpoint.encoder_arch.empty())
@@ -265,24 +265,19 @@ nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, 
         {"normalize", descriptor.encoder.normalize},
         {"gap512", descriptor.encoder.gap512},
         {"channels_last", descriptor.encoder.channels_last},
+        {"optimize_inference", descriptor.encoder.optimize_inference},
         {"mean_rgb", encoders::kImageNetMean},
         {"std_rgb", encoders::kImageNetStd},
         {"input", "N x 3 x input_size x input_size float, RGB scaled to [0, 1], minus mean_rgb, over std_rgb"}};
-    c10::Dict<std::string, at::Tensor> tensors;
-    for (const auto& [name, tensor] : checkpoint.encoder_tensors)
-      tensors.insert(name, tensor.dim() == 0 ? tensor : tensor.contiguous());
-    c10::impl::GenericDict contents(c10::StringType::get(), c10::AnyType::get());
-    contents.insert("arch", checkpoint.encoder_arch);
-    contents.insert("gap512", descriptor.encoder.gap512);
-    contents.insert("normalize", descriptor.encoder.normalize);
-    contents.insert("tensors", tensors);
-    const std::vector<char> pickled = torch::pickle_save(c10::IValue(contents));
-    const fs::path tensors_file = building / "encoder-tensors.pt";
-    write_file_atomically(tensors_file, std::string_view(pickled.data(), pickled.size()));
-    make_torchscript(tensors_file, building / "encoder.pt");
-    fs::remove(tensors_file);
-    if (!fs::exists(building / "encoder.pt")) throw std::runtime_error("the TorchScript export wrote no encoder.pt");
-    manifest["files"]["encoder"] = file_entry(building, "encoder.pt");
+    const std::string image = hdf5::translate_errors(building / "encoder.h5", "cannot write the bundle encoder", [&] {
+      hdf5::Writer out;
+      out.attribute("/", "format", std::string(kBundleFormat) + "-encoder");
+      out.attribute("/", "version", static_cast<std::int64_t>(kBundleVersion));
+      hdf5::write_encoder_tensors(out, "/encoder", checkpoint.encoder_arch, checkpoint.encoder_tensors);
+      return out.bytes();
+    });
+    write_file_atomically(building / "encoder.h5", image);
+    manifest["files"]["encoder"] = file_entry(building, "encoder.h5");
   }
   write_memory_files(building, 0, checkpoint.memory, checkpoint.label_names, manifest["files"]);
   write_file_atomically(building / "manifest.json", manifest.dump(2) + "\n");

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstring>
 #include <regex>
+#include <tuple>
 
 namespace ile::io {
 namespace {
@@ -122,26 +123,48 @@ at::Generator& default_generator() {
   return generator;
 }
 
-void write_encoder(hdf5::Writer& out, const Checkpoint& c) {
-  out.group("/encoder");
-  out.attribute("/encoder", "arch", c.encoder_arch);
-  for (const auto& [name, tensor] : c.encoder_tensors) {
+}  // namespace
+
+namespace hdf5 {
+
+void write_encoder_tensors(Writer& out, const std::string& group, const std::string& arch, const NamedTensors& tensors) {
+  out.group(group);
+  out.attribute(group, "arch", arch);
+  for (const auto& [name, tensor] : tensors) {
     const at::Tensor values = tensor.contiguous();
     std::vector<hsize_t> dims(values.sizes().begin(), values.sizes().end());
-    const std::string path = "/encoder/" + name;
+    const std::string path = group + "/" + name;
     if (values.scalar_type() == at::kFloat) {
       out.array(path, dims, values.data_ptr<float>());
     } else if (values.scalar_type() == at::kLong) {
       out.array(path, dims, values.data_ptr<int64_t>());
     } else {
-      throw std::invalid_argument("checkpoint: tensor " + name + " has an unsupported type");
+      throw std::invalid_argument("encoder tensor " + name + " has an unsupported type");
     }
   }
 }
 
-}  // namespace
-
-namespace hdf5 {
+std::pair<std::string, NamedTensors> read_encoder_tensors(const Reader& in, const std::string& group) {
+  std::pair<std::string, NamedTensors> read{in.string_attribute(group, "arch"), {}};
+  for (const std::string& name : in.children(group)) {
+    const std::string path = group + "/" + name;
+    std::vector<hsize_t> shape;
+    at::Tensor tensor;
+    if (in.is_float(path)) {
+      const std::vector<float> values = in.array<float>(path, &shape);
+      tensor = torch::from_blob(const_cast<float*>(values.data()), std::vector<int64_t>(shape.begin(), shape.end()),
+                                torch::kFloat)
+                   .clone();
+    } else {
+      const std::vector<std::int64_t> values = in.array<std::int64_t>(path, &shape);
+      tensor = torch::from_blob(const_cast<std::int64_t*>(values.data()),
+                                std::vector<int64_t>(shape.begin(), shape.end()), torch::kLong)
+                   .clone();
+    }
+    read.second.emplace_back(name, tensor);
+  }
+  return read;
+}
 
 void write_memory_state(Writer& out, const std::string& group, const memory::MemoryState& m) {
   out.group(group);
@@ -212,37 +235,40 @@ Checkpoint capture_checkpoint(learner::Learner& learner, const train::TwoPhaseFi
   return c;
 }
 
+void restore_encoder(descriptors::EncoderDescriptor& encoder,
+                     const std::vector<std::pair<std::string, at::Tensor>>& tensors) {
+  encoders::EncoderImpl& module = encoder.encoder();
+  // The head grows with the labels: size it as stored before copying (its name is torchvision's).
+  std::string head_weight;
+  for (const auto& item : module.named_parameters(true))
+    if (item.value().is_same(module.head()->weight)) head_weight = item.key();
+  for (const auto& [name, tensor] : tensors)
+    if (name == head_weight) module.set_num_classes(tensor.size(0));
+  torch::NoGradGuard no_grad;
+  auto parameters = module.named_parameters(true);
+  auto buffers = module.named_buffers(true);
+  std::size_t restored = 0;
+  for (const auto& [name, tensor] : tensors) {
+    at::Tensor* target = parameters.find(name);
+    if (target == nullptr) target = buffers.find(name);
+    // A 0-d tensor (BatchNorm's num_batches_tracked) is stored with shape [1].
+    if (target == nullptr || (target->sizes() != tensor.sizes() && !(target->dim() == 0 && tensor.numel() == 1)))
+      throw std::invalid_argument("encoder tensor " + name + " does not fit this " + module.arch());
+    target->copy_(tensor.reshape(target->sizes()));
+    ++restored;
+  }
+  if (restored != parameters.size() + buffers.size())
+    throw std::invalid_argument("the encoder's tensors are incomplete");
+  encoder.mark_changed();
+}
+
 void restore_checkpoint(const Checkpoint& c, learner::Learner& learner, train::TwoPhaseFinetuner* finetuner) {
   descriptors::EncoderDescriptor* encoder = encoder_of(learner);
   if ((encoder == nullptr) != c.encoder_arch.empty() || (encoder && encoder->encoder().arch() != c.encoder_arch)) {
     throw std::invalid_argument("checkpoint: its descriptor (" + (c.encoder_arch.empty() ? "static" : c.encoder_arch) +
                                 ") is not this run's");
   }
-  if (encoder != nullptr) {
-    encoders::EncoderImpl& module = encoder->encoder();
-    // The head grows with the labels: size it as stored before copying (its name is torchvision's).
-    std::string head_weight;
-    for (const auto& item : module.named_parameters(true))
-      if (item.value().is_same(module.head()->weight)) head_weight = item.key();
-    for (const auto& [name, tensor] : c.encoder_tensors)
-      if (name == head_weight) module.set_num_classes(tensor.size(0));
-    torch::NoGradGuard no_grad;
-    auto parameters = module.named_parameters(true);
-    auto buffers = module.named_buffers(true);
-    std::size_t restored = 0;
-    for (const auto& [name, tensor] : c.encoder_tensors) {
-      at::Tensor* target = parameters.find(name);
-      if (target == nullptr) target = buffers.find(name);
-      // A 0-d tensor (BatchNorm's num_batches_tracked) is stored with shape [1].
-      if (target == nullptr || (target->sizes() != tensor.sizes() && !(target->dim() == 0 && tensor.numel() == 1)))
-        throw std::invalid_argument("checkpoint: encoder tensor " + name + " does not fit this encoder");
-      target->copy_(tensor.reshape(target->sizes()));
-      ++restored;
-    }
-    if (restored != parameters.size() + buffers.size())
-      throw std::invalid_argument("checkpoint: the encoder's tensors are incomplete");
-    encoder->mark_changed();
-  }
+  if (encoder != nullptr) restore_encoder(*encoder, c.encoder_tensors);
   learner.restore(c.memory, c.next_view_id, c.views);
   if (finetuner != nullptr) finetuner->set_epochs_run(c.finetune_epochs_run);
   std::lock_guard<std::mutex> lock(default_generator().mutex());
@@ -279,7 +305,7 @@ void write_checkpoint(const fs::path& file, const Checkpoint& c) {
     out.array("/views/pixels", {pixels.size()}, pixels.data());
     out.attribute("/views", "next_id", static_cast<std::int64_t>(c.next_view_id));
 
-    if (!c.encoder_arch.empty()) write_encoder(out, c);
+    if (!c.encoder_arch.empty()) hdf5::write_encoder_tensors(out, "/encoder", c.encoder_arch, c.encoder_tensors);
     out.group("/rng");
     out.array("/rng/torch_cpu", {static_cast<hsize_t>(c.torch_generator.numel())},
               c.torch_generator.contiguous().data_ptr<std::uint8_t>());
@@ -339,26 +365,7 @@ Checkpoint read_checkpoint(const fs::path& file) {
                                std::to_string(next_id));
   c.next_view_id = static_cast<std::uint64_t>(next_id);
 
-  if (in.exists("/encoder")) {
-    c.encoder_arch = in.string_attribute("/encoder", "arch");
-    for (const std::string& name : in.children("/encoder")) {
-        const std::string path = "/encoder/" + name;
-        std::vector<hsize_t> shape;
-        at::Tensor tensor;
-        if (in.is_float(path)) {
-          const std::vector<float> values = in.array<float>(path, &shape);
-          tensor = torch::from_blob(const_cast<float*>(values.data()), std::vector<int64_t>(shape.begin(), shape.end()),
-                                    torch::kFloat)
-                       .clone();
-        } else {
-          const std::vector<std::int64_t> values = in.array<std::int64_t>(path, &shape);
-          tensor = torch::from_blob(const_cast<std::int64_t*>(values.data()),
-                                    std::vector<int64_t>(shape.begin(), shape.end()), torch::kLong)
-                       .clone();
-        }
-        c.encoder_tensors.emplace_back(name, tensor);
-    }
-  }
+  if (in.exists("/encoder")) std::tie(c.encoder_arch, c.encoder_tensors) = hdf5::read_encoder_tensors(in, "/encoder");
   std::vector<hsize_t> rng_dims;
   const std::vector<std::uint8_t> rng = in.array<std::uint8_t>("/rng/torch_cpu", &rng_dims);
   c.torch_generator = torch::from_blob(const_cast<std::uint8_t*>(rng.data()), {static_cast<int64_t>(rng.size())},

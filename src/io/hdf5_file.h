@@ -5,6 +5,7 @@
 // dataset /attributes, and the reader checks each attribute it reads against that copy. Private to src/io.
 #include "ile/memory/cluster_memory.h"
 
+#include <ATen/core/Tensor.h>
 #include <H5Cpp.h>
 
 #include <cstdint>
@@ -97,5 +98,12 @@ auto translate_errors(const std::filesystem::path& file, const std::string& what
 // shared by checkpoints and bundles. Implemented in checkpoint.cpp.
 void write_memory_state(Writer& out, const std::string& group, const memory::MemoryState& state);
 memory::MemoryState read_memory_state(const Reader& in, const std::string& group);
+
+// A network's tensors by name (float or int64) under `group`, its arch as the group's attribute; shared by
+// checkpoints and bundles. Implemented in checkpoint.cpp.
+using NamedTensors = std::vector<std::pair<std::string, at::Tensor>>;
+void write_encoder_tensors(Writer& out, const std::string& group, const std::string& arch, const NamedTensors& tensors);
+// The arch and the tensors.
+std::pair<std::string, NamedTensors> read_encoder_tensors(const Reader& in, const std::string& group);
 
 }  // namespace ile::io::hdf5

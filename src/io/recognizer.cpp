@@ -2,14 +2,12 @@
 
 #include "hdf5_file.h"
 #include "ile/data/utf8.h"
-#include "ile/encoders/preprocess.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/bundle.h"
 #include "ile/learner/learner.h"
 
-#include <torch/csrc/jit/runtime/graph_executor.h>
-#include <torch/script.h>
-#include <torch/torch.h>
+#include "ile/descriptors/encoder_descriptor.h"
+#include "ile/io/checkpoint.h"
 
 #include <algorithm>
 #include <cstring>
@@ -31,20 +29,10 @@ struct Recognizer::State {
   std::vector<std::string> labels;
   std::unique_ptr<memory::ClusterMemory> memory;
   std::uint64_t next_view_id = 0;
-  std::unique_ptr<descriptors::Descriptor> static_descriptor;  // or the TorchScript encoder:
-  std::optional<torch::jit::Module> encoder;
-  int input_size = 0;
-  bool channels_last = true;
+  // The descriptor the run learned with: a static one, or the C++ encoder holding the bundle's tensors.
+  std::unique_ptr<descriptors::Descriptor> descriptor;
 
-  descriptors::Matrix describe(const std::vector<cv::Mat>& images) {
-    if (static_descriptor) return static_descriptor->describe(images);
-    c10::InferenceMode inference;
-    const at::Tensor inputs = encoders::to_input_batch(images, input_size, channels_last);
-    const at::Tensor embedding = encoder->forward({inputs}).toTensor().contiguous();
-    descriptors::Matrix described(embedding.size(0), embedding.size(1));
-    std::memcpy(described.data(), embedding.data_ptr<float>(), embedding.numel() * sizeof(float));
-    return described;
-  }
+  descriptors::Matrix describe(const std::vector<cv::Mat>& images) { return descriptor->describe(images); }
 };
 
 Recognizer::Recognizer(std::unique_ptr<State> state) : state_(std::move(state)) {}
@@ -92,25 +80,36 @@ Recognizer Recognizer::open(const fs::path& bundle) {
     state->next_view_id = std::max(state->next_view_id, cluster.view_id + 1);
 
   const nlohmann::json& d = manifest.at("descriptor");
+  descriptors::DescriptorConfig descriptor;
+  descriptor.kind = d.at("kind");
+  descriptor.size = d.at("size");
+  if (files.count("vocabulary") > 0) descriptor.vocabulary = files.at("vocabulary");
   if (d.contains("encoder")) {
+    const nlohmann::json& e = d.at("encoder");
+    descriptor.encoder.input_size = e.at("input_size");
+    descriptor.encoder.normalize = e.at("normalize");
+    descriptor.encoder.gap512 = e.at("gap512");
+    descriptor.encoder.channels_last = e.at("channels_last");
+    descriptor.encoder.optimize_inference = e.at("optimize_inference");
+  }
+  state->descriptor = descriptors::make_descriptor(descriptor);
+  if (auto* encoder = dynamic_cast<descriptors::EncoderDescriptor*>(state->descriptor.get())) {
     const fs::path& encoder_file = files.at("encoder");
-    // The profiling executor would re-optimise the module during its first calls; the plain interpreter runs
-    // every call alike, with the same kernels as LibTorch's eager mode (what the tests compare against).
-    torch::jit::setGraphExecutorOptimize(false);
+    const io::hdf5::Reader tensors(encoder_file);
+    if (!tensors.has_attribute("/", "format") ||
+        tensors.string_attribute("/", "format") != std::string(io::kBundleFormat) + "-encoder")
+      throw std::runtime_error(encoder_file.string() + ": not an ILE bundle encoder");
+    if (tensors.int_attribute("/", "version") != io::kBundleVersion)
+      throw std::runtime_error(encoder_file.string() + ": bundle encoder of another format version");
+    const auto [arch, named] = io::hdf5::read_encoder_tensors(tensors, "/encoder");
+    if (arch != encoder->encoder().arch())
+      throw std::runtime_error(encoder_file.string() + ": holds a " + arch + ", the manifest says " +
+                               encoder->encoder().arch());
     try {
-      state->encoder = torch::jit::load(encoder_file.string());
-    } catch (const c10::Error& e) {
-      throw std::runtime_error(encoder_file.string() + ": not a TorchScript module: " + e.what_without_backtrace());
+      io::restore_encoder(*encoder, named);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(encoder_file.string() + ": " + e.what());
     }
-    state->encoder->eval();
-    state->input_size = d.at("encoder").at("input_size");
-    state->channels_last = d.at("encoder").at("channels_last");
-  } else {
-    descriptors::DescriptorConfig descriptor;
-    descriptor.kind = d.at("kind");
-    descriptor.size = d.at("size");
-    if (files.count("vocabulary") > 0) descriptor.vocabulary = files.at("vocabulary");
-    state->static_descriptor = descriptors::make_descriptor(descriptor);
   }
   return Recognizer(std::move(state));
 }

@@ -82,7 +82,7 @@ TEST_F(Bundle, ACnnBundlePredictsLikeTheLearner) {
       " --descriptor.kind mobilenet_v2 --encoder.input_size 32 --learner.variant inc+d --memory.cap 8"
       " --memory.metric cosine");
   const fs::path bundle = export_bundle(checkpoint);
-  EXPECT_TRUE(fs::exists(bundle / "encoder.pt"));
+  EXPECT_TRUE(fs::exists(bundle / "encoder.h5"));
   expect_same_predictions(checkpoint, bundle, true);
 
   std::ifstream manifest(bundle / "manifest.json");
@@ -92,6 +92,25 @@ TEST_F(Bundle, ACnnBundlePredictsLikeTheLearner) {
   EXPECT_EQ(m["descriptor"]["encoder"]["input_size"], 32);
 }
 
+// A robot pipeline built in C++ has no Python: export, classify and teach must not need one.
+TEST_F(Bundle, ExportClassifyAndTeachRunWithoutPython) {
+  const fs::path checkpoint = run(" --descriptor.kind mobilenet_v2 --encoder.input_size 32 --learner.variant inc");
+  const std::string no_python = "PATH=/nonexistent ILE_PYTHON=/nonexistent/python3";
+  const fs::path bundle = dir_.path() / "bundle";
+  const auto exported = run_ile("export --checkpoint " + checkpoint.string() + " --out " + bundle.string(), no_python);
+  ASSERT_EQ(exported.status, 0) << exported.output;
+  cv::Mat view(32, 32, CV_8UC1, cv::Scalar(90));
+  const fs::path image = dir_.path() / "view.png";
+  cv::imwrite(image.string(), view);
+  std::string five;  // k = 5: five views of it outvote the garments
+  for (int i = 0; i < 5; ++i) five += " " + image.string();
+  const auto taught = run_ile("teach --bundle " + bundle.string() + " --label gray" + five, no_python);
+  ASSERT_EQ(taught.status, 0) << taught.output;
+  const auto classified = run_ile("classify --bundle " + bundle.string() + " " + image.string(), no_python);
+  ASSERT_EQ(classified.status, 0) << classified.output;
+  EXPECT_NE(classified.output.find(image.string() + ",gray,1.000,"), std::string::npos) << classified.output;
+}
+
 TEST_F(Bundle, ACnnBundleCarriesTheFinetunedWeightsAndGrownHead) {
   const fs::path checkpoint = run(
       " --descriptor.kind mobilenet_v2 --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 4"
@@ -99,10 +118,10 @@ TEST_F(Bundle, ACnnBundleCarriesTheFinetunedWeightsAndGrownHead) {
   expect_same_predictions(checkpoint, export_bundle(checkpoint), false);
 }
 
-TEST_F(Bundle, AStaticDescriptorBundleHasNoTorchScriptAndLearnsNewLabels) {
+TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
   const fs::path checkpoint = run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc+d --memory.cap 5");
   const fs::path bundle = export_bundle(checkpoint);
-  EXPECT_FALSE(fs::exists(bundle / "encoder.pt"));
+  EXPECT_FALSE(fs::exists(bundle / "encoder.h5"));
   expect_same_predictions(checkpoint, bundle, true);
 
   // A pattern unlike any garment, taught under a new label, is then recognised; the taught bundle persists.
@@ -211,8 +230,8 @@ TEST_F(Bundle, DamagedFilesAndInvalidManifestsAreRefused) {
   };
   ile::Recognizer::open(bundle);
 
-  flip_bytes(bundle / "encoder.pt", fs::file_size(bundle / "encoder.pt") / 2, 4);
-  expect_open_error("encoder.pt: its SHA-256 differs from the manifest's");
+  flip_bytes(bundle / "encoder.h5", fs::file_size(bundle / "encoder.h5") / 2, 4);
+  expect_open_error("encoder.h5: its SHA-256 differs from the manifest's");
   restore();
   flip_bytes(bundle / "memory.h5", fs::file_size(bundle / "memory.h5") - 64, 1);
   expect_open_error("memory.h5: its SHA-256 differs");

@@ -63,7 +63,7 @@ string(REGEX MATCH "[0-9]+\\.[0-9]+\\.[0-9]+" ILE_VERSION "${_ile_project}")
 if(NOT ILE_VERSION)
   set(ILE_VERSION "0.0.0")
 endif()
-add_compile_definitions(ILE_VERSION="${ILE_VERSION}" ILE_SCRIPTS_DIR="${ILE_SOURCE_DIR}/scripts" EIGEN_USE_BLAS)
+add_compile_definitions(ILE_VERSION="${ILE_VERSION}" EIGEN_USE_BLAS)
 include_directories(${ILE_SOURCE_DIR}/include ${ILE_SOURCE_DIR}/src ${CMAKE_CURRENT_SOURCE_DIR})
 
 # ASan + UBSan everywhere; a UBSan report aborts (a finding) instead of printing and going on.

@@ -75,9 +75,10 @@ def write_bundle_seeds():
     cnn = copy.deepcopy(valid)
     cnn["descriptor"] = {"kind": "mobilenet_v2", "size": 0, "encoder": {
         "arch": "mobilenet_v2", "input_size": 128, "normalize": True, "gap512": False, "channels_last": True,
+        "optimize_inference": False,
         "mean_rgb": [0.485, 0.456, 0.406], "std_rgb": [0.229, 0.224, 0.225],
         "input": "N x 3 x input_size x input_size float, RGB scaled to [0, 1], minus mean_rgb, over std_rgb"}}
-    cnn["files"]["encoder"] = {"name": "encoder.pt", "bytes": 1234, "sha256": "0" * 64}
+    cnn["files"]["encoder"] = {"name": "encoder.h5", "bytes": 1234, "sha256": "0" * 64}
     bow = copy.deepcopy(valid)
     bow["descriptor"] = {"kind": "bow_orb", "size": 64}
     bow["files"]["vocabulary"] = {"name": "vocabulary.yml", "bytes": 10, "sha256": "a" * 64}
@@ -108,7 +109,7 @@ def write_bundle_seeds():
         "self-named.json": json.dumps(self_named) + "\n",
         "old-version.json": json.dumps(old_version) + "\n",
         "static-with-encoder.json": json.dumps(static_with_encoder) + "\n",
-        "not-json.json": '{"format": "ile-bundle", "version": 2,\n',
+        "not-json.json": '{"format": "ile-bundle", "version": 3,\n',
     }
     for name, text in seeds.items():
         (folder / name).write_text(text)

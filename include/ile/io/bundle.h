@@ -6,17 +6,18 @@
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
-#include <functional>
 #include <string>
 
 // The export bundle a robot pipeline loads (format in checkpoints/README.md): manifest.json, memory.h5
 // (the memory and the label names, in one file so that teaching saves atomically), labels.json (the names,
-// for people) and, for CNN descriptors, encoder.pt (TorchScript, eval mode, frozen).
+// for people) and, for CNN descriptors, encoder.h5 (the network's tensors by name; ile::Recognizer rebuilds
+// the C++ encoder of the manifest's arch around them, so neither export nor deployment needs Python).
 namespace ile::io {
 
 inline constexpr const char* kBundleFormat = "ile-bundle";
 // 2: every file's size and SHA-256 in the manifest; the memory and labels files renamed at each teach.
-inline constexpr int kBundleVersion = 2;
+// 3: encoder.h5 (tensors) instead of a TorchScript encoder.pt.
+inline constexpr int kBundleVersion = 3;
 
 // The descriptor and memory a run's effective config describes (what `ile run` built).
 descriptors::DescriptorConfig descriptor_config_from(const nlohmann::json& config);
@@ -36,16 +37,11 @@ std::filesystem::path verified_bundle_file(const std::filesystem::path& bundle, 
 void write_bundle_memory(const std::filesystem::path& bundle, nlohmann::json& manifest,
                          const memory::MemoryState& memory, const std::vector<std::string>& label_names);
 
-// Turns a file of encoder tensors (torch::pickle_save of {"arch", "gap512", "normalize", "tensors"}) into a
-// TorchScript embedder at the second path; `ile export` runs scripts/export_torchscript.py for it.
-using TorchScriptMaker = std::function<void(const std::filesystem::path&, const std::filesystem::path&)>;
-
 // Whether `folder` holds a bundle manifest (so that `ile export` may replace it).
 bool is_bundle(const std::filesystem::path& folder);
 
 // Writes the bundle of `checkpoint` into `out`: a new folder, or one holding a bundle, which is replaced only
 // once the new one is complete. Anything else at `out` is refused unless `force`. Returns the manifest.
-nlohmann::json export_bundle(const Checkpoint& checkpoint, const std::filesystem::path& out,
-                             const TorchScriptMaker& make_torchscript, bool force = false);
+nlohmann::json export_bundle(const Checkpoint& checkpoint, const std::filesystem::path& out, bool force = false);
 
 }  // namespace ile::io

@@ -14,6 +14,10 @@
 #include <utility>
 #include <vector>
 
+namespace ile::descriptors {
+class EncoderDescriptor;
+}
+
 // Checkpoints of a run, written after every checkpoint.every batches: everything needed to continue as if
 // never interrupted. One HDF5 file each (format in checkpoints/README.md), written atomically.
 namespace ile::io {
@@ -40,6 +44,10 @@ struct Checkpoint {
 Checkpoint capture_checkpoint(learner::Learner& learner, const train::TwoPhaseFinetuner* finetuner,
                               const nlohmann::json& config, const std::string& variant,
                               const std::vector<std::string>& label_names, const eval::RunRecord& record);
+// Copies `tensors` (by name, as Checkpoint::encoder_tensors) into `encoder`, sizing its head first; throws
+// std::invalid_argument when one is missing, unknown or of another shape.
+void restore_encoder(descriptors::EncoderDescriptor& encoder,
+                     const std::vector<std::pair<std::string, at::Tensor>>& tensors);
 // Puts `checkpoint` back into a learner built from the same config; throws std::invalid_argument on a mismatch.
 void restore_checkpoint(const Checkpoint& checkpoint, learner::Learner& learner, train::TwoPhaseFinetuner* finetuner);
 
