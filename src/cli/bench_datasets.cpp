@@ -5,6 +5,8 @@
 
 #include "ile/data/image_pack.h"
 #include "ile/data/stream.h"
+#include "ile/dist/jobs.h"
+#include "ile/io/checkpoint.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/report.h"
 #include "ile/io/results.h"
@@ -15,6 +17,8 @@
 #include <chrono>
 #include <cstdio>
 #include <memory>
+#include <optional>
+#include <utility>
 
 // The thesis's benchmarks as commands: CORe50 (one stream) and MHRI (leave-one-user-out folds), and the
 // image-reading benchmark behind data.pack.
@@ -24,53 +28,73 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// The jobs are (seed, fold) in the order one process runs them. In data mode the ranks learn each fold together
+// and rank 0 writes; in jobs mode each rank learns and writes whole folds, and rank 0 merges the reports.
 void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
   ExperimentConfig c = given;
   const int threads = configure_threads(c.threads);
-  join_world(command, c.dist, experiment_config(command, c));
-  // Several ranks learn each fold together; rank 0 writes.
+  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
   const bool writes = dist::world().is_root();
   if (!writes) c.quiet = true;
-  if (writes) std::filesystem::remove(c.output_dir / "mhri.md");  // exists only for a protocol that finished
+  if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "mhri.md");  // only of a finished protocol
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
-  std::vector<io::FoldRun> runs;
-  nlohmann::json fold_results = nlohmann::json::array();
-  const std::vector<ExperimentConfig> seeds = seeded_runs(c);
-  for (std::size_t i = 0; i < c.seeds; ++i) {
-    ExperimentConfig one = seeds[i];
-    one.quiet = c.quiet;
-    const std::vector<data::Stream> folds = load_folds(one);
-    for (std::size_t f = 0; f < folds.size(); ++f) {
-      const data::Stream& fold = folds[f];
+  std::vector<ExperimentConfig> seeds = seeded_runs(c);
+  std::vector<std::vector<data::Stream>> folds;  // of each seed; images are read when learned
+  std::vector<std::pair<std::size_t, std::size_t>> jobs;  // (seed, fold)
+  std::vector<std::string> names;
+  for (std::size_t i = 0; i < seeds.size(); ++i) {
+    seeds[i].quiet = c.quiet;
+    folds.push_back(load_folds(seeds[i]));
+    for (std::size_t f = 0; f < folds[i].size(); ++f) {
+      const data::Stream& fold = folds[i][f];
       const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
-      const std::string name = c.seeds == 1 ? user : user + " seed " + std::to_string(one.seed);
-      spdlog::info("fold {}/{}{}: {}", f + 1, folds.size(),
-                   c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
-      const VariantRun run = run_variant(fold, one, one.variant);
-      const fs::path dir = seed_folder(c.output_dir / ("fold-" + user), c, i);
-      nlohmann::json config = experiment_config(command, one);
-      config["output"]["dir"] = dir.string();
-      const nlohmann::json context = {{"config", config},
-                                      {"stream", fold.description},
-                                      {"descriptor", run.descriptor},
-                                      {"memory", memory_table(run)},
-                                      {"runtime", runtime_json(threads)}};
-      if (!writes) continue;
-      const nlohmann::json results =
-          io::write_run_outputs(dir, run.record, context, one.variant + " - " + fold.description);
-      runs.push_back({name, run.record});
-      fold_results.push_back({{"fold", user},
-                              {"seed", one.seed},
-                              {"accuracy", run.record.steps.back().evaluation.accuracy},
-                              {"average_accuracy", results["final"]["average_accuracy"]},
-                              {"forgetting", results["final"]["forgetting"]},
-                              {"bwt", results["final"]["bwt"]},
-                              {"steps", run.record.steps.size()}});
-      spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds.size(), user,
-                   100 * run.record.steps.back().evaluation.accuracy);
+      jobs.emplace_back(i, f);
+      names.push_back(c.seeds == 1 ? user : user + " seed " + std::to_string(seeds[i].seed));
     }
   }
-  if (!writes) return;
+  dist::JobQueue queue(*sharing, "mhri", names);
+  while (const std::optional<std::size_t> job = queue.take()) {
+    const auto [i, f] = jobs[*job];
+    const ExperimentConfig& one = seeds[i];
+    const data::Stream& fold = folds[i][f];
+    const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
+    spdlog::info("fold {}/{}{}: {}", f + 1, folds[i].size(),
+                 c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
+    const VariantRun run = run_variant(fold, one, one.variant);
+    spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds[i].size(), user,
+                 100 * run.record.steps.back().evaluation.accuracy);
+    if (!writes) {
+      queue.finish(*job, "");
+      continue;
+    }
+    const fs::path dir = seed_folder(c.output_dir / ("fold-" + user), c, i);
+    nlohmann::json config = experiment_config(command, one);
+    config["output"]["dir"] = dir.string();
+    const nlohmann::json context = {{"config", config},
+                                    {"stream", fold.description},
+                                    {"descriptor", run.descriptor},
+                                    {"memory", memory_table(run)},
+                                    {"runtime", runtime_json(threads)}};
+    const nlohmann::json results =
+        io::write_run_outputs(dir, run.record, context, one.variant + " - " + fold.description);
+    const nlohmann::json fold_result = {{"fold", user},
+                                        {"seed", one.seed},
+                                        {"accuracy", run.record.steps.back().evaluation.accuracy},
+                                        {"average_accuracy", results["final"]["average_accuracy"]},
+                                        {"forgetting", results["final"]["forgetting"]},
+                                        {"bwt", results["final"]["bwt"]},
+                                        {"steps", run.record.steps.size()}};
+    queue.finish(*job, nlohmann::json{{"fold", fold_result}, {"record", io::run_record_json(run.record)}}.dump());
+  }
+  if (!writes || !sharing->is_root()) return;
+  std::vector<io::FoldRun> runs;
+  nlohmann::json fold_results = nlohmann::json::array();
+  const std::vector<std::string> texts = queue.results();
+  for (std::size_t job = 0; job < texts.size(); ++job) {
+    const nlohmann::json done = nlohmann::json::parse(texts[job]);
+    runs.push_back({names[job], io::run_record_from_json(done.at("record"))});
+    fold_results.push_back(done.at("fold"));
+  }
   std::vector<double> finals;
   for (const io::FoldRun& run : runs) finals.push_back(run.record.steps.back().evaluation.accuracy);
   const io::MeanStd summary = io::mean_std(finals);
@@ -159,7 +183,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   mhri_config->output_dir = "runs/mhri";
   add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
   add_seeds_option(*mhri, *mhri_config);
-  add_dist_options(*mhri, mhri_config->dist);
+  add_dist_options(*mhri, mhri_config->dist, true);
   mhri->fallthrough();
   mhri->footer(kConfigFooter);
   mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });

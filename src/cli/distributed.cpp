@@ -55,8 +55,9 @@ void add_dist_options(CLI::App& command, DistOptions& options, bool jobs) {
   if (!jobs) return;
   command
       .add_option("--dist.mode", options.mode,
-                  "data: the ranks run each experiment together; jobs: each rank runs whole variants and seeds "
-                  "alone, the next one when it is free (same results as one process running them in turn)")
+                  "data: the ranks run each experiment together; jobs: each rank runs whole jobs alone (ablate: "
+                  "variants x seeds; bench mhri: folds x seeds), the next one when it is free (same results as one "
+                  "process running them in turn)")
       ->transform(CLI::CheckedTransformer(std::map<std::string, DistMode>{{"data", DistMode::data},
                                                                           {"jobs", DistMode::jobs}}))
       ->default_str("data");

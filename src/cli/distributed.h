@@ -10,7 +10,8 @@
 namespace ile::cli {
 
 // How the ranks of a world share a command. data: they run each experiment together (sharded describing,
-// all-reduced gradients). jobs: each rank runs whole independent jobs (ablation variants and seeds) alone,
+// all-reduced gradients). jobs: each rank runs whole independent jobs (ablation variants, MHRI folds, and their
+// seeds) alone,
 // taking the next one from a queue when it is free.
 enum class DistMode { data, jobs };
 

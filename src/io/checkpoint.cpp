@@ -72,8 +72,19 @@ eval::Evaluation evaluation_from(const nlohmann::json& j) {
   return e;
 }
 
+descriptors::EncoderDescriptor* encoder_of(learner::Learner& learner) {
+  return dynamic_cast<descriptors::EncoderDescriptor*>(&learner.descriptor());
+}
+
+at::Generator& default_generator() {
+  static at::Generator generator = at::detail::getDefaultCPUGenerator();
+  return generator;
+}
+
+}  // namespace
+
 // Every field of the record, so that a resumed run's results.json equals an uninterrupted one's.
-nlohmann::json record_json(const eval::RunRecord& record) {
+nlohmann::json run_record_json(const eval::RunRecord& record) {
   nlohmann::json steps = nlohmann::json::array();
   for (const eval::StepRecord& s : record.steps) {
     nlohmann::json step = {{"step", s.step},
@@ -92,7 +103,7 @@ nlohmann::json record_json(const eval::RunRecord& record) {
           {"confusion", {{"labels", record.confusion.labels()}, {"counts", record.confusion.counts()}}}};
 }
 
-eval::RunRecord record_from(const nlohmann::json& j) {
+eval::RunRecord run_record_from_json(const nlohmann::json& j) {
   eval::RunRecord record;
   record.seconds = j.at("seconds");
   for (const nlohmann::json& step : j.at("steps")) {
@@ -113,17 +124,6 @@ eval::RunRecord record_from(const nlohmann::json& j) {
   record.confusion = eval::ConfusionMatrix::from_counts(confusion.at("labels"), confusion.at("counts"));
   return record;
 }
-
-descriptors::EncoderDescriptor* encoder_of(learner::Learner& learner) {
-  return dynamic_cast<descriptors::EncoderDescriptor*>(&learner.descriptor());
-}
-
-at::Generator& default_generator() {
-  static at::Generator generator = at::detail::getDefaultCPUGenerator();
-  return generator;
-}
-
-}  // namespace
 
 namespace hdf5 {
 
@@ -283,7 +283,7 @@ void write_checkpoint(const fs::path& file, const Checkpoint& c) {
     out.attribute("/", "variant", c.variant);
     out.attribute("/", "batches_done", static_cast<std::int64_t>(c.record.steps.size()));
     out.text("/config.json", c.config.dump());
-    out.text("/record.json", record_json(c.record).dump());
+    out.text("/record.json", run_record_json(c.record).dump());
     out.text("/labels.json", nlohmann::json(c.label_names).dump());
 
     write_memory_state(out, "/memory", c.memory);
@@ -327,7 +327,7 @@ Checkpoint read_checkpoint(const fs::path& file) {
   Checkpoint c;
   try {
     c.config = nlohmann::json::parse(in.text("/config.json"));
-    c.record = record_from(nlohmann::json::parse(in.text("/record.json")));
+    c.record = run_record_from_json(nlohmann::json::parse(in.text("/record.json")));
     c.label_names = nlohmann::json::parse(in.text("/labels.json")).get<std::vector<std::string>>();
   } catch (const nlohmann::json::exception& e) {
     throw std::runtime_error(file.string() + ": unreadable run record: " + e.what());

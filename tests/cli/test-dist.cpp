@@ -6,6 +6,8 @@
 #include "temp_dir.h"
 
 #include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <torch/torch.h>
 
 #include <signal.h>
@@ -221,6 +223,36 @@ TEST(Jobs, AnAblationSharedByTwoRanksWritesTheNumbersOfOneProcess) {
   EXPECT_EQ(ablation_numbers(dir.path() / "two" / "ablation.csv"), one);
   for (const char* variant : {"off", "inc", "inc+d", "inc+r"})
     EXPECT_TRUE(fs::exists(dir.path() / "two" / variant / "results.json")) << variant;
+}
+
+TEST(Jobs, MhriFoldsSharedByTwoRanksGiveTheReportOfOneProcess) {
+  TempDir dir("ile-test-dist");
+  const fs::path root = dir.path() / "mhri";
+  cv::RNG noise(7);
+  for (const std::string user : {"user1", "user2", "user3", "user4"})
+    for (int label = 0; label < 3; ++label)
+      for (int i = 0; i < 4; ++i) {
+        const fs::path folder = root / user / ("object" + std::to_string(label));
+        fs::create_directories(folder);
+        cv::Mat image(16, 16, CV_8UC3, cv::Scalar(60 + 60 * label, 120, 180 - 50 * label));
+        cv::Mat jitter(16, 16, CV_8UC3);
+        noise.fill(jitter, cv::RNG::UNIFORM, 0, 90);
+        cv::imwrite((folder / (std::to_string(i) + ".png")).string(), image + jitter);
+      }
+  const std::string mhri = "bench mhri --root " + root.string() +
+                           " --descriptor.kind hc_rgb --learner.variant inc+d --memory.cap 2 --seeds 2 --quiet";
+  const auto single = run_ile(mhri + " --output.dir " + (dir.path() / "one").string());
+  ASSERT_EQ(single.status, 0) << single.output;
+  const auto shared = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + mhri +
+                              " --dist.mode jobs --output.dir " + (dir.path() / "two").string());
+  ASSERT_EQ(shared.status, 0) << shared.output;
+  const nlohmann::json one = read_json(dir.path() / "one" / "mhri.json");
+  const nlohmann::json two = read_json(dir.path() / "two" / "mhri.json");
+  ASSERT_EQ(one["folds"].size(), 8U);  // 4 users x 2 seeds
+  EXPECT_EQ(two["folds"], one["folds"]);
+  EXPECT_EQ(two["accuracy_mean"], one["accuracy_mean"]);
+  EXPECT_TRUE(fs::exists(dir.path() / "two" / "mhri.md"));
+  EXPECT_TRUE(fs::exists(dir.path() / "two" / "fold-user3" / "seed-1" / "results.json"));
 }
 
 TEST(Jobs, ARankThatDiesDuringItsJobStopsRankZeroNamingIt) {

@@ -44,6 +44,11 @@ struct Checkpoint {
 Checkpoint capture_checkpoint(learner::Learner& learner, const train::TwoPhaseFinetuner* finetuner,
                               const nlohmann::json& config, const std::string& variant,
                               const std::vector<std::string>& label_names, const eval::RunRecord& record);
+// Every field of a run record but the label names and experiences (the stream's), as a checkpoint keeps it, and
+// back; the latter throws nlohmann::json::exception on a document of another shape.
+nlohmann::json run_record_json(const eval::RunRecord& record);
+eval::RunRecord run_record_from_json(const nlohmann::json& json);
+
 // Copies `tensors` (by name, as Checkpoint::encoder_tensors) into `encoder`, sizing its head first; throws
 // std::invalid_argument when one is missing, unknown or of another shape.
 void restore_encoder(descriptors::EncoderDescriptor& encoder,
