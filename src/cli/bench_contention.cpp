@@ -233,10 +233,7 @@ void bench_contention(const ContentionBench& b) {
       out["loads"][load][subject.name] = {{"describe", r.at("describe")}, {"step", r.at("step")},
                                           {"describe_ratio", describe_ratio}, {"step_ratio", step_ratio}};
     }
-  if (staged) {
-    write_bench_json(*staged, out, "contention");
-    std::printf("wrote %s\n", b.out.string().c_str());
-  }
+  if (staged) write_bench_json(*staged, out, "contention");
 }
 
 }  // namespace

@@ -292,10 +292,7 @@ void bench_dist(const DistBench& b) {
                                                      {"hours_10gbit_sync_batchnorm", hours[3]}};
     }
   }
-  if (staged) {
-    write_bench_json(*staged, out, "dist");
-    std::printf("wrote %s\n", b.out.string().c_str());
-  }
+  if (staged) write_bench_json(*staged, out, "dist");
 }
 
 }  // namespace

@@ -444,10 +444,7 @@ void bench_step(const StepBench& b) {
     result["pytorch_total"] = py_total;
   }
   result["ile_total"] = total_of(ile);
-  if (out) {
-    write_bench_json(*out, result, "step");
-    std::printf("wrote %s\n", b.out.string().c_str());
-  }
+  if (out) write_bench_json(*out, result, "step");
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -734,10 +731,7 @@ void bench_project(ProjectBench p) {
                 std::abs(error) <= 0.10 ? "within" : "NOT within");
     out["against"] = {{"file", p.against.string()}, {"stages", errors}, {"error", error}};
   }
-  if (staged) {
-    write_bench_json(*staged, out, "project-core50");
-    std::printf("wrote %s\n", p.out.string().c_str());
-  }
+  if (staged) write_bench_json(*staged, out, "project-core50");
 }
 
 void add_step_options(CLI::App& command, StepBench& b, bool measurement_only) {

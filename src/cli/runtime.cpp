@@ -330,6 +330,7 @@ void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::s
   result["bench"] = bench;
   io::write_file_atomically(out.path(), result.dump(2) + "\n");
   out.commit();
+  std::printf("wrote %s\n", out.target().string().c_str());
 }
 
 namespace {

@@ -57,7 +57,7 @@ inline constexpr double kMaxSeed = 4294967295.0;
 CLI::Option* add_force_flag(CLI::App& command, bool& force);
 // A benchmark's --out: JSON that names its benchmark ({"bench": "step", ...}), which a later --out replaces.
 io::OutputKind bench_json_output();
-// Writes `result` with its "bench" name into a staged --out and renames it into place.
+// Writes `result` with its "bench" name into a staged --out, renames it into place and prints "wrote FILE".
 void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench);
 
 // Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores; "auto" gives kAutoThreads.
