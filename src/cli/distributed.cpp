@@ -83,11 +83,15 @@ std::unique_ptr<dist::World> join_world(const CLI::App& command, const DistOptio
   std::unique_ptr<dist::World> shared = dist::connect(jobs ? world : dist::WorldConfig{});
   if (!jobs) dist::join(world);
   dist::World& joined = jobs ? *shared : dist::world();
+  // dist.mode cannot change results, but ranks that share the work in different ways would wait for each other.
+  const std::string mode = jobs ? "jobs" : "data";
+  const std::vector<std::string> modes = joined.all_gather_text("mode", mode);
   const std::vector<std::string> configs = joined.all_gather_text("config", config.dump());
   std::string refused;
   for (int r = 1; r < world.world_size; ++r) {
-    const std::vector<std::string> differences =
+    std::vector<std::string> differences =
         io::result_changing_differences(nlohmann::json::parse(configs[0]), nlohmann::json::parse(configs[r]));
+    if (modes[r] != modes[0]) differences.push_back("dist.mode: " + modes[0] + " -> " + modes[r]);
     if (differences.empty()) continue;
     refused += "\n  rank " + std::to_string(r) + ":";
     for (const std::string& difference : differences) refused += "\n    " + difference;

@@ -255,6 +255,24 @@ TEST(Jobs, MhriFoldsSharedByTwoRanksGiveTheReportOfOneProcess) {
   EXPECT_TRUE(fs::exists(dir.path() / "two" / "fold-user3" / "seed-1" / "results.json"));
 }
 
+TEST(Jobs, RanksThatShareTheWorkInDifferentWaysAreRefused) {
+  TempDir dir("ile-test-dist");
+  const int port = free_port();
+  const std::string ablation =
+      kAblation + kAblationEpochs + " --variants inc --dist.timeout 30 --output.dir " + dir.path().string();
+  const pid_t rank0 = start_ile(ablation + " --dist.mode jobs", dir.path() / "rank0.log", rank_environment(0, port));
+  const pid_t rank1 = start_ile(ablation + " --dist.mode data", dir.path() / "rank1.log", rank_environment(1, port));
+  for (const pid_t pid : {rank0, rank1}) {
+    const std::optional<int> status = wait_for(pid, std::chrono::seconds(40));
+    ASSERT_TRUE(status.has_value()) << "a rank hung";
+    EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0);
+  }
+  for (const char* log : {"rank0.log", "rank1.log"}) {
+    const std::string text = read_text(dir.path() / log);
+    EXPECT_NE(text.find("dist.mode: jobs -> data"), std::string::npos) << text;
+  }
+}
+
 TEST(Jobs, ARankThatDiesDuringItsJobStopsRankZeroNamingIt) {
   TempDir dir("ile-test-dist");
   const int port = free_port();
