@@ -40,7 +40,11 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
   std::vector<ExperimentConfig> seeds = seeded_runs(c);
   std::vector<std::vector<data::Stream>> folds;  // of each seed; images are read when learned
-  std::vector<std::pair<std::size_t, std::size_t>> jobs;  // (seed, fold)
+  struct FoldJob {
+    std::size_t seed, fold;
+    std::string user;  // the fold's test user
+  };
+  std::vector<FoldJob> jobs;
   std::vector<std::string> names;
   for (std::size_t i = 0; i < seeds.size(); ++i) {
     seeds[i].quiet = c.quiet;
@@ -48,16 +52,15 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
     for (std::size_t f = 0; f < folds[i].size(); ++f) {
       const data::Stream& fold = folds[i][f];
       const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
-      jobs.emplace_back(i, f);
+      jobs.push_back({i, f, user});
       names.push_back(c.seeds == 1 ? user : user + " seed " + std::to_string(seeds[i].seed));
     }
   }
   dist::JobQueue queue(*sharing, "mhri", names);
   while (const std::optional<std::size_t> job = queue.take()) {
-    const auto [i, f] = jobs[*job];
+    const auto& [i, f, user] = jobs[*job];
     const ExperimentConfig& one = seeds[i];
     const data::Stream& fold = folds[i][f];
-    const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
     spdlog::info("fold {}/{}{}: {}", f + 1, folds[i].size(),
                  c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
     const VariantRun run = run_variant(fold, one, one.variant);
