@@ -113,8 +113,7 @@ set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_
 
 # Registers tests/<stage>/test-<name>.cpp as one CTest executable. AVX2_PASS runs it a second time on oneDNN's
 # AVX2 kernels (DNNL_MAX_CPU_ISA), which sum in another order than AVX-512's: an AVX-512 machine then also
-# checks what an AVX2-only one computes. SERIAL runs it alone: its ranks time each other out, and two
-# OpenMP jobs on two cores slow each other down many times over.
+# checks what an AVX2-only one computes. SERIAL runs it alone: its ranks time each other out.
 function(ile_add_test stage name)
   cmake_parse_arguments(TEST "AVX2_PASS;SERIAL" "" "LIBS" ${ARGN})
   set(target test-${name})
@@ -122,13 +121,18 @@ function(ile_add_test stage name)
   target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_link_libraries(${target} PRIVATE ${TEST_LIBS} GTest::gtest_main)
   add_test(NAME ${target} COMMAND ${target})
-  set_tests_properties(${target} PROPERTIES ENVIRONMENT "${ILE_TEST_ENV}")
+  # `ctest -j2` runs two tests at once on two cores: one thread each, unless a test sets its own count, since
+  # two 2-thread OpenMP processes on two cores slow each other down many times over. A SERIAL test has both.
+  set(environment "${ILE_TEST_ENV}")
   if(TEST_SERIAL)
     set_tests_properties(${target} PROPERTIES RUN_SERIAL TRUE)
+  else()
+    list(APPEND environment "OMP_NUM_THREADS=1")
   endif()
+  set_tests_properties(${target} PROPERTIES ENVIRONMENT "${environment}")
   if(TEST_AVX2_PASS)
     add_test(NAME ${target}-avx2 COMMAND ${target})
-    set_tests_properties(${target}-avx2 PROPERTIES ENVIRONMENT "${ILE_TEST_ENV};DNNL_MAX_CPU_ISA=AVX2")
+    set_tests_properties(${target}-avx2 PROPERTIES ENVIRONMENT "${environment};DNNL_MAX_CPU_ISA=AVX2")
   endif()
 endfunction()
 

@@ -20,7 +20,7 @@ struct AblationOptions {
   std::vector<std::string> variants = {"off", "inc", "inc+d", "inc+r", "inc+d+r"};
 };
 
-// Each variant's own results go to output.dir/<variant>/ (with --seeds, output.dir/<variant>/seed-S/), the
+// Each variant's own results go to output.dir/<variant>/ (with repetitions, below it in repetition_folder), the
 // comparison to output.dir/.
 nlohmann::json write_variant(const CLI::App& command, const ExperimentConfig& c, const data::Stream& stream,
                              const VariantRun& run, const std::filesystem::path& dir) {
@@ -32,7 +32,7 @@ nlohmann::json write_variant(const CLI::App& command, const ExperimentConfig& c,
   return io::write_run_outputs(dir, run.record, context, run.variant + " - " + stream.description);
 }
 
-// The jobs are (seed, variant) in the order one process runs them; in jobs mode each rank runs the ones it
+// The jobs are (repetition, variant) in the order one process runs them; in jobs mode each rank runs the ones it
 // takes and writes their folders, and rank 0 writes the comparison from every job's results.json.
 void ablate(const CLI::App& command, const AblationOptions& o) {
   const ExperimentConfig& c = o.experiment;
@@ -40,28 +40,28 @@ void ablate(const CLI::App& command, const AblationOptions& o) {
   const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
   // In data mode only rank 0 writes; in jobs mode the process's world is of one and each rank writes its jobs.
   const bool writes = dist::world().is_root();
-  std::vector<ExperimentConfig> runs = seeded_runs(c);
+  std::vector<ExperimentConfig> runs = repetitions(c);
   std::vector<std::string> jobs;
   for (const ExperimentConfig& run : runs)
     for (const std::string& variant : o.variants)
-      jobs.push_back(c.seeds == 1 ? variant : variant + " seed " + std::to_string(run.seed));
+      jobs.push_back(runs.size() == 1 ? variant : variant + " " + repetition_name(c, run));
   if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "ablation.md");
   dist::JobQueue queue(*sharing, "ablate", jobs);
-  std::optional<std::size_t> loaded;  // the seed whose stream is in `stream`
+  std::optional<std::size_t> loaded;  // the repetition whose stream is in `stream`
   std::optional<data::Stream> stream;
   while (const std::optional<std::size_t> job = queue.take()) {
     const std::size_t i = *job / o.variants.size(), v = *job % o.variants.size();
     ExperimentConfig& one = runs[i];
     if (!dist::world().is_root()) one.quiet = true;
     if (loaded != i) {
-      log_seed(c, i, one);
+      log_repetition(c, i, runs.size(), one);
       stream = load_stream(one);
       loaded = i;
     }
     if (sharing->size() > 1) spdlog::info("job {}/{}: {}", *job + 1, jobs.size(), jobs[*job]);
     const VariantRun run = run_variant(*stream, one, o.variants[v]);
     const nlohmann::json results =
-        writes ? write_variant(command, one, *stream, run, seed_folder(c.output_dir / o.variants[v], c, i))
+        writes ? write_variant(command, one, *stream, run, repetition_folder(c.output_dir / o.variants[v], c, one))
                : nlohmann::json();
     queue.finish(*job, results.dump());
   }
@@ -87,7 +87,7 @@ void add_ablate_command(CLI::App& app) {
   auto o = std::make_shared<AblationOptions>();
   add_experiment_options(*command, o->experiment);
   add_seeds_option(*command, o->experiment);
-  add_dist_options(*command, o->experiment.dist, true);
+  add_dist_options(*command, o->experiment.dist);
   command->add_option("--variants", o->variants, "comma-separated variants")
       ->delimiter(',')
       ->check(CLI::IsMember(variant_names()))

@@ -38,7 +38,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
   if (!writes) c.quiet = true;
   if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "mhri.md");  // only of a finished protocol
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
-  std::vector<ExperimentConfig> seeds = seeded_runs(c);
+  std::vector<ExperimentConfig> seeds = repetitions(c);
   std::vector<std::vector<data::Stream>> folds;  // of each seed; images are read when learned
   struct FoldJob {
     std::size_t seed, fold;
@@ -70,7 +70,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
       queue.finish(*job, "");
       continue;
     }
-    const fs::path dir = seed_folder(c.output_dir / ("fold-" + user), c, i);
+    const fs::path dir = repetition_folder(c.output_dir / ("fold-" + user), c, one);
     nlohmann::json config = experiment_config(command, one);
     config["output"]["dir"] = dir.string();
     const nlohmann::json context = {{"config", config},
@@ -174,6 +174,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   core50_config->output_dir = "runs/core50";
   add_experiment_options(*core50, *core50_config, DataAliases::core50);
   add_resume_option(*core50, *core50_config);
+  add_seeds_option(*core50, *core50_config);
   add_dist_options(*core50, core50_config->dist);
   core50->fallthrough();
   core50->footer(kConfigFooter);
@@ -186,7 +187,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   mhri_config->output_dir = "runs/mhri";
   add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
   add_seeds_option(*mhri, *mhri_config);
-  add_dist_options(*mhri, mhri_config->dist, true);
+  add_dist_options(*mhri, mhri_config->dist);
   mhri->fallthrough();
   mhri->footer(kConfigFooter);
   mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });

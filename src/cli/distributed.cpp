@@ -29,7 +29,7 @@ extern char** environ;
 
 namespace ile::cli {
 
-void add_dist_options(CLI::App& command, DistOptions& options, bool jobs) {
+void add_dist_options(CLI::App& command, DistOptions& options) {
   dist::WorldConfig& world = options.world;
   command.add_option("--dist.world_size", world.world_size,
                      "ranks that run this experiment together (else $WORLD_SIZE, else 1); `ile launch` sets it")
@@ -52,12 +52,11 @@ void add_dist_options(CLI::App& command, DistOptions& options, bool jobs) {
                      "phase 2 normalises with the BatchNorm statistics of the whole minibatch, as one rank would "
                      "(SyncBatchNorm; costly here, see `ile bench dist`); false: each rank with its slice's")
       ->capture_default_str();
-  if (!jobs) return;
   command
       .add_option("--dist.mode", options.mode,
-                  "data: the ranks run each experiment together; jobs: each rank runs whole jobs alone (ablate: "
-                  "variants x seeds; bench mhri: folds x seeds), the next one when it is free (same results as one "
-                  "process running them in turn)")
+                  "data: the ranks run each experiment together; jobs: each rank runs whole jobs alone (run and "
+                  "bench core50: the data.run runs x seeds; ablate: variants x those; bench mhri: folds x seeds), "
+                  "the next one when it is free (same results as one process running them in turn)")
       ->transform(CLI::CheckedTransformer(std::map<std::string, DistMode>{{"data", DistMode::data},
                                                                           {"jobs", DistMode::jobs}}))
       ->default_str("data");

@@ -10,9 +10,8 @@
 namespace ile::cli {
 
 // How the ranks of a world share a command. data: they run each experiment together (sharded describing,
-// all-reduced gradients). jobs: each rank runs whole independent jobs (ablation variants, MHRI folds, and their
-// seeds) alone,
-// taking the next one from a queue when it is free.
+// all-reduced gradients). jobs: each rank runs whole independent jobs (CORe50 runs, ablation variants, MHRI
+// folds, and their seeds) alone, taking the next one from a queue when it is free.
 enum class DistMode { data, jobs };
 
 struct DistOptions {
@@ -20,9 +19,9 @@ struct DistOptions {
   DistMode mode = DistMode::data;
 };
 
-// --dist.world_size, --dist.rank, --dist.master_addr, --dist.master_port, --dist.timeout, --dist.sync_batchnorm,
-// and with `jobs` (a command whose work splits into jobs) --dist.mode.
-void add_dist_options(CLI::App& command, DistOptions& options, bool jobs = false);
+// --dist.world_size, --dist.rank, --dist.master_addr, --dist.master_port, --dist.timeout, --dist.sync_batchnorm
+// and --dist.mode.
+void add_dist_options(CLI::App& command, DistOptions& options);
 
 // Joins the world that the --dist.* flags describe, each unset one taken from torchrun's environment
 // (WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT) where set. Then every rank's `config` is compared with rank 0's:

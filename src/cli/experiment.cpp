@@ -8,6 +8,7 @@
 #include "ile/data/manifest.h"
 #include "ile/data/mhri.h"
 #include "ile/data/utf8.h"
+#include "ile/dist/jobs.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/cpu_isa.h"
 #include "ile/io/atomic_file.h"
@@ -17,6 +18,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <fstream>
 #include <memory>
 #include <optional>
@@ -24,6 +26,42 @@
 namespace ile::cli {
 
 namespace fs = std::filesystem;
+
+namespace {
+
+// "3", "0-9" or "0,3,5-7": distinct runs in the order given.
+std::vector<int> parse_data_runs(const std::string& text) {
+  const auto number = [&text](const std::string& part) {
+    std::size_t used = 0;
+    long value = -1;
+    try {
+      value = std::stol(part, &used);
+    } catch (const std::exception&) {
+    }
+    if (part.empty() || used != part.size() || value < 0 || value > 1000000 || part[0] == '+' || part[0] == '-')
+      throw std::invalid_argument("'" + text + "' is not a run, a range A-B or a comma-separated list of them");
+    return static_cast<int>(value);
+  };
+  std::vector<int> runs;
+  std::size_t begin = 0;
+  while (begin <= text.size()) {
+    const std::size_t comma = std::min(text.find(',', begin), text.size());
+    const std::string part = text.substr(begin, comma - begin);
+    const std::size_t dash = part.find('-', 1);
+    const int first = number(part.substr(0, dash));
+    const int last = dash == std::string::npos ? first : number(part.substr(dash + 1));
+    if (last < first) throw std::invalid_argument("'" + part + "': a range runs upwards, as in 0-9");
+    for (int run = first; run <= last; ++run) {
+      if (std::find(runs.begin(), runs.end(), run) != runs.end())
+        throw std::invalid_argument("'" + text + "' gives run " + std::to_string(run) + " twice");
+      runs.push_back(run);
+    }
+    begin = comma + 1;
+  }
+  return runs;
+}
+
+}  // namespace
 
 const std::vector<std::string>& variant_names() {
   static const std::vector<std::string> names = {"off", "off+r", "inc", "inc+d", "inc+r", "inc+d+r", "softmax"};
@@ -57,9 +95,23 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
         }
       })
       ->capture_default_str();
-  run.add_option(name("run", core50), c.core50.run, "core50: run<N> of the scenario")
-      ->check(count_within(0, 1e6))
-      ->capture_default_str();
+  run.add_option_function<std::string>(
+         name("run", core50),
+         [&c](const std::string& text) {
+           c.data_runs = parse_data_runs(text);
+           c.core50.run = c.data_runs.front();
+         },
+         "core50: run<N> of the scenario; several (0-9, or 0,3,5) are learned one after another into run-<N>/ "
+         "and compared in runs.md (each a job of its own with --dist.mode jobs)")
+      ->check([](const std::string& text) {
+        try {
+          parse_data_runs(text);
+          return std::string();
+        } catch (const std::invalid_argument& e) {
+          return std::string(e.what());
+        }
+      })
+      ->default_str("0");
   run.add_option("--data.label_level", c.core50.label_level,
                  "core50: object (50 labels, as listed) or category (10, from the path's object)")
       ->check(CLI::IsMember({"object", "category"}))
@@ -457,6 +509,7 @@ nlohmann::json experiment_config(const CLI::App& command, const ExperimentConfig
   config["run"]["seed"] = c.seed;
   config["train"]["seed"] = c.finetune.seed;
   config["data"]["seed"] = c.fashion.seed;
+  if (c.data_runs.size() == 1) config["data"]["run"] = c.data_runs.front();  // a repetition's run
   config["output"]["dir"] = c.output_dir.string();
   return config;
 }
@@ -470,7 +523,9 @@ void add_seeds_option(CLI::App& command, ExperimentConfig& c) {
       ->capture_default_str();
 }
 
-std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& c) {
+std::vector<ExperimentConfig> repetitions(const ExperimentConfig& c) {
+  if (c.data_runs.size() > 1 && c.source != "core50")
+    throw CLI::ValidationError("--data.run", "several runs are CORe50's, and data.source is " + c.source);
   const std::size_t last = c.seeds - 1;
   for (const auto& [key, seed] : {std::pair<const char*, std::uint64_t>{"run.seed", c.seed},
                                   {"train.seed", c.finetune.seed},
@@ -479,36 +534,50 @@ std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& c) {
       throw CLI::ValidationError("--seeds", std::to_string(c.seeds) + " runs would move " + key + " " +
                                                 std::to_string(seed) + " beyond " + fmt::format("{:.0f}", kMaxSeed) +
                                                 ", the largest seed: lower " + key + " or --seeds");
-  std::vector<ExperimentConfig> runs(c.seeds, c);
-  for (std::size_t i = 0; i < c.seeds; ++i) {
-    runs[i].seed += i;
-    runs[i].finetune.seed += i;
-    runs[i].fashion.seed += i;
-  }
+  std::vector<ExperimentConfig> runs;
+  for (const int data_run : c.data_runs)
+    for (std::size_t i = 0; i < c.seeds; ++i) {
+      ExperimentConfig& one = runs.emplace_back(c);
+      one.data_runs = {data_run};
+      one.core50.run = data_run;
+      one.seed += i;
+      one.finetune.seed += i;
+      one.fashion.seed += i;
+    }
   return runs;
 }
 
-void log_seed(const ExperimentConfig& c, std::size_t i, const ExperimentConfig& run) {
-  if (c.seeds > 1)
-    spdlog::info("seed {}/{}: run.seed {}, train.seed {}, data.seed {}", i + 1, c.seeds, run.seed, run.finetune.seed,
-                 run.fashion.seed);
+std::string repetition_name(const ExperimentConfig& c, const ExperimentConfig& one) {
+  std::string name;
+  if (c.data_runs.size() > 1) name = "run " + std::to_string(one.core50.run);
+  if (c.seeds > 1) name += (name.empty() ? "seed " : " seed ") + std::to_string(one.seed);
+  return name;
 }
 
-std::string for_each_seed(const ExperimentConfig& c,
-                          const std::function<void(const ExperimentConfig&, std::size_t, const data::Stream&)>& learn) {
+void log_repetition(const ExperimentConfig& c, std::size_t i, std::size_t count, const ExperimentConfig& one) {
+  if (count > 1)
+    spdlog::info("repetition {}/{}: {} (run.seed {}, train.seed {}, data.seed {})", i + 1, count,
+                 repetition_name(c, one), one.seed, one.finetune.seed, one.fashion.seed);
+}
+
+std::string for_each_repetition(const ExperimentConfig& c,
+                                const std::function<void(const ExperimentConfig&, const data::Stream&)>& learn) {
   std::string description;
-  const std::vector<ExperimentConfig> runs = seeded_runs(c);
+  const std::vector<ExperimentConfig> runs = repetitions(c);
   for (std::size_t i = 0; i < runs.size(); ++i) {
-    log_seed(c, i, runs[i]);
+    log_repetition(c, i, runs.size(), runs[i]);
     const data::Stream stream = load_stream(runs[i]);
     description = stream.description;
-    learn(runs[i], i, stream);
+    learn(runs[i], stream);
   }
   return description;
 }
 
-fs::path seed_folder(const fs::path& dir, const ExperimentConfig& c, std::size_t i) {
-  return c.seeds == 1 ? dir : dir / ("seed-" + std::to_string(c.seed + i));
+fs::path repetition_folder(const fs::path& dir, const ExperimentConfig& c, const ExperimentConfig& one) {
+  fs::path folder = dir;
+  if (c.data_runs.size() > 1) folder /= "run-" + std::to_string(one.core50.run);
+  if (c.seeds > 1) folder /= "seed-" + std::to_string(one.seed);
+  return folder;
 }
 
 namespace {
@@ -609,8 +678,8 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
   return results;
 }
 
-// A seed's results.json from an earlier --seeds run, refused (naming it) unless it ran what `one` would run.
-nlohmann::json finished_seed(const CLI::App& command, const ExperimentConfig& one) {
+// A repetition's results.json from an earlier run, refused (naming it) unless it ran what `one` would run.
+nlohmann::json finished_repetition(const CLI::App& command, const ExperimentConfig& one) {
   const fs::path file = one.output_dir / "results.json";
   nlohmann::json results = io::read_json_file(file);
   try {
@@ -632,21 +701,27 @@ nlohmann::json finished_seed(const CLI::App& command, const ExperimentConfig& on
 
 nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& given) {
   ExperimentConfig c = resolve_resume(command, given);
-  join_world(command, c.dist, experiment_config(command, c));
+  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
   if (!dist::world().is_root()) c.quiet = true;
-  if (c.seeds == 1) return run_one(command, c, c.output_dir);
-  // Every seed's folder is checked, and a finished seed read back, before the first seed learns.
-  std::vector<ExperimentConfig> runs = seeded_runs(c);
-  std::vector<nlohmann::json> results(c.seeds);
-  for (std::size_t i = 0; i < c.seeds; ++i) {
+  // In data mode only rank 0 writes; in jobs mode each rank writes the repetitions it learns, and rank 0 of the
+  // sharing world merges.
+  const bool merges = dist::world().is_root() && sharing->is_root();
+  std::vector<ExperimentConfig> runs = repetitions(c);
+  std::vector<nlohmann::json> finished(runs.size());
+  std::vector<std::string> names;
+  if (runs.size() == 1) {
+    runs[0] = c;  // learns in output.dir itself, and --resume needs its checkpoint
+    names.push_back("the run");
+  }
+  // Of several, every repetition's folder is checked, and a finished one read back, before the first learns.
+  for (std::size_t i = 0; runs.size() > 1 && i < runs.size(); ++i) {
     ExperimentConfig& one = runs[i];
-    one.output_dir = seed_folder(c.output_dir, c, i);
+    names.push_back(repetition_name(c, one));
+    one.output_dir = repetition_folder(c.output_dir, c, one);
     one.resume.clear();
-    if (!c.resume.empty()) {  // a finished seed is read back, one with a checkpoint continues, others start
+    if (!c.resume.empty()) {  // a finished one is read back, one with a checkpoint continues, others start
       if (fs::exists(one.output_dir / "results.json")) {
-        spdlog::info("seed {}/{}: finished earlier, reading {}", i + 1, c.seeds,
-                     (one.output_dir / "results.json").string());
-        results[i] = finished_seed(command, one);
+        finished[i] = finished_repetition(command, one);
         continue;
       }
       if (!io::CheckpointFolder(one.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
@@ -654,22 +729,35 @@ nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& g
       else
         one.overwrite = true;  // interrupted before its first checkpoint: leftovers of that start are replaced
     }
-    if (dist::world().is_root()) require_usable(io::RunFolder(one.output_dir), one, c.output_dir);
+    if (merges) require_usable(io::RunFolder(one.output_dir), one, c.output_dir);
   }
-  io::ComparedRun compared{c.variant, {}};
-  for (std::size_t i = 0; i < c.seeds; ++i) {
-    if (results[i].is_null()) {
-      log_seed(c, i, runs[i]);
-      results[i] = run_one(command, runs[i], c.output_dir);
+  dist::JobQueue queue(*sharing, "runs", names);
+  while (const std::optional<std::size_t> job = queue.take()) {
+    nlohmann::json results = finished[*job];
+    if (!results.is_null()) {
+      spdlog::info("repetition {}/{}: {}: finished earlier, reading {}", *job + 1, runs.size(), names[*job],
+                   (runs[*job].output_dir / "results.json").string());
+    } else {
+      if (sharing->size() > 1) spdlog::info("job {}/{}: {}", *job + 1, names.size(), names[*job]);
+      log_repetition(c, *job, runs.size(), runs[*job]);
+      results = run_one(command, runs[*job], c.output_dir);
     }
-    if (dist::world().is_root()) compared.seeds.push_back(io::run_summary(results[i]));
+    queue.finish(*job, results.dump());
   }
-  if (!dist::world().is_root()) return {};
-  const std::string title = c.variant + " over " + std::to_string(c.seeds) + " seeds - " +
-                            results.back().value("stream", "");
-  io::write_comparison(c.output_dir, "seeds", {compared}, title, "seeds.png", "");
-  spdlog::info("wrote {}", (c.output_dir / "seeds.md").string());
-  return results.back();
+  if (!merges) return {};
+  const std::vector<std::string> texts = queue.results();
+  const nlohmann::json last = nlohmann::json::parse(texts.back());
+  if (runs.size() == 1) return last;
+  io::ComparedRun compared{c.variant, {}};
+  for (const std::string& text : texts) compared.seeds.push_back(io::run_summary(nlohmann::json::parse(text)));
+  const bool data_runs = c.data_runs.size() > 1;
+  const std::string stem = data_runs ? "runs" : "seeds";
+  std::string over = data_runs ? std::to_string(c.data_runs.size()) + " runs" : "";
+  if (c.seeds > 1) over += (data_runs ? " x " : "") + std::to_string(c.seeds) + " seeds";
+  const std::string title = c.variant + " over " + over + " - " + last.value("stream", "");
+  io::write_comparison(c.output_dir, stem, {compared}, title, stem + ".png", "");
+  spdlog::info("wrote {}", (c.output_dir / (stem + ".md")).string());
+  return last;
 }
 
 }  // namespace ile::cli

@@ -48,6 +48,7 @@ struct ExperimentConfig {
   std::filesystem::path resume;      // a run's output.dir to continue from its newest valid checkpoint
   bool overwrite = false;            // replace an earlier run's files in output.dir instead of refusing
   std::size_t seeds = 1;             // --seeds: runs per variant, the i-th with every seed moved by i
+  std::vector<int> data_runs = {0};  // --data.run: the CORe50 runs to learn, one after another
   bool quiet = false;                // --quiet: no progress line
   DistOptions dist;                  // --dist.*: the ranks that run this experiment together
 };
@@ -63,23 +64,29 @@ enum class DataAliases { none, core50, mhri };
 void add_experiment_options(CLI::App& command, ExperimentConfig& config, DataAliases aliases = DataAliases::none);
 // Every --section.key option of `command` with its effective value, nested as {"section": {"key": value}}.
 nlohmann::json effective_config(const CLI::App& command);
-// effective_config with the seeds and output.dir of `config` (which --seeds moves away from the flags).
+// effective_config with the seeds, data.run and output.dir of `config` (a repetition's, which --seeds and
+// --data.run move away from the flags).
 nlohmann::json experiment_config(const CLI::App& command, const ExperimentConfig& config);
 
 // --seeds N, for run, ablate, forgetting and bench mhri.
 void add_seeds_option(CLI::App& command, ExperimentConfig& config);
-// The --seeds runs: the i-th (from 0) has run.seed, train.seed and data.seed each moved by i. Throws
-// CLI::ValidationError, before anything runs, when a moved seed would pass kMaxSeed.
-std::vector<ExperimentConfig> seeded_runs(const ExperimentConfig& config);
-// For each --seeds run (from 0): logs its seeds (with N > 1), loads its stream and calls `learn`. Returns the
-// last stream's description. For forgetting, whose probes share each seed's stream.
-std::string for_each_seed(const ExperimentConfig& config,
-                          const std::function<void(const ExperimentConfig& run, std::size_t i,
-                                                   const data::Stream& stream)>& learn);
-// Logs "seed i/N: run.seed ..., train.seed ..., data.seed ..." (i from 0) for a run of several seeds.
-void log_seed(const ExperimentConfig& config, std::size_t i, const ExperimentConfig& run);
-// Where the i-th seed's run writes below `dir`: `dir` itself for a single seed, else dir/seed-<run.seed>.
-std::filesystem::path seed_folder(const std::filesystem::path& dir, const ExperimentConfig& config, std::size_t i);
+// The repetitions of an experiment: each CORe50 run of --data.run (0-9 gives ten) times each of --seeds, runs
+// outer. The i-th seed (from 0) has run.seed, train.seed and data.seed each moved by i. Throws
+// CLI::ValidationError, before anything runs, when a moved seed would pass kMaxSeed, or for several data runs of
+// a source other than core50.
+std::vector<ExperimentConfig> repetitions(const ExperimentConfig& config);
+// "run 3 seed 5" (the parts that vary), empty for an experiment of one repetition.
+std::string repetition_name(const ExperimentConfig& config, const ExperimentConfig& one);
+// For each repetition: logs its name, loads its stream and calls `learn`. Returns the last stream's
+// description. For forgetting, whose probes share each repetition's stream.
+std::string for_each_repetition(const ExperimentConfig& config,
+                                const std::function<void(const ExperimentConfig& one, const data::Stream& stream)>& learn);
+// Logs "repetition i/N: run 3 seed 5 (run.seed ..., train.seed ..., data.seed ...)" when there are several.
+void log_repetition(const ExperimentConfig& config, std::size_t i, std::size_t count, const ExperimentConfig& one);
+// Where a repetition writes below `dir`: `dir` itself for one, else dir/run-<N>/ for several data runs, then
+// seed-<run.seed>/ for several seeds.
+std::filesystem::path repetition_folder(const std::filesystem::path& dir, const ExperimentConfig& config,
+                                        const ExperimentConfig& one);
 
 // The stream of data.source; mhri is a set of folds, see load_folds.
 data::Stream load_stream(const ExperimentConfig& config);
@@ -117,8 +124,10 @@ nlohmann::json memory_table(const VariantRun& run);
 void add_resume_option(CLI::App& command, ExperimentConfig& config);
 
 // `ile run` and `ile bench core50`: learn data.source's stream as learner.variant and write results; returns
-// the results.json document. With --seeds N, each seed's run goes to output.dir/seed-S/ (--resume continues
-// the unfinished ones) and output.dir/seeds.md, .csv and .png compare them.
+// the results.json document (of the last repetition; null on ranks that do not write). With several
+// repetitions (--seeds N, --data.run 0-9), each goes to its repetition_folder (--resume continues the
+// unfinished ones) and output.dir/seeds.md (runs.md for several data runs), .csv and .png compare them; with
+// --dist.mode jobs each rank learns whole repetitions.
 nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& config);
 
 }  // namespace ile::cli

@@ -29,7 +29,7 @@ void forgetting(const ExperimentConfig& c) {
   std::vector<io::ComparedRun> compared;
   for (const Probe& probe : probes) compared.push_back({probe.name, {}});
   const std::string description =
-      for_each_seed(c, [&](const ExperimentConfig& one, std::size_t, const data::Stream& stream) {
+      for_each_repetition(c, [&](const ExperimentConfig& one, const data::Stream& stream) {
         for (std::size_t p = 0; p < probes.size(); ++p) {
           const VariantRun run = run_variant(stream, one, probes[p].variant, probes[p].data);
           compared[p].seeds.push_back(

@@ -3,6 +3,7 @@
 #include "runtime.h"
 
 #include <opencv2/core/utils/logger.hpp>
+#include <spdlog/cfg/env.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
@@ -13,6 +14,8 @@ int main(int argc, char** argv) {
   ile::cli::configure_numerics();
   // Logs and errors go to stderr, so that stdout carries only results (classify's CSV, bench figures).
   spdlog::set_default_logger(spdlog::stderr_color_mt("ile"));
+  // SPDLOG_LEVEL=debug also logs the start of each phase of each step.
+  spdlog::cfg::load_env_levels();
   // ILE reports unreadable images itself, naming where they were listed; OpenCV's own warnings would repeat it.
   cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
   CLI::App app{"ILE: incrementally learned embeddings, continual object learning on CPUs", "ile"};

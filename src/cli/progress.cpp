@@ -164,6 +164,7 @@ void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
     case RunPhase::reembed: what = "re-embed"; break;
     case RunPhase::test: what = "test describe"; break;
   }
+  if (done == 0) spdlog::debug("{} step {}/{} {}: starts, {} views", name_, step_ + 1, plan_.size(), what, total);
   const std::string rate = unit && *unit > 0 ? fmt::format("{:.0f} views/s", 1.0 / *unit) : "– views/s";
   line_.show(fmt::format("{} step {}/{} {}: {}/{}, {}; ETA phase {}, step {}, run {}", name_, step_ + 1, plan_.size(),
                          what, done, total, rate, format_duration(phase_left), format_duration(step_left),

@@ -1,5 +1,7 @@
 #include "ile/dist/world.h"
 
+#include "store_client.h"
+
 #include <ATen/ATen.h>
 #include <torch/csrc/autograd/custom_function.h>
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
@@ -12,12 +14,14 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <stdexcept>
+#include <thread>
 
 namespace ile::dist {
 
@@ -65,7 +69,14 @@ class SoloWorld final : public World {
     return part;
   }
   std::vector<std::string> all_gather_text(const std::string&, const std::string& text) override { return {text}; }
+  int64_t heartbeats(int) const override { return 0; }
 };
+
+constexpr auto kBeat = std::chrono::seconds(1);
+// Long enough for a live rank to beat twice even on a loaded machine.
+constexpr auto kSilence = std::chrono::seconds(3);
+
+std::string beat_key(int rank) { return "beat/" + std::to_string(rank); }
 
 bool is_loopback(const std::string& address) {
   return address == "localhost" || address.rfind("127.", 0) == 0 || address == "::1";
@@ -94,6 +105,8 @@ class GlooWorld final : public World {
       gloo_options->threads = 1;
       group_ = c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("gloo", store_),
                                                            config.rank, config.world_size, gloo_options);
+      beat_store_ = store_client(config);
+      beat_ = std::thread([this] { beat(); });
     } catch (const std::exception& e) {
       throw std::runtime_error("dist: rank " + std::to_string(config.rank) + " of " +
                                std::to_string(config.world_size) + " could not join the world at " + where +
@@ -101,8 +114,17 @@ class GlooWorld final : public World {
     }
   }
 
+  ~GlooWorld() override {
+    stop_ = true;
+    if (beat_.joinable()) beat_.join();
+  }
+  GlooWorld(const GlooWorld&) = delete;
+  GlooWorld& operator=(const GlooWorld&) = delete;
+
   int rank() const override { return config_.rank; }
   int size() const override { return config_.world_size; }
+
+  int64_t heartbeats(int rank) const override { return store_->add(beat_key(rank), 0); }
 
   void all_reduce_sum(std::vector<at::Tensor>& tensors, const std::string& what) override {
     if (tensors.empty()) return;
@@ -171,13 +193,48 @@ class GlooWorld final : public World {
       body();
     } catch (const std::exception& e) {
       throw std::runtime_error("dist: " + what + " failed on rank " + std::to_string(rank()) + " of " +
-                               std::to_string(size()) + " (a peer died, hung past dist.timeout = " +
-                               std::to_string(config_.timeout_seconds) + " s, or left): " + e.what());
+                               std::to_string(size()) + ": " + stopped_peers() + ": " + e.what());
+    }
+  }
+
+  void beat() {
+    try {
+      while (!stop_) {
+        beat_store_->add(beat_key(config_.rank), 1);
+        constexpr auto kPoll = std::chrono::milliseconds(100);
+        for (auto slept = std::chrono::milliseconds(0); slept < kBeat && !stop_; slept += kPoll)
+          std::this_thread::sleep_for(kPoll);
+      }
+    } catch (const std::exception&) {
+      // Rank 0 (the store) is gone: the next collective or store call fails and says so.
+    }
+  }
+
+  // After a failed collective: which peers' heartbeats stay still for kSilence.
+  std::string stopped_peers() const {
+    try {
+      std::vector<int64_t> before;
+      for (int r = 0; r < size(); ++r) before.push_back(heartbeats(r));
+      std::this_thread::sleep_for(kSilence);
+      std::string stopped;
+      for (int r = 0; r < size(); ++r)
+        if (r != rank() && heartbeats(r) == before[r])
+          stopped += (stopped.empty() ? "rank " : ", rank ") + std::to_string(r);
+      if (stopped.empty())
+        return "every peer's heartbeat goes on, so one hung past dist.timeout = " +
+               std::to_string(config_.timeout_seconds) + " s or left the collective";
+      return stopped + " stopped (no heartbeat for " + std::to_string(kSilence.count()) + " s: died or was stopped)";
+    } catch (const std::exception&) {
+      return "rank 0 is gone (its store at " + config_.master_addr + ":" + std::to_string(config_.master_port) +
+             " does not answer)";
     }
   }
 
   c10::intrusive_ptr<c10d::TCPStore> store_;
   c10::intrusive_ptr<c10d::ProcessGroupGloo> group_;
+  c10::intrusive_ptr<c10d::TCPStore> beat_store_;
+  std::atomic<bool> stop_{false};
+  std::thread beat_;
 };
 
 struct DifferentiableSum : torch::autograd::Function<DifferentiableSum> {

@@ -101,4 +101,21 @@ inline nlohmann::json read_json(const std::filesystem::path& path) {
   return nlohmann::json::parse(in);
 }
 
+// A synthetic CORe50-shaped tree in `root`: 10 objects, sessions s1-s4 (s3 is test), 3 frames, 4 NICv2-style
+// batches in run0. With `second_run`, run1 holds run0's batches 1-3 in reverse order (batch 0 stays first).
+inline Command make_synthetic_core50(const std::filesystem::path& root, bool second_run = false) {
+  Command synth = run_ile("data synth-core50 --out " + root.string() +
+                          " --objects 10 --sessions 4 --frames 3 --size 32 --batches 4");
+  if (synth.status != 0 || !second_run) return synth;
+  const std::filesystem::path lists = root / "batches_filelists" / "NIC_v2_4";
+  std::filesystem::create_directories(lists / "run1");
+  std::filesystem::copy_file(lists / "run0" / "test_filelist.txt", lists / "run1" / "test_filelist.txt");
+  const std::vector<std::pair<std::string, std::string>> order = {
+      {"00", "00"}, {"03", "01"}, {"02", "02"}, {"01", "03"}};
+  for (const auto& [from, to] : order)
+    std::filesystem::copy_file(lists / "run0" / ("train_batch_" + from + "_filelist.txt"),
+                               lists / "run1" / ("train_batch_" + to + "_filelist.txt"));
+  return synth;
+}
+
 }  // namespace ile::testing

@@ -13,7 +13,9 @@ namespace {
 
 namespace fs = std::filesystem;
 using ile::testing::Command;
+using ile::testing::make_synthetic_core50;
 using ile::testing::read_json;
+using ile::testing::read_text;
 using ile::testing::run_ile;
 using ile::testing::TempDir;
 
@@ -35,12 +37,11 @@ TEST(DataDescribe, TablesTheOfficialNicV2Lists) {
   EXPECT_NE(command.output.find("44972 lines, sessions 3 7 10"), std::string::npos);
 }
 
-// A synthetic CORe50-shaped tree: 10 objects, sessions s1-s4 (s3 is test), 3 frames, 4 NICv2-style batches.
+// A synthetic CORe50-shaped tree of two runs (make_synthetic_core50).
 class SyntheticCore50 : public ::testing::Test {
  protected:
   void SetUp() override {
-    const Command synth = run_ile("data synth-core50 --out " + root().string() +
-                                  " --objects 10 --sessions 4 --frames 3 --size 32 --batches 4");
+    const Command synth = make_synthetic_core50(root(), true);
     ASSERT_EQ(synth.status, 0) << synth.output;
     ASSERT_NE(synth.output.find("SYNTHETIC"), std::string::npos) << synth.output;
   }
@@ -92,6 +93,45 @@ TEST_F(SyntheticCore50, DescribePackAndBenchCore50WithTheSameResultsFromFilesAnd
   EXPECT_EQ(files_results["config"]["data"]["scenario"], "nicv2_4");
   EXPECT_EQ(step_accuracies(files_results), step_accuracies(pack_results));
   EXPECT_EQ(files_results["final"]["clusters"], pack_results["final"]["clusters"]);
+}
+
+TEST_F(SyntheticCore50, SeveralRunsAreLearnedInTurnAndCompared) {
+  std::string arguments = core50_arguments();
+  arguments.replace(arguments.find(" --run 0"), 8, "");
+  const fs::path out = dir_.path() / "runs", single = dir_.path() / "run1";
+  const Command both = run_ile(arguments + " --run 0-1 --output.dir " + out.string());
+  ASSERT_EQ(both.status, 0) << both.output;
+  EXPECT_NE(both.output.find("repetition 2/2: run 1"), std::string::npos) << both.output;
+  const Command one = run_ile(arguments + " --run 1 --output.dir " + single.string());
+  ASSERT_EQ(one.status, 0) << one.output;
+  const nlohmann::json run1 = read_json(out / "run-1" / "results.json");
+  EXPECT_EQ(run1["config"]["data"]["run"], 1);
+  EXPECT_EQ(run1["config"]["output"]["dir"], (out / "run-1").string());
+  EXPECT_EQ(step_accuracies(run1), step_accuracies(read_json(single / "results.json")));
+  // Run 1 learns the batches in another order, so its steps see other labels than run 0's.
+  const nlohmann::json run0 = read_json(out / "run-0" / "results.json");
+  EXPECT_EQ(run0["config"]["data"]["run"], 0);
+  EXPECT_NE(run0["steps"][1]["seen_labels"], run1["steps"][1]["seen_labels"]);
+  const std::string table = read_text(out / "runs.md");
+  EXPECT_NE(table.find("over 2 runs"), std::string::npos) << table;
+  EXPECT_NE(table.find("| inc+d | 2 |"), std::string::npos) << table;
+  EXPECT_TRUE(fs::exists(out / "runs.csv"));
+
+  const Command resumed = run_ile(arguments + " --run 0-1 --resume " + out.string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_NE(resumed.output.find("repetition 2/2: run 1: finished earlier"), std::string::npos) << resumed.output;
+
+  for (const auto& [runs, refusal] : std::vector<std::pair<std::string, std::string>>{
+           {"1-0", "a range runs upwards"}, {"0,1,0", "gives run 0 twice"}, {"x", "is not a run, a range"}}) {
+    const Command refused = run_ile(arguments + " --run " + runs + " --output.dir " + (dir_.path() / "no").string());
+    EXPECT_NE(refused.status, 0) << runs;
+    EXPECT_NE(refused.output.find(refusal), std::string::npos) << refused.output;
+  }
+  const Command fashion = run_ile("run --data.run 0-1 --output.dir " + (dir_.path() / "no").string());
+  EXPECT_NE(fashion.status, 0);
+  EXPECT_NE(fashion.output.find("several runs are CORe50's, and data.source is fashion_mnist"), std::string::npos)
+      << fashion.output;
+  EXPECT_FALSE(fs::exists(dir_.path() / "no"));
 }
 
 TEST_F(SyntheticCore50, SubsampledTestAtIntermediateStepsAndBothAtTheEnd) {

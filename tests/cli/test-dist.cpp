@@ -83,55 +83,109 @@ TEST(Launch, RefusesAMissingCommandAndAMultiHostRunWithoutAPort) {
 // VGG16, which has no BatchNorm: a randomly initialised network with BatchNorm in training mode turns any
 // rounding into large differences (1 against 2 threads does too), so SyncBatchNorm is checked on its own in
 // tests/dist/test-world.cpp.
-TEST(DataParallel, TwoRanksLearnWhatOneRankLearns) {
-  TempDir dir("ile-test-dist");
-  const fs::path one = dir.path() / "one", two = dir.path() / "two";
-  const std::string run =
+// VGG16 (no BatchNorm, so nothing amplifies rounding) inc+d+r on 2 batches; its checkpoints are 546 MB, so only
+// the ones compared are written. The 1-rank run is the reference of every test here.
+class VggRun : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir("ile-test-dist-vgg");
+    const auto single = run_ile(kVggRun + " --checkpoint.every 2 --run.threads 1 --output.dir " + reference().string());
+    ASSERT_EQ(single.status, 0) << single.output;
+  }
+  static void TearDownTestSuite() { delete dir_; }
+  static fs::path reference() { return dir_->path() / "one"; }
+
+  // `dir`'s results and last checkpoint against the reference: the same clusters of the same views, accuracies
+  // within one test image of 100 (float rounding may move a near tie of k-NN), every network tensor within 1e-5
+  // of its largest value.
+  static void expect_reference_numbers(const fs::path& dir) {
+    const nlohmann::json a = read_json(reference() / "results.json"), b = read_json(dir / "results.json");
+    ASSERT_EQ(a["steps"].size(), 2U);
+    ASSERT_EQ(b["steps"].size(), 2U);
+    for (std::size_t i = 0; i < 2; ++i) {
+      EXPECT_NEAR(a["steps"][i]["accuracy"].get<double>(), b["steps"][i]["accuracy"].get<double>(), 0.011)
+          << "step " << i + 1;
+      EXPECT_EQ(a["steps"][i]["clusters"], b["steps"][i]["clusters"]) << "step " << i + 1;
+    }
+    const ile::io::Checkpoint x = ile::io::read_checkpoint(reference() / "checkpoints" / "step-000002.h5");
+    const ile::io::Checkpoint y = ile::io::read_checkpoint(dir / "checkpoints" / "step-000002.h5");
+    ASSERT_EQ(x.encoder_tensors.size(), y.encoder_tensors.size());
+    double worst = 0;
+    std::string worst_name;
+    for (std::size_t i = 0; i < x.encoder_tensors.size(); ++i) {
+      const at::Tensor& p = x.encoder_tensors[i].second;
+      const at::Tensor& q = y.encoder_tensors[i].second;
+      if (!p.is_floating_point()) {
+        EXPECT_TRUE(p.equal(q)) << x.encoder_tensors[i].first;
+        continue;
+      }
+      const double scale = std::max(1.0, p.abs().max().item<double>());
+      const double difference = (p - q).abs().max().item<double>() / scale;
+      if (difference > worst) worst = difference, worst_name = x.encoder_tensors[i].first;
+    }
+    EXPECT_LT(worst, 1e-5) << "largest difference of a network tensor, relative to its largest value: " << worst_name;
+    EXPECT_TRUE(x.memory.centroids.isApprox(y.memory.centroids, 1e-4F));
+    ASSERT_EQ(x.memory.clusters.size(), y.memory.clusters.size());
+    for (std::size_t i = 0; i < x.memory.clusters.size(); ++i) {  // the same clusters of the same views
+      EXPECT_EQ(x.memory.clusters[i].label, y.memory.clusters[i].label) << "cluster " << i;
+      EXPECT_EQ(x.memory.clusters[i].view_id, y.memory.clusters[i].view_id) << "cluster " << i;
+    }
+  }
+
+  static inline const std::string kVggRun =
       "run --data.train_per_class 10 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
       " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 5 --memory.policy random"
-      " --train.head_epochs 1 --train.all_epochs 1 --train.augment true --dist.sync_batchnorm true --quiet"
-      " --checkpoint.every 2";  // VGG16's checkpoints are 546 MB: only the last one is compared
-  const auto single = run_ile(run + " --run.threads 1 --output.dir " + one.string());
-  ASSERT_EQ(single.status, 0) << single.output;
-  const auto launched = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + run + " --output.dir " +
-                                two.string());
+      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --dist.sync_batchnorm true --quiet";
+  static inline TempDir* dir_ = nullptr;
+};
+
+TEST_F(VggRun, TwoRanksLearnWhatOneRankLearns) {
+  const fs::path two = dir_->path() / "two";
+  const auto launched = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + kVggRun +
+                                " --checkpoint.every 2 --output.dir " + two.string());
   ASSERT_EQ(launched.status, 0) << launched.output;
   EXPECT_NE(launched.output.find("[rank 0]"), std::string::npos);
+  EXPECT_EQ(read_json(reference() / "results.json")["runtime"]["ranks"], 1);
+  EXPECT_EQ(read_json(two / "results.json")["runtime"]["ranks"], 2);
+  expect_reference_numbers(two);
+}
 
-  const nlohmann::json a = read_json(one / "results.json"), b = read_json(two / "results.json");
-  EXPECT_EQ(a["runtime"]["ranks"], 1);
-  EXPECT_EQ(b["runtime"]["ranks"], 2);
-  ASSERT_EQ(a["steps"].size(), 2U);
-  ASSERT_EQ(b["steps"].size(), 2U);
-  for (std::size_t i = 0; i < 2; ++i) {
-    // 100 test images: float rounding may move a near tie of k-NN, not more.
-    EXPECT_NEAR(a["steps"][i]["accuracy"].get<double>(), b["steps"][i]["accuracy"].get<double>(), 0.011)
-        << "step " << i + 1;
-    EXPECT_EQ(a["steps"][i]["clusters"], b["steps"][i]["clusters"]) << "step " << i + 1;
-  }
-  const ile::io::Checkpoint x = ile::io::read_checkpoint(one / "checkpoints" / "step-000002.h5");
-  const ile::io::Checkpoint y = ile::io::read_checkpoint(two / "checkpoints" / "step-000002.h5");
-  ASSERT_EQ(x.encoder_tensors.size(), y.encoder_tensors.size());
-  double worst = 0;
-  std::string worst_name;
-  for (std::size_t i = 0; i < x.encoder_tensors.size(); ++i) {
-    const at::Tensor& p = x.encoder_tensors[i].second;
-    const at::Tensor& q = y.encoder_tensors[i].second;
-    if (!p.is_floating_point()) {
-      EXPECT_TRUE(p.equal(q)) << x.encoder_tensors[i].first;
-      continue;
-    }
-    const double scale = std::max(1.0, p.abs().max().item<double>());
-    const double difference = (p - q).abs().max().item<double>() / scale;
-    if (difference > worst) worst = difference, worst_name = x.encoder_tensors[i].first;
-  }
-  EXPECT_LT(worst, 1e-5) << "largest difference of a network tensor, relative to its largest value: " << worst_name;
-  EXPECT_TRUE(x.memory.centroids.isApprox(y.memory.centroids, 1e-4F));
-  ASSERT_EQ(x.memory.clusters.size(), y.memory.clusters.size());
-  for (std::size_t i = 0; i < x.memory.clusters.size(); ++i) {  // the same clusters of the same views
-    EXPECT_EQ(x.memory.clusters[i].label, y.memory.clusters[i].label) << "cluster " << i;
-    EXPECT_EQ(x.memory.clusters[i].view_id, y.memory.clusters[i].view_id) << "cluster " << i;
-  }
+// kill -9 of rank 1 in the second batch's phase 2: rank 0 fails naming rank 1 and the collective, and the
+// 2-rank checkpoint of the first batch resumes on 1 rank to the uninterrupted run's numbers.
+TEST_F(VggRun, ARankKilledInPhaseTwoStopsItsPeerAndTheRunResumesOnOneRank) {
+  const fs::path killed = dir_->path() / "killed";
+  const int port = free_port();
+  const std::string run = kVggRun + " --run.threads 1 --dist.timeout 20 --output.dir " + killed.string();
+  std::vector<std::string> environment = rank_environment(0, port);
+  environment.push_back("SPDLOG_LEVEL=debug");  // logs each phase's start
+  fs::create_directories(killed);
+  const pid_t rank0 = start_ile(run, dir_->path() / "rank0.log", environment);
+  const pid_t rank1 = start_ile(run, dir_->path() / "rank1.log", rank_environment(1, port));
+  const std::string phase_two = "step 2/2 phase 2 epoch 1/2: starts";
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+  while (read_text(dir_->path() / "rank0.log").find(phase_two) == std::string::npos &&
+         std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_NE(read_text(dir_->path() / "rank0.log").find(phase_two), std::string::npos)
+      << read_text(dir_->path() / "rank0.log");
+  kill(rank1, SIGKILL);
+  waitpid(rank1, nullptr, 0);
+  const auto killed_at = std::chrono::steady_clock::now();
+  const std::optional<int> status = wait_for(rank0, std::chrono::seconds(90));
+  ASSERT_TRUE(status.has_value()) << "rank 0 outlived its dead peer by 90 s";
+  EXPECT_LT(std::chrono::steady_clock::now() - killed_at, std::chrono::seconds(20 + 10));  // dist.timeout + 10 s
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0);
+  const std::string log = read_text(dir_->path() / "rank0.log");
+  EXPECT_NE(log.find("dist: all_reduce of gradients failed on rank 0 of 2: rank 1 stopped"), std::string::npos)
+      << log;
+  EXPECT_FALSE(fs::exists(killed / "results.json"));
+  EXPECT_FALSE(fs::exists(killed / "checkpoints" / "step-000002.h5"));
+
+  const auto resumed = run_ile(kVggRun + " --run.threads 1 --resume " + killed.string());
+  ASSERT_EQ(resumed.status, 0) << resumed.output;
+  EXPECT_NE(resumed.output.find("after 1 batches"), std::string::npos) << resumed.output;
+  EXPECT_EQ(read_json(killed / "results.json")["runtime"]["ranks"], 1);
+  expect_reference_numbers(killed);
 }
 
 TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKey) {
@@ -153,33 +207,6 @@ TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKey) {
     EXPECT_NE(text.find("memory.cap: 10 -> 9"), std::string::npos) << text;
   }
   EXPECT_FALSE(fs::exists(dir.path() / "results.json"));
-}
-
-TEST(DataParallel, ADeadRankStopsItsPeerAndTheCheckpointResumesOnOneRank) {
-  TempDir dir("ile-test-dist");
-  const int port = free_port();
-  const std::string run = kRun + " --dist.timeout 20 --output.dir " + dir.path().string();
-  const pid_t rank0 = start_ile(run, dir.path() / "rank0.log", rank_environment(0, port));
-  const pid_t rank1 = start_ile(run, dir.path() / "rank1.log", rank_environment(1, port));
-  const fs::path first = dir.path() / "checkpoints" / "step-000001.h5";
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-  while (!fs::exists(first) && std::chrono::steady_clock::now() < deadline)
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  ASSERT_TRUE(fs::exists(first)) << read_text(dir.path() / "rank0.log");
-  kill(rank1, SIGKILL);
-  waitpid(rank1, nullptr, 0);
-  const auto killed = std::chrono::steady_clock::now();
-  const std::optional<int> status = wait_for(rank0, std::chrono::seconds(90));
-  ASSERT_TRUE(status.has_value()) << "rank 0 outlived its dead peer by 90 s";
-  EXPECT_LT(std::chrono::steady_clock::now() - killed, std::chrono::seconds(45));  // dist.timeout 20 s + a step
-  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0);
-  const std::string log = read_text(dir.path() / "rank0.log");
-  EXPECT_NE(log.find("dist: "), std::string::npos) << log;
-  EXPECT_NE(log.find("failed on rank 0 of 2"), std::string::npos) << log;
-
-  const auto resumed = run_ile(kRun + " --resume " + dir.path().string());
-  ASSERT_EQ(resumed.status, 0) << resumed.output;
-  EXPECT_EQ(read_json(dir.path() / "results.json")["steps"].size(), 5U);
 }
 
 // A small ablation; its +r jobs take a few seconds on one thread with `kAblationEpochs`.
@@ -253,6 +280,38 @@ TEST(Jobs, MhriFoldsSharedByTwoRanksGiveTheReportOfOneProcess) {
   EXPECT_EQ(two["accuracy_mean"], one["accuracy_mean"]);
   EXPECT_TRUE(fs::exists(dir.path() / "two" / "mhri.md"));
   EXPECT_TRUE(fs::exists(dir.path() / "two" / "fold-user3" / "seed-1" / "results.json"));
+}
+
+TEST(Jobs, Core50RunsSharedByTwoRanksGiveTheNumbersOfOneProcess) {
+  TempDir dir("ile-test-dist");
+  const fs::path root = dir.path() / "synth";
+  const auto synth = ile::testing::make_synthetic_core50(root, true);
+  ASSERT_EQ(synth.status, 0) << synth.output;
+  const std::string runs = "run --data.source core50 --data.root " + root.string() + " --data.filelists " +
+                           (root / "batches_filelists").string() +
+                           " --data.scenario nicv2_4 --data.run 0-1 --seeds 2 --descriptor.kind hc_rgb"
+                           " --memory.cap 4 --learner.variant inc+d --quiet";
+  const auto single = run_ile(runs + " --output.dir " + (dir.path() / "one").string());
+  ASSERT_EQ(single.status, 0) << single.output;
+  const auto shared = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + runs +
+                              " --dist.mode jobs --output.dir " + (dir.path() / "two").string());
+  ASSERT_EQ(shared.status, 0) << shared.output;
+  EXPECT_NE(shared.output.find("job 4/4: run 1 seed 1"), std::string::npos) << shared.output;
+  const std::vector<std::string> one = ablation_numbers(dir.path() / "one" / "runs.csv");
+  ASSERT_EQ(one.size(), 2U) << "the header and one row of 4 repetitions";
+  EXPECT_EQ(one[1].substr(0, 8), "inc+d,4,");
+  EXPECT_EQ(ablation_numbers(dir.path() / "two" / "runs.csv"), one);
+  for (const char* run : {"run-0", "run-1"})
+    for (const char* seed : {"seed-0", "seed-1"}) {
+      const nlohmann::json a = read_json(dir.path() / "one" / run / seed / "results.json");
+      const nlohmann::json b = read_json(dir.path() / "two" / run / seed / "results.json");
+      ASSERT_EQ(a["steps"].size(), 4U);
+      ASSERT_EQ(b["steps"].size(), 4U);
+      for (std::size_t i = 0; i < 4; ++i) {
+        EXPECT_EQ(a["steps"][i]["accuracy"], b["steps"][i]["accuracy"]) << run << "/" << seed << " step " << i + 1;
+        EXPECT_EQ(a["steps"][i]["clusters"], b["steps"][i]["clusters"]) << run << "/" << seed << " step " << i + 1;
+      }
+    }
 }
 
 TEST(Jobs, RanksThatShareTheWorkInDifferentWaysAreRefused) {

@@ -428,7 +428,7 @@ TEST_F(RunCommand, ASeededRunResumesTheSeedsThatDidNotFinish) {
       << again.output;
   const Command resumed = run_ile(arguments + " --resume " + out.string());
   ASSERT_EQ(resumed.status, 0) << resumed.output;
-  EXPECT_NE(resumed.output.find("seed 1/2: finished earlier"), std::string::npos) << resumed.output;
+  EXPECT_NE(resumed.output.find("repetition 1/2: seed 0: finished earlier"), std::string::npos) << resumed.output;
   EXPECT_NE(resumed.output.find("resuming from " + (out / "seed-1" / "checkpoints").string()), std::string::npos)
       << resumed.output;
   const Command changed = run_ile(arguments + " --memory.k 3 --resume " + out.string());

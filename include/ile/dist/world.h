@@ -43,8 +43,9 @@ class World {
   bool is_root() const { return rank() == 0; }
   const WorldConfig& config() const { return config_; }
 
-  // Collectives, in place, named by `what` in the error a failed or timed-out peer raises
-  // ("all_reduce of phase-2 gradients on rank 1 of 2: ..."). Every rank must call the same ones in order.
+  // Collectives, in place, named by `what` in the error a failed or timed-out peer raises, which also names the
+  // peers whose heartbeat stopped ("dist: all_reduce of gradients failed on rank 0 of 2: rank 1 stopped ...").
+  // Every rank must call the same ones in order.
   virtual void all_reduce_sum(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
   virtual void all_reduce_max(at::Tensor& tensor, const std::string& what) = 0;
   virtual void broadcast_from_root(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
@@ -53,6 +54,10 @@ class World {
                                      const std::string& what) = 0;
   // Each rank's `text` (rank order), exchanged through the store.
   virtual std::vector<std::string> all_gather_text(const std::string& key, const std::string& text) = 0;
+  // How often `rank` has beaten so far: in a world of several, every rank's process beats once a second from a
+  // thread of its own, so a count that stops moving belongs to a rank that died or was stopped (a world of one
+  // returns 0). Throws std::runtime_error when rank 0's store does not answer.
+  virtual int64_t heartbeats(int rank) const = 0;
 
  protected:
   explicit World(WorldConfig config) : config_(std::move(config)) {}
