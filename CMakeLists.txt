@@ -12,8 +12,9 @@ if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
 endif()
 
-# Everywhere alike, so that the stages' precompiled headers stay compatible.
-add_compile_definitions(ILE_VERSION="${PROJECT_VERSION}")
+# Everywhere alike, so that the stages' precompiled headers stay compatible and Eigen compiles one way in every
+# target: its products go to BLAS (OpenBLAS here).
+add_compile_definitions(ILE_VERSION="${PROJECT_VERSION}" EIGEN_USE_BLAS)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(BLAS REQUIRED)
@@ -34,8 +35,8 @@ find_path(DNNL_INCLUDE_DIR dnnl.hpp REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)
 
 # One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow
-# data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> cli. dist (LibTorch's
-# c10d only) is below train and learner, which shard their work over its ranks.
+# data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> experiment -> cli -> lab. dist
+# (LibTorch's c10d only) is below train and learner, which shard their work over its ranks.
 function(ile_add_stage name)
   cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
   add_library(ile_${name} STATIC ${STAGE_SOURCES})
@@ -46,8 +47,7 @@ endfunction()
 
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
-          src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/synth_core50.cpp src/data/sha256.cpp
-          src/data/utf8.cpp
+          src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/sha256.cpp src/data/utf8.cpp
   DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5 OpenSSL::Crypto)
 ile_add_stage(vision
   SOURCES src/vision/image.cpp
@@ -67,7 +67,7 @@ ile_add_stage(dist
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
           src/descriptors/bow_orb.cpp src/descriptors/encoder_descriptor.cpp src/descriptors/factory.cpp
-  DEPS ile_encoders Eigen3::Eigen opencv_features2d opencv_objdetect)
+  DEPS ile_encoders Eigen3::Eigen ${BLAS_LIBRARIES} opencv_features2d opencv_objdetect)
 ile_add_stage(train
   SOURCES src/train/finetuner.cpp src/train/softmax_regression.cpp
   DEPS ile_descriptors ile_memory ile_dist)
@@ -76,7 +76,6 @@ target_precompile_headers(ile_train REUSE_FROM ile_encoders)
 ile_add_stage(memory
   SOURCES src/memory/metric.cpp src/memory/cluster_memory.cpp
   DEPS Eigen3::Eigen ${BLAS_LIBRARIES})
-target_compile_definitions(ile_memory PUBLIC EIGEN_USE_BLAS)
 # Private: OpenMP's flags would otherwise reach every dependent and invalidate their precompiled headers.
 target_link_libraries(ile_memory PRIVATE OpenMP::OpenMP_CXX)
 ile_add_stage(learner
@@ -92,16 +91,32 @@ ile_add_stage(io
   DEPS ile_eval nlohmann_json::nlohmann_json)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)
 
-add_executable(ile
-  src/cli/main.cpp src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp
-  src/cli/forgetting.cpp src/cli/info.cpp src/cli/bench.cpp src/cli/vocab.cpp
-  src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp src/cli/bench_datasets.cpp src/cli/export.cpp
-  src/cli/bench_step.cpp src/cli/report.cpp src/cli/progress.cpp src/cli/distributed.cpp
-  src/cli/bench_dist.cpp
-  src/cli/bench_contention.cpp)
+# What an experiment is, apart from how the command line asks for it.
+ile_add_stage(experiment
+  SOURCES src/experiment/variant.cpp
+  DEPS ile_learner)
+
+# The command line: every product command, as a library so that the lab can build on it.
+ile_add_stage(cli
+  SOURCES src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp src/cli/forgetting.cpp
+          src/cli/info.cpp src/cli/vocab.cpp src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp
+          src/cli/export.cpp src/cli/report.cpp src/cli/progress.cpp src/cli/distributed.cpp
+  DEPS ile_io ile_experiment spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus)
+target_precompile_headers(ile_cli PRIVATE <torch/torch.h>)
+
+# The lab, apart from the product: the benchmarks and the synthetic CORe50 generator. It builds on cli; nothing
+# of the product includes it, and only the `ile` executable links it.
+ile_add_stage(lab
+  SOURCES src/lab/synth_core50.cpp src/lab/synth_core50_command.cpp src/lab/bench_support.cpp src/lab/bench.cpp
+          src/lab/bench_classify.cpp src/lab/bench_datasets.cpp src/lab/bench_step.cpp src/lab/bench_dist.cpp
+          src/lab/bench_contention.cpp
+  DEPS ile_cli)
+target_include_directories(ile_lab PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_precompile_headers(ile_lab REUSE_FROM ile_cli)
+
+add_executable(ile src/cli/main.cpp)
 target_compile_options(ile PRIVATE -Wall -Wextra)
-target_link_libraries(ile PRIVATE ile_io ile_train spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus ${TORCH_LIBRARIES})
-target_precompile_headers(ile PRIVATE <torch/torch.h>)
+target_link_libraries(ile PRIVATE ile_cli ile_lab)
 
 enable_testing()
 find_program(ILE_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)  # Debian's, which has torch
@@ -115,11 +130,14 @@ set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_
 # AVX2 kernels (DNNL_MAX_CPU_ISA), which sum in another order than AVX-512's: an AVX-512 machine then also
 # checks what an AVX2-only one computes. SERIAL runs it alone: its ranks time each other out.
 function(ile_add_test stage name)
-  cmake_parse_arguments(TEST "AVX2_PASS;SERIAL" "" "LIBS" ${ARGN})
+  cmake_parse_arguments(TEST "AVX2_PASS;SERIAL;TORCH" "" "LIBS" ${ARGN})
   set(target test-${name})
   add_executable(${target} tests/${stage}/test-${name}.cpp)
   target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_link_libraries(${target} PRIVATE ${TEST_LIBS} GTest::gtest_main)
+  if(TEST_TORCH)  # the test includes torch/torch.h: the stages' precompiled one saves a minute a test
+    target_precompile_headers(${target} REUSE_FROM ile_encoders)
+  endif()
   add_test(NAME ${target} COMMAND ${target})
   # `ctest -j2` runs two tests at once on two cores: one thread each, unless a test sets its own count, since
   # two 2-thread OpenMP processes on two cores slow each other down many times over. A SERIAL test has both.
@@ -139,31 +157,32 @@ endfunction()
 ile_add_test(data fashion-mnist LIBS ile_data)
 ile_add_test(data manifest LIBS ile_data)
 ile_add_test(data image-pack LIBS ile_data)
-ile_add_test(data synth-core50 LIBS ile_data)
 ile_add_test(data core50 LIBS ile_data)
 ile_add_test(data mhri LIBS ile_data)
 ile_add_test(descriptors descriptors LIBS ile_descriptors)
 ile_add_test(descriptors bow-orb LIBS ile_descriptors)
-ile_add_test(encoders networks LIBS ile_encoders AVX2_PASS)
-ile_add_test(encoders weights LIBS ile_encoders)
-ile_add_test(encoders parity LIBS ile_encoders AVX2_PASS)
-ile_add_test(encoders preprocess LIBS ile_encoders)
-ile_add_test(encoders batch-norm LIBS ile_encoders)
-ile_add_test(dist world LIBS ile_dist ile_encoders)
+ile_add_test(encoders networks LIBS ile_encoders TORCH AVX2_PASS)
+ile_add_test(encoders weights LIBS ile_encoders TORCH)
+ile_add_test(encoders parity LIBS ile_encoders TORCH AVX2_PASS)
+ile_add_test(encoders preprocess LIBS ile_encoders TORCH)
+ile_add_test(encoders batch-norm LIBS ile_encoders TORCH)
+ile_add_test(dist world LIBS ile_dist ile_encoders TORCH)
 ile_add_test(memory metric LIBS ile_memory)
 ile_add_test(memory cluster-memory LIBS ile_memory)
-ile_add_test(train finetuner LIBS ile_train ile_eval AVX2_PASS)
+ile_add_test(train finetuner LIBS ile_train ile_eval AVX2_PASS TORCH)
 ile_add_test(learner learner LIBS ile_eval AVX2_PASS)
 ile_add_test(eval metrics LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
-ile_add_test(io checkpoint LIBS ile_io)
+ile_add_test(io checkpoint LIBS ile_io TORCH)
+ile_add_test(experiment variant LIBS ile_experiment)
 ile_add_test(cli run LIBS ile_io)
-ile_add_test(cli benchmarks LIBS ile_io)
 ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)
-ile_add_test(cli bench-step LIBS ile_io)
 ile_add_test(cli outputs LIBS ile_io)
-ile_add_test(cli dist LIBS ile_io SERIAL)
+ile_add_test(cli dist LIBS ile_io SERIAL TORCH)
+ile_add_test(lab synth-core50 LIBS ile_lab)
+ile_add_test(lab benchmarks LIBS ile_io)
+ile_add_test(lab bench-step LIBS ile_io)
 add_dependencies(test-run ile)
 add_dependencies(test-benchmarks ile)
 add_dependencies(test-resume ile)

@@ -59,7 +59,7 @@ void ablate(const CLI::App& command, const AblationOptions& o) {
       loaded = i;
     }
     if (sharing->size() > 1) spdlog::info("job {}/{}: {}", *job + 1, jobs.size(), jobs[*job]);
-    const VariantRun run = run_variant(*stream, one, o.variants[v]);
+    const VariantRun run = run_variant(*stream, one, experiment::Variant::parse(o.variants[v]));
     const nlohmann::json results =
         writes ? write_variant(command, one, *stream, run, repetition_folder(c.output_dir / o.variants[v], c, one))
                : nlohmann::json();
@@ -90,7 +90,7 @@ void add_ablate_command(CLI::App& app) {
   add_dist_options(*command, o->experiment.dist);
   command->add_option("--variants", o->variants, "comma-separated variants")
       ->delimiter(',')
-      ->check(CLI::IsMember(variant_names()))
+      ->check(CLI::IsMember(experiment::variant_names()))
       ->capture_default_str();
   command->fallthrough();
   command->footer(kConfigFooter);

@@ -4,7 +4,7 @@
 
 #include "ile/data/core50.h"
 #include "ile/data/image_pack.h"
-#include "ile/data/synth_core50.h"
+#include "ile/io/output.h"
 
 #include <spdlog/spdlog.h>
 
@@ -90,13 +90,6 @@ bool is_image_pack(const fs::path& file) {
   }
 }
 
-// What synth-core50 writes: its class names say "synthetic_" (a real CORe50 folder is never replaced).
-bool is_synthetic_core50(const fs::path& folder) {
-  std::ifstream in(folder / "core50_class_names.txt");
-  std::string first;
-  return std::getline(in, first) && first.rfind("synthetic_", 0) == 0;
-}
-
 void pack(const fs::path& root, const fs::path& target, bool force, bool quiet) {
   io::StagedOutput out(target, {"an image pack", false, is_image_pack}, force);
   fs::path image_root = root;
@@ -114,28 +107,10 @@ void pack(const fs::path& root, const fs::path& target, bool force, bool quiet) 
                seconds);
 }
 
-void synthesize(const data::SynthCore50Config& config, bool force, bool quiet) {
-  io::StagedOutput out(config.out, {"a synthetic CORe50 folder", true, is_synthetic_core50}, force);
-  spdlog::info("writing SYNTHETIC CORe50-shaped data (not CORe50) to {}", config.out.string());
-  const auto start = std::chrono::steady_clock::now();
-  data::SynthCore50Config staged = config;
-  staged.out = out.path();
-  data::SynthCore50Summary summary;
-  {
-    ProgressLine line(quiet);
-    summary = data::synth_core50(staged, ItemProgress(line, "synthetic images"));
-  }
-  out.commit();
-  const double seconds = seconds_since(start);
-  spdlog::info("wrote {} images ({} training lines in {} batches, {} test lines) and the filelists {} in {:.1f} s",
-               summary.images, summary.train_lines, config.batches, summary.test_lines,
-               (config.out / summary.filelists.lexically_relative(out.path())).string(), seconds);
-}
-
 }  // namespace
 
 void add_data_command(CLI::App& app) {
-  auto* data_command = app.add_subcommand("data", "inspect, pack and synthesize benchmark data");
+  auto* data_command = app.add_subcommand("data", "inspect and pack benchmark data");
   data_command->require_subcommand(1);
 
   auto* describe_command = data_command->add_subcommand(
@@ -160,26 +135,6 @@ void add_data_command(CLI::App& app) {
   auto pack_quiet = std::make_shared<bool>(false);
   pack_command->add_flag("--quiet", *pack_quiet, "no progress line");
   pack_command->callback([root, out, force, pack_quiet] { pack(*root, *out, *force, *pack_quiet); });
-
-  auto* synth_command = data_command->add_subcommand(
-      "synth-core50", "write SYNTHETIC images and NICv2-style filelists in CORe50's layout, for smoke and speed runs");
-  auto s = std::make_shared<data::SynthCore50Config>();
-  synth_command->add_option("--out", s->out, "output folder")->required();
-  auto synth_force = std::make_shared<bool>(false);
-  add_force_flag(*synth_command, *synth_force);
-  synth_command->add_option("--objects", s->objects, "objects o1..oN")->capture_default_str();
-  synth_command->add_option("--sessions", s->sessions, "sessions s1..sN (s3, s7, s10 are test)")->capture_default_str();
-  synth_command->add_option("--frames", s->frames, "frames per object and session")->capture_default_str();
-  synth_command->add_option("--size", s->size, "image side in pixels")
-      ->check(count_within(8, 1024))
-      ->capture_default_str();
-  synth_command->add_option("--batches", s->batches, "training batches (folder NIC_v2_<batches>)")->capture_default_str();
-  synth_command->add_option("--seed", s->seed, "seed of the batch order")
-      ->check(count_within(0, kMaxSeed))
-      ->capture_default_str();
-  auto synth_quiet = std::make_shared<bool>(false);
-  synth_command->add_flag("--quiet", *synth_quiet, "no progress line");
-  synth_command->callback([s, synth_force, synth_quiet] { synthesize(*s, *synth_force, *synth_quiet); });
 }
 
 }  // namespace ile::cli

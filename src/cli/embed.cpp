@@ -4,6 +4,7 @@
 #include "ile/data/manifest.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/io/atomic_file.h"
+#include "ile/io/output.h"
 #include "ile/learner/learner.h"
 
 #include <spdlog/spdlog.h>

@@ -11,6 +11,7 @@
 #include "ile/dist/jobs.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/cpu_isa.h"
+#include "ile/experiment/variant.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/report.h"
 #include "ile/io/results.h"
@@ -62,11 +63,6 @@ std::vector<int> parse_data_runs(const std::string& text) {
 }
 
 }  // namespace
-
-const std::vector<std::string>& variant_names() {
-  static const std::vector<std::string> names = {"off", "off+r", "inc", "inc+d", "inc+r", "inc+d+r", "softmax"};
-  return names;
-}
 
 void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases aliases) {
   const bool core50 = aliases == DataAliases::core50;
@@ -176,7 +172,7 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option("--learner.variant", c.variant,
                  "off, off+r, inc, inc+d (memory.cap applies), inc+r, inc+d+r (finetune a CNN after each batch) "
                  "or softmax (incremental softmax regression on fixed descriptors)")
-      ->check(CLI::IsMember(variant_names()))
+      ->check(CLI::IsMember(experiment::variant_names()))
       ->capture_default_str();
   run.add_option("--train.head_epochs", c.finetune.head_epochs, "+r phase 1: epochs on the head, backbone frozen")
       ->check(count_within(0, 1e5))
@@ -261,8 +257,6 @@ nlohmann::json typed(const std::string& text) {
   }
   return text;
 }
-
-bool has(const std::string& variant, const std::string& part) { return variant.find(part) != std::string::npos; }
 
 // Linux resets a process's peak RSS when "5" is written to clear_refs, so each variant gets its own peak.
 void reset_peak_rss() { std::ofstream("/proc/self/clear_refs") << "5"; }
@@ -394,11 +388,12 @@ nlohmann::json runtime_json(int threads) {
 
 eval::TestSchedule test_schedule(const ExperimentConfig& c) { return {c.test_subsample, c.full_test_at_end}; }
 
-VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, const std::string& variant,
-                       learner::RetrainData retrain_data, Checkpointing* checkpointing) {
+VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, const experiment::Variant& v,
+                       Checkpointing* checkpointing) {
   reset_peak_rss();
-  const bool offline = variant.rfind("off", 0) == 0;
-  const bool retrain = has(variant, "+r");
+  const std::string variant = v.name();
+  const bool offline = v.offline();
+  const bool retrain = v.retrains;
   descriptors::DescriptorConfig descriptor_config = c.descriptor;
   descriptor_config.encoder.seed = c.seed;
   const std::unique_ptr<descriptors::Descriptor> descriptor = descriptors::make_descriptor(descriptor_config);
@@ -416,7 +411,7 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   if (retrain) finetuner = std::make_unique<train::TwoPhaseFinetuner>(*encoder, finetune);
 
   memory::MemoryConfig memory_config;
-  memory_config.cap = has(variant, "+d") ? c.cap : 0;
+  memory_config.cap = v.capped_memory ? c.cap : 0;
   memory_config.policy = memory::parse_policy(c.policy);
   memory_config.metric = memory::parse_metric(c.metric);
   memory_config.k = c.k;
@@ -424,8 +419,8 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   if (c.unknown_distance > 0) memory_config.unknown_distance = c.unknown_distance;
   memory_config.seed = c.seed;
   std::unique_ptr<train::SoftmaxRegression> softmax;
-  if (variant == "softmax") softmax = std::make_unique<train::SoftmaxRegression>(c.finetune);
-  learner::Learner learner(*descriptor, memory_config, finetuner.get(), retrain_data, softmax.get());
+  if (v.softmax()) softmax = std::make_unique<train::SoftmaxRegression>(c.finetune);
+  learner::Learner learner(*descriptor, memory_config, finetuner.get(), v.retrains_on, softmax.get());
   if (softmax && checkpointing) {
     if (checkpointing->resume) throw CLI::ValidationError("--resume", "the softmax baseline has no checkpoints");
     spdlog::warn("the softmax baseline writes no checkpoints");
@@ -445,7 +440,7 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
   const std::size_t steps = learned.train_batches.size();
   ProgressLine line(c.quiet);
   RunProgress progress(line, variant,
-                       step_plans(learned, memory_config.cap, retrain, retrain_data, softmax != nullptr,
+                       step_plans(learned, memory_config.cap, retrain, v.retrains_on, softmax != nullptr,
                                   test_schedule(c), resumed.steps.size()),
                        resumed.steps.size(), finetune.head_epochs, finetune.all_epochs);
   learner.set_progress({progress.reporter(RunPhase::describe), progress.reporter(RunPhase::reembed)});
@@ -657,7 +652,7 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
                threads_follow_load() ? " (auto: following the load)" : "",
                dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
                c.output_dir.string());
-  const VariantRun run = run_variant(stream, c, c.variant, learner::RetrainData::stored_views, &checkpointing);
+  const VariantRun run = run_variant(stream, c, experiment::Variant::parse(c.variant), &checkpointing);
   if (!writes) return {};
   const nlohmann::json context = {{"config", checkpointing.config},
                                   {"stream", stream.description},

@@ -3,6 +3,7 @@
 #include "ile/data/fashion_mnist.h"
 #include "ile/descriptors/factory.h"
 #include "ile/eval/evaluator.h"
+#include "ile/experiment/variant.h"
 #include "ile/io/checkpoint.h"
 #include "ile/learner/learner.h"
 #include "ile/train/finetuner.h"
@@ -30,7 +31,7 @@ struct ExperimentConfig {
   std::size_t test_subsample = 1;   // intermediate steps score every n-th test sample
   bool full_test_at_end = true;
   descriptors::DescriptorConfig descriptor;
-  std::string variant = "inc+d";
+  std::string variant = "inc+d";  // one of experiment::variant_names()
   train::FinetuneConfig finetune;
   int offline_epochs = 50;
   double offline_lr = 1e-3;
@@ -52,11 +53,6 @@ struct ExperimentConfig {
   bool quiet = false;                // --quiet: no progress line
   DistOptions dist;                  // --dist.*: the ranks that run this experiment together
 };
-
-// off: all training data at once, unlimited memory; off+r: that, finetuned on all training data first;
-// inc: batch by batch, unlimited memory; +d: memory.cap clusters per label; +r: finetune after every batch;
-// softmax: the incremental softmax-regression baseline on fixed descriptors.
-const std::vector<std::string>& variant_names();
 
 // Benchmark commands also accept their data options by short names (--root for --data.root, ...).
 enum class DataAliases { none, core50, mhri };
@@ -104,8 +100,6 @@ struct VariantRun {
   double peak_rss_mb = 0;  // of this variant's run
 };
 
-// Learns `stream` as `variant` prescribes; `retrain_data` chooses what +r finetunes on (the forgetting probe
-// retrains on each batch alone). Logs one line per step.
 // Where a run writes its checkpoints and, when resuming, the one it continues from.
 struct Checkpointing {
   io::CheckpointFolder folder;
@@ -114,8 +108,8 @@ struct Checkpointing {
   std::optional<io::Checkpoint> resume;
 };
 
-VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& config, const std::string& variant,
-                       learner::RetrainData retrain_data = learner::RetrainData::stored_views,
+// Learns `stream` as `variant` prescribes (what +r finetunes on included). Logs one line per step.
+VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& config, const experiment::Variant& variant,
                        Checkpointing* checkpointing = nullptr);
 
 nlohmann::json memory_table(const VariantRun& run);

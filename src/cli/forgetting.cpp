@@ -20,18 +20,22 @@ void forgetting(const ExperimentConfig& c) {
   std::filesystem::remove(c.output_dir / "forgetting.md");
   struct Probe {
     std::string name;
-    std::string variant;
-    learner::RetrainData data;
+    experiment::Variant variant;
   };
-  const std::vector<Probe> probes = {{"new data only", "inc+d+r", learner::RetrainData::batch},
-                                     {"selection (inc+d+r)", "inc+d+r", learner::RetrainData::stored_views},
-                                     {"all data (inc+r)", "inc+r", learner::RetrainData::stored_views}};
+  const auto retraining_on = [](const std::string& name, learner::RetrainData data) {
+    experiment::Variant variant = experiment::Variant::parse(name);
+    variant.retrains_on = data;
+    return variant;
+  };
+  const std::vector<Probe> probes = {{"new data only", retraining_on("inc+d+r", learner::RetrainData::batch)},
+                                     {"selection (inc+d+r)", experiment::Variant::parse("inc+d+r")},
+                                     {"all data (inc+r)", experiment::Variant::parse("inc+r")}};
   std::vector<io::ComparedRun> compared;
   for (const Probe& probe : probes) compared.push_back({probe.name, {}});
   const std::string description =
       for_each_repetition(c, [&](const ExperimentConfig& one, const data::Stream& stream) {
         for (std::size_t p = 0; p < probes.size(); ++p) {
-          const VariantRun run = run_variant(stream, one, probes[p].variant, probes[p].data);
+          const VariantRun run = run_variant(stream, one, probes[p].variant);
           compared[p].seeds.push_back(
               io::run_summary(io::results_json(run.record, {{"memory", memory_table(run)}})));
         }

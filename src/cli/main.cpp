@@ -2,6 +2,8 @@
 #include "distributed.h"
 #include "runtime.h"
 
+#include "ile/lab/commands.h"
+
 #include <opencv2/core/utils/logger.hpp>
 #include <spdlog/cfg/env.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -27,13 +29,14 @@ int main(int argc, char** argv) {
   ile::cli::add_forgetting_command(app);
   ile::cli::add_report_command(app);
   ile::cli::add_info_command(app);
-  ile::cli::add_bench_command(app);
-  ile::cli::add_export_commands(app, *app.get_subcommand("bench"));
+  ile::cli::add_export_commands(app);
   ile::cli::add_data_command(app);
   ile::cli::add_vocab_command(app);
   ile::cli::add_weights_command(app);
   ile::cli::add_embed_command(app);
   ile::cli::add_launch_command(app);
+  ile::lab::add_bench_command(app);
+  ile::lab::add_synth_core50_command(*app.get_subcommand("data"));
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

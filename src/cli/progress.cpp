@@ -17,10 +17,6 @@ constexpr std::size_t kPhases = 6;
 
 std::size_t index(RunPhase phase) { return static_cast<std::size_t>(phase); }
 
-double since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
 }  // namespace
 
 // A terminal shows the first line at once; a log gets its first line after 30 s, so short jobs add none.
@@ -32,7 +28,7 @@ ProgressLine::~ProgressLine() { clear(); }
 
 void ProgressLine::show(const std::string& text, bool at_once) {
   if (quiet_) return;
-  if (last_ && !(terminal_ && at_once) && since(*last_) < (terminal_ ? 0.2 : 30.0)) return;
+  if (last_ && !(terminal_ && at_once) && seconds_since(*last_) < (terminal_ ? 0.2 : 30.0)) return;
   last_ = std::chrono::steady_clock::now();
   if (terminal_) {
     std::fprintf(stderr, "\r\033[K%s", text.c_str());
@@ -64,7 +60,7 @@ std::string format_duration(std::optional<double> seconds) {
 ItemProgress::ItemProgress(ProgressLine& line, std::string what) : line_(line), what_(std::move(what)) {}
 
 void ItemProgress::operator()(std::size_t done, std::size_t total) {
-  const double seconds = since(start_);
+  const double seconds = seconds_since(start_);
   const double rate = seconds > 0 ? double(done) / seconds : 0;
   line_.show(fmt::format("{} {}/{} ({:.0f}%), {:.0f}/s, ETA {}", what_, done, total,
                          total == 0 ? 100.0 : 100.0 * double(done) / double(total), rate,

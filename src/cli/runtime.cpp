@@ -1,8 +1,5 @@
 #include "runtime.h"
 
-#include "ile/io/atomic_file.h"
-
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 #include <toml++/toml.h>
 
@@ -22,7 +19,6 @@
 #include <sstream>
 #include <thread>
 
-#include <sys/wait.h>
 #include <unistd.h>
 
 namespace ile::cli {
@@ -197,27 +193,6 @@ CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::stri
           "auto or 0..1024"));
 }
 
-std::string python_binary() {
-  const char* python = std::getenv("ILE_PYTHON");
-  return python != nullptr && *python != '\0' ? python : "/usr/bin/python3";
-}
-
-std::string source_dir() {
-  const char* dir = std::getenv("ILE_SOURCE_DIR");
-  return dir != nullptr && *dir != '\0' ? dir : ".";
-}
-
-CommandOutput run_command(const std::string& command) {
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) throw std::runtime_error("cannot start: " + command);
-  CommandOutput result;
-  char buffer[4096];
-  while (std::fgets(buffer, sizeof buffer, pipe) != nullptr) result.output += buffer;
-  const int status = pclose(pipe);
-  result.status = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  return result;
-}
-
 std::string loaded_blas_library() {
   std::ifstream maps("/proc/self/maps");
   std::string line;
@@ -313,24 +288,6 @@ void add_config_option(CLI::App& root) {
   root.set_config("--config", "", "run, ablate, forgetting: TOML file whose [section] keys set --section.key");
   root.config_formatter(std::make_shared<SectionedConfig>(root));
   root.allow_config_extras(CLI::config_extras_mode::error);
-}
-
-io::OutputKind bench_json_output() {
-  return {"a benchmark JSON", false, [](const std::filesystem::path& file) {
-            try {
-              const nlohmann::json json = io::read_json_file(file);
-              return json.is_object() && json.contains("bench");
-            } catch (const std::runtime_error&) {  // not JSON, or not a regular file: not a benchmark JSON
-              return false;
-            }
-          }};
-}
-
-void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench) {
-  result["bench"] = bench;
-  io::write_file_atomically(out.path(), result.dump(2) + "\n");
-  out.commit();
-  std::printf("wrote %s\n", out.target().string().c_str());
 }
 
 namespace {

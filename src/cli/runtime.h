@@ -1,8 +1,7 @@
 #pragma once
-#include "ile/io/output.h"
+#include "ile/data/clock.h"
 
 #include <CLI/CLI.hpp>
-#include <nlohmann/json_fwd.hpp>
 
 #include <chrono>
 #include <string>
@@ -41,10 +40,6 @@ void adapt_threads();
 // less this process's own time (/proc/self/stat).
 double cores_used_by_others(std::chrono::milliseconds window);
 
-inline double seconds_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
 // A number in [low, high] (an end in `open_ends` "(" or ")" is excluded), finite, written in full: "-1" for a
 // count, "nan" for a rate or 2^64 for a size are refused naming the option, before anything runs.
 CLI::Validator within(double low, double high, const std::string& open_ends = "");
@@ -55,26 +50,9 @@ inline constexpr double kMaxSeed = 4294967295.0;
 
 // Adds --force to a command that writes --out: replace an existing target that is not what it writes.
 CLI::Option* add_force_flag(CLI::App& command, bool& force);
-// A benchmark's --out: JSON that names its benchmark ({"bench": "step", ...}), which a later --out replaces.
-io::OutputKind bench_json_output();
-// Writes `result` with its "bench" name into a staged --out, renames it into place and prints "wrote FILE".
-void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench);
 
 // Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores; "auto" gives kAutoThreads.
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name = "--threads");
-
-// The Python that benchmarks compare against: $ILE_PYTHON, else /usr/bin/python3 (which has torch here).
-std::string python_binary();
-// Where scripts/ is: $ILE_SOURCE_DIR (CTest sets it), else the working directory.
-std::string source_dir();
-
-// A shell command's exit status and what it printed on stdout (add 2>&1 for stderr too).
-struct CommandOutput {
-  int status = 0;  // the shell's exit status, as pclose's WEXITSTATUS
-  std::string output;
-};
-// Runs `command` with /bin/sh and waits for it. Throws std::runtime_error when it cannot be started.
-CommandOutput run_command(const std::string& command);
 
 // The BLAS shared library actually mapped into this process, read from /proc/self/maps.
 std::string loaded_blas_library();

@@ -3,6 +3,7 @@
 
 #include "ile/data/stream.h"
 #include "ile/descriptors/bow_orb.h"
+#include "ile/io/output.h"
 
 #include <opencv2/core.hpp>
 #include <spdlog/spdlog.h>

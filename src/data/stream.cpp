@@ -81,6 +81,13 @@ cv::Mat load_image(const Sample& sample) {
   }
 }
 
+cv::Mat load_image(const std::string& path) {
+  Sample sample;
+  sample.path = path;
+  sample.origin = path;
+  return load_image(sample);
+}
+
 void load_images(Batch& batch) {
   for (Sample& sample : batch) {
     if (sample.image.empty()) sample.image = load_image(sample);

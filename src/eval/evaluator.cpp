@@ -1,5 +1,7 @@
 #include "ile/eval/evaluator.h"
 
+#include "ile/data/clock.h"
+
 #include <algorithm>
 #include <chrono>
 #include <set>
@@ -7,14 +9,6 @@
 #include <string>
 
 namespace ile::eval {
-
-namespace {
-
-double seconds_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
-}  // namespace
 
 std::size_t label_count(const data::Stream& stream) {
   int largest = -1;

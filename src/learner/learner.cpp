@@ -1,5 +1,6 @@
 #include "ile/learner/learner.h"
 
+#include "ile/data/clock.h"
 #include "ile/dist/world.h"
 
 #include <ATen/ATen.h>
@@ -9,14 +10,6 @@
 #include <string>
 
 namespace ile::learner {
-
-namespace {
-
-double seconds_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
-}  // namespace
 
 std::string origin_of(const data::Sample& sample) { return sample.origin.empty() ? sample.path : sample.origin; }
 

@@ -1,5 +1,6 @@
 #include "ile/train/finetuner.h"
 
+#include "ile/data/clock.h"
 #include "ile/dist/world.h"
 #include "ile/encoders/preprocess.h"
 
@@ -12,10 +13,6 @@
 namespace ile::train {
 
 namespace {
-
-double seconds_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
 
 torch::optim::SGD make_sgd(std::vector<at::Tensor> parameters, double lr, const FinetuneConfig& config) {
   return torch::optim::SGD(std::move(parameters),

@@ -51,6 +51,8 @@ inline constexpr std::size_t kMaxImagePixels = std::size_t{64} << 20;
 // Returns the sample's image, decoding `path` (or reading it from `pack`) when needed; throws InputError
 // naming `origin` on failure (undecodable, not 8-bit, or over kMaxImagePixels).
 cv::Mat load_image(const Sample& sample);
+// The image file at `path`, decoded as a sample is (gray stays gray); its errors name the path.
+cv::Mat load_image(const std::string& path);
 
 // Decodes every image of the batch that is not in memory yet.
 void load_images(Batch& batch);

@@ -2,10 +2,10 @@
 // on loopback; phase 2 on 1 rank x 2 threads against 2 ranks x 1 thread (same run, alternating) and what
 // SyncBatchNorm adds; phase-2 steps on the smaller slices that more machines give each rank; and from those,
 // with a stated network model, the faithful CORe50 run's hours on N machines.
-#include "commands.h"
-#include "distributed.h"
-#include "runtime.h"
-#include "synthetic_views.h"
+#include "bench_commands.h"
+#include "bench_support.h"
+#include "cli/distributed.h"
+#include "cli/runtime.h"
 
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
@@ -31,7 +31,9 @@
 #include <string>
 #include <vector>
 
-namespace ile::cli {
+namespace ile::lab {
+
+using namespace cli;  // the product's command-line helpers
 
 namespace {
 
@@ -332,4 +334,4 @@ void add_dist_benchmark(CLI::App& bench) {
   command->callback([b] { b->worker ? phase2_worker(*b) : bench_dist(*b); });
 }
 
-}  // namespace ile::cli
+}  // namespace ile::lab

@@ -1,7 +1,8 @@
-#include "commands.h"
-#include "distributed.h"
-#include "experiment.h"
-#include "runtime.h"
+#include "bench_commands.h"
+#include "bench_support.h"
+#include "cli/distributed.h"
+#include "cli/experiment.h"
+#include "cli/runtime.h"
 
 #include "ile/data/image_pack.h"
 #include "ile/data/stream.h"
@@ -22,7 +23,9 @@
 
 // The thesis's benchmarks as commands: CORe50 (one stream) and MHRI (leave-one-user-out folds), and the
 // image-reading benchmark behind data.pack.
-namespace ile::cli {
+namespace ile::lab {
+
+using namespace cli;  // the product's command-line helpers
 
 namespace {
 
@@ -63,7 +66,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
     const data::Stream& fold = folds[i][f];
     spdlog::info("fold {}/{}{}: {}", f + 1, folds[i].size(),
                  c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
-    const VariantRun run = run_variant(fold, one, one.variant);
+    const VariantRun run = run_variant(fold, one, experiment::Variant::parse(one.variant));
     spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds[i].size(), user,
                  100 * run.record.steps.back().evaluation.accuracy);
     if (!writes) {
@@ -201,4 +204,4 @@ void add_dataset_benchmarks(CLI::App& bench) {
   data_bench->callback([d] { bench_data(*d); });
 }
 
-}  // namespace ile::cli
+}  // namespace ile::lab

@@ -1,4 +1,4 @@
-#include "ile/data/synth_core50.h"
+#include "ile/lab/synth_core50.h"
 
 #include "temp_dir.h"
 
@@ -22,7 +22,7 @@
 #include <utility>
 #include <vector>
 
-namespace ile::data {
+namespace ile::lab {
 namespace {
 
 namespace fs = std::filesystem;
@@ -343,4 +343,4 @@ TEST(SynthCore50, AcceptsAsManyBatchesAsPairs) {
 }
 
 }  // namespace
-}  // namespace ile::data
+}  // namespace ile::lab

@@ -1,4 +1,4 @@
-#include "ile/data/synth_core50.h"
+#include "ile/lab/synth_core50.h"
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -17,7 +17,7 @@
 #include <thread>
 #include <vector>
 
-namespace ile::data {
+namespace ile::lab {
 namespace {
 
 namespace fs = std::filesystem;
@@ -427,7 +427,7 @@ void render_view(const SynthCore50Config& config, const View& view, const fs::pa
 
 // Renders every view on all cores; `progress` hears (images written, images in all) after each view.
 void render_views(const SynthCore50Config& config, const fs::path& image_root,
-                  const Progress& progress) {
+                  const data::Progress& progress) {
   std::vector<View> views;
   for (int session = 1; session <= config.sessions; ++session) {
     for (int object = 1; object <= config.objects; ++object) {
@@ -474,7 +474,7 @@ void render_views(const SynthCore50Config& config, const fs::path& image_root,
 }  // namespace
 
 SynthCore50Summary synth_core50(const SynthCore50Config& config,
-                                const Progress& progress) {
+                                const data::Progress& progress) {
   const Plan plan = make_plan(config);
   render_views(config, config.out / "core50_128x128", progress);  // the root name readers look for, any size
 
@@ -521,4 +521,4 @@ SynthCore50Summary synth_core50(const SynthCore50Config& config,
   return summary;
 }
 
-}  // namespace ile::data
+}  // namespace ile::lab

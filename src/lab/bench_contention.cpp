@@ -3,9 +3,9 @@
 // nothing of the others), measures each subject in its own process under each load, and prints rates as ratios
 // to the same subject alone. OpenMP's wait policy is read when its runtime starts, so subjects that differ in it
 // must be separate processes anyway.
-#include "commands.h"
-#include "runtime.h"
-#include "synthetic_views.h"
+#include "bench_commands.h"
+#include "bench_support.h"
+#include "cli/runtime.h"
 
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
@@ -35,7 +35,9 @@
 #include <thread>
 #include <vector>
 
-namespace ile::cli {
+namespace ile::lab {
+
+using namespace cli;  // the product's command-line helpers
 
 namespace {
 
@@ -275,4 +277,4 @@ void add_contention_benchmark(CLI::App& bench) {
   });
 }
 
-}  // namespace ile::cli
+}  // namespace ile::lab

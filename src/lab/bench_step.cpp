@@ -1,9 +1,9 @@
 // `ile bench step`: one full incremental update (thesis Ch. 8 inc+d+r) timed stage by stage, optionally against
 // the same update in PyTorch eager (scripts/reference_step.py), and `ile bench project-core50`: those per-view
 // costs applied to the memory trajectory of an official CORe50 run, to project the whole run's hours.
-#include "commands.h"
-#include "runtime.h"
-#include "synthetic_views.h"
+#include "bench_commands.h"
+#include "bench_support.h"
+#include "cli/runtime.h"
 
 #include "ile/data/core50.h"
 #include "ile/data/stream.h"
@@ -36,30 +36,9 @@
 #include <string>
 #include <vector>
 
-namespace ile::cli {
+namespace ile::lab {
 
-cv::Mat synthetic_view(int label, std::size_t index, int side, std::uint64_t seed) {
-  cv::RNG rng(seed * 1000003ULL + static_cast<std::uint64_t>(label) * 7919ULL + index * 104729ULL + 1);
-  cv::RNG label_rng(seed * 31ULL + static_cast<std::uint64_t>(label) + 17);
-  const cv::Scalar object_colour(label_rng.uniform(0, 256), label_rng.uniform(0, 256), label_rng.uniform(0, 256));
-  const int shape = label_rng.uniform(0, 3);
-  cv::Mat image(side, side, CV_8UC3,
-                cv::Scalar(rng.uniform(40, 200), rng.uniform(40, 200), rng.uniform(40, 200)));
-  const cv::Point centre(side / 2 + rng.uniform(-side / 8, side / 8 + 1), side / 2 + rng.uniform(-side / 8, side / 8 + 1));
-  const int radius = std::max(2, side / 5 + rng.uniform(-side / 16, side / 16 + 1));
-  if (shape == 0)
-    cv::circle(image, centre, radius, object_colour, cv::FILLED);
-  else if (shape == 1)
-    cv::rectangle(image, centre - cv::Point(radius, radius), centre + cv::Point(radius, radius), object_colour,
-                  cv::FILLED);
-  else
-    cv::ellipse(image, centre, cv::Size(radius, radius / 2 + 1), rng.uniform(0, 180), 0, 360, object_colour,
-                cv::FILLED);
-  cv::Mat noise(side, side, CV_8UC3);
-  rng.fill(noise, cv::RNG::UNIFORM, 0, 24);
-  image += noise;
-  return image;
-}
+using namespace cli;  // the product's command-line helpers
 
 namespace {
 
@@ -825,4 +804,4 @@ void add_step_benchmarks(CLI::App& bench) {
   project->callback([p] { bench_project(*p); });
 }
 
-}  // namespace ile::cli
+}  // namespace ile::lab

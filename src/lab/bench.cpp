@@ -1,5 +1,8 @@
-#include "commands.h"
-#include "runtime.h"
+#include "ile/lab/commands.h"
+
+#include "bench_commands.h"
+#include "bench_support.h"
+#include "cli/runtime.h"
 
 #include "ile/encoders/encoder.h"
 #include "ile/encoders/preprocess.h"
@@ -19,7 +22,9 @@
 #include <memory>
 #include <random>
 
-namespace ile::cli {
+namespace ile::lab {
+
+using namespace cli;  // the product's command-line helpers
 
 namespace {
 
@@ -251,10 +256,11 @@ void add_bench_command(CLI::App& app) {
   add_threads_option(*encoder, e->threads);
   encoder->callback([e] { bench_encoder(*e); });
 
+  add_classify_benchmark(*bench);
   add_dataset_benchmarks(*bench);
   add_step_benchmarks(*bench);
   add_dist_benchmark(*bench);
   add_contention_benchmark(*bench);
 }
 
-}  // namespace ile::cli
+}  // namespace ile::lab

@@ -6,7 +6,7 @@
 #include <filesystem>
 #include <functional>
 
-namespace ile::data {
+namespace ile::lab {
 
 // Synthetic data in CORe50's layout, for smoke and speed runs at full scale where the real images are absent.
 // Not CORe50: anything measured on it says so.
@@ -33,6 +33,6 @@ struct SynthCore50Summary {
 // (object, training session) pairs are shuffled by `seed` and dealt into the remaining batches, whole.
 // `progress` is called with (images written, images in all).
 SynthCore50Summary synth_core50(const SynthCore50Config& config,
-                                const Progress& progress = {});
+                                const data::Progress& progress = {});
 
-}  // namespace ile::data
+}  // namespace ile::lab

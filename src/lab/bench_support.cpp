@@ -1,0 +1,78 @@
+#include "bench_support.h"
+
+#include "ile/io/atomic_file.h"
+
+#include <opencv2/imgproc.hpp>
+
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <stdexcept>
+
+namespace ile::lab {
+
+cv::Mat synthetic_view(int label, std::size_t index, int side, std::uint64_t seed) {
+  cv::RNG rng(seed * 1000003ULL + static_cast<std::uint64_t>(label) * 7919ULL + index * 104729ULL + 1);
+  cv::RNG label_rng(seed * 31ULL + static_cast<std::uint64_t>(label) + 17);
+  const cv::Scalar object_colour(label_rng.uniform(0, 256), label_rng.uniform(0, 256), label_rng.uniform(0, 256));
+  const int shape = label_rng.uniform(0, 3);
+  cv::Mat image(side, side, CV_8UC3,
+                cv::Scalar(rng.uniform(40, 200), rng.uniform(40, 200), rng.uniform(40, 200)));
+  const cv::Point centre(side / 2 + rng.uniform(-side / 8, side / 8 + 1), side / 2 + rng.uniform(-side / 8, side / 8 + 1));
+  const int radius = std::max(2, side / 5 + rng.uniform(-side / 16, side / 16 + 1));
+  if (shape == 0)
+    cv::circle(image, centre, radius, object_colour, cv::FILLED);
+  else if (shape == 1)
+    cv::rectangle(image, centre - cv::Point(radius, radius), centre + cv::Point(radius, radius), object_colour,
+                  cv::FILLED);
+  else
+    cv::ellipse(image, centre, cv::Size(radius, radius / 2 + 1), rng.uniform(0, 180), 0, 360, object_colour,
+                cv::FILLED);
+  cv::Mat noise(side, side, CV_8UC3);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 24);
+  image += noise;
+  return image;
+}
+
+io::OutputKind bench_json_output() {
+  return {"a benchmark JSON", false, [](const std::filesystem::path& file) {
+            try {
+              const nlohmann::json json = io::read_json_file(file);
+              return json.is_object() && json.contains("bench");
+            } catch (const std::runtime_error&) {  // not JSON, or not a regular file: not a benchmark JSON
+              return false;
+            }
+          }};
+}
+
+void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench) {
+  result["bench"] = bench;
+  io::write_file_atomically(out.path(), result.dump(2) + "\n");
+  out.commit();
+  std::printf("wrote %s\n", out.target().string().c_str());
+}
+
+std::string python_binary() {
+  const char* python = std::getenv("ILE_PYTHON");
+  return python != nullptr && *python != '\0' ? python : "/usr/bin/python3";
+}
+
+std::string source_dir() {
+  const char* dir = std::getenv("ILE_SOURCE_DIR");
+  return dir != nullptr && *dir != '\0' ? dir : ".";
+}
+
+CommandOutput run_command(const std::string& command) {
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) throw std::runtime_error("cannot start: " + command);
+  CommandOutput result;
+  char buffer[4096];
+  while (std::fgets(buffer, sizeof buffer, pipe) != nullptr) result.output += buffer;
+  const int status = pclose(pipe);
+  result.status = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return result;
+}
+
+}  // namespace ile::lab
