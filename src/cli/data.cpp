@@ -110,7 +110,7 @@ void pack(const fs::path& root, const fs::path& target, bool force, bool quiet) 
 }  // namespace
 
 void add_data_command(CLI::App& app) {
-  auto* data_command = app.add_subcommand("data", "inspect and pack benchmark data");
+  auto* data_command = app.add_subcommand("data", "inspect and pack benchmark data (the lab adds synth-core50)");
   data_command->require_subcommand(1);
 
   auto* describe_command = data_command->add_subcommand(
