@@ -9,7 +9,11 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
-  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  # Without this sloppiness ccache refuses every compile that uses a precompiled header; base_dir makes its keys
+  # relative to the checkout, so a fresh clone elsewhere (CI's) reuses what an earlier build compiled.
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env
+      CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime
+      CCACHE_BASEDIR=${PROJECT_SOURCE_DIR} ${CCACHE_PROGRAM})
 endif()
 
 # Everywhere alike, so that the stages' precompiled headers stay compatible and Eigen compiles one way in every
@@ -47,7 +51,7 @@ endfunction()
 
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
-          src/data/image_pack.cpp src/data/core50.cpp src/data/mhri.cpp src/data/sha256.cpp src/data/utf8.cpp
+          src/data/image_pack.cpp src/data/hdf5.cpp src/data/core50.cpp src/data/mhri.cpp src/data/sha256.cpp src/data/utf8.cpp
   DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5 OpenSSL::Crypto)
 ile_add_stage(vision
   SOURCES src/vision/image.cpp

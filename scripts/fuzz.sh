@@ -58,7 +58,8 @@ if [[ ! -f $fuzz_build/build.ninja ]]; then
 fi
 build_targets=()
 for target in "${targets[@]}"; do build_targets+=("fuzz-$target"); done
-nice -n "$niceness" ninja -C "$fuzz_build" -j "$jobs" "${build_targets[@]}"
+# Keys relative to the checkout, so that a fresh clone elsewhere (CI's) reuses what an earlier build compiled.
+CCACHE_BASEDIR=$root nice -n "$niceness" ninja -C "$fuzz_build" -j "$jobs" "${build_targets[@]}"
 echo "fuzz.sh: build took $((SECONDS - build_start)) s"
 
 # libFuzzer turns ASan and UBSan reports into crashes; UBSan also aborts (the targets are built with

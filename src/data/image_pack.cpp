@@ -1,6 +1,7 @@
 #include "ile/data/image_pack.h"
 
 #include "ile/data/error.h"
+#include "ile/data/hdf5.h"
 #include "ile/data/stream.h"
 
 #include <H5Cpp.h>
@@ -9,7 +10,6 @@
 #include <algorithm>
 #include <cctype>
 #include <cstdint>
-#include <mutex>
 #include <system_error>
 #include <utility>
 
@@ -19,58 +19,12 @@ namespace {
 namespace fs = std::filesystem;
 
 const std::string kFormat = "ile-image-pack";
-// 2: a Fletcher-32 checksum on every dataset, paths as one newline-separated text.
-constexpr int kVersion = 2;
+// 2: a Fletcher-32 checksum on every dataset, paths as one newline-separated text. 3: sealed (ile/data/hdf5.h).
+constexpr int kVersion = 3;
 // Reads bypass the chunk cache (see open_pixels), so a read costs only its own bytes whatever the chunk
 // size; 256 KiB keeps the chunk index small for 100k+ images while wasting little at the end of the file.
 // A read checks whole chunks: small ones keep reading one image cheap.
 constexpr hsize_t kChunkBytes = 64 * 1024;
-
-// HDF5 prints its whole error stack to stderr by default. This handler replaces the printing and keeps the
-// innermost message, the actual cause (e.g. "truncated file: eof = ..."), for the InputError text.
-std::string& last_hdf5_error() {
-  static std::string message;
-  return message;
-}
-
-herr_t keep_innermost(unsigned depth, const H5E_error2_t* error, void*) {
-  if (depth == 0 && error->desc != nullptr) last_hdf5_error() = error->desc;  // walking upward: 0 = innermost
-  return 0;
-}
-
-herr_t record_error_stack(hid_t stack, void*) {
-  H5Ewalk2(stack, H5E_WALK_UPWARD, keep_innermost, nullptr);
-  return 0;
-}
-
-// The HDF5 library as built here is not thread-safe, so every call into it from this file holds one
-// process-wide lock. A session also swaps in the recording error handler and restores the caller's after.
-// Declare it before any HDF5 object so that the objects are closed while it is held.
-class Hdf5Session {
- public:
-  Hdf5Session() : lock_(mutex()) {
-    H5Eget_auto2(H5E_DEFAULT, &saved_handler_, &saved_data_);
-    H5Eset_auto2(H5E_DEFAULT, record_error_stack, nullptr);
-    last_hdf5_error().clear();
-  }
-  ~Hdf5Session() { H5Eset_auto2(H5E_DEFAULT, saved_handler_, saved_data_); }
-  Hdf5Session(const Hdf5Session&) = delete;
-  Hdf5Session& operator=(const Hdf5Session&) = delete;
-
- private:
-  static std::mutex& mutex() {
-    static std::mutex hdf5_mutex;
-    return hdf5_mutex;
-  }
-  std::lock_guard<std::mutex> lock_;
-  H5E_auto2_t saved_handler_ = nullptr;
-  void* saved_data_ = nullptr;
-};
-
-std::string reason(const H5::Exception& error) {
-  return last_hdf5_error().empty() ? error.getDetailMsg() : last_hdf5_error();
-}
-
 
 struct PackEntry {
   std::string relative_path;  // '/'-separated, as stored and looked up
@@ -150,7 +104,7 @@ void write_checked(H5::H5File& pack, const std::string& name, const H5::PredType
 
 void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file,
                      const Progress& progress) {
-  H5::H5File pack(file.string(), H5F_ACC_TRUNC);
+  H5::H5File pack(file.string(), H5F_ACC_TRUNC, hdf5::sealed_creation());
   const H5::DataSpace scalar(H5S_SCALAR);
   // Fixed-length: reading a variable-length string follows a heap pointer that a damaged file can aim anywhere.
   const H5::StrType string_type(H5::PredType::C_S1, kFormat.size());
@@ -223,7 +177,7 @@ void check_format(const H5::H5File& pack, const fs::path& file) {
   }
   if (version < kVersion)
     throw InputError(file, 0, "image pack version " + std::to_string(version) +
-                                  " carries no checksums; pack the images again with `ile data pack`");
+                                  " is older than this build of ILE reads; pack the images again with `ile data pack`");
 }
 
 H5::DataSet open_dataset(const H5::H5File& pack, const fs::path& file, const std::string& name,
@@ -283,13 +237,14 @@ std::size_t write_image_pack(const fs::path& root, const fs::path& out, const Pr
   const fs::path temporary = out.string() + ".tmp-" + std::to_string(::getpid());
   try {
     {
-      Hdf5Session session;
+      hdf5::Session session;
       try {
         write_pack_file(entries, temporary, progress);
       } catch (const H5::Exception& error) {
-        throw InputError(out, 0, "cannot write image pack: " + reason(error));
+        throw InputError(out, 0, "cannot write image pack: " + hdf5::reason(error));
       }
     }
+    hdf5::seal_file(temporary);
     std::error_code error;
     fs::rename(temporary, out, error);
     if (error) throw InputError(out, 0, "cannot move the finished pack into place: " + error.message());
@@ -304,7 +259,8 @@ std::size_t write_image_pack(const fs::path& root, const fs::path& out, const Pr
 ImagePack::ImagePack(const fs::path& file) : file_(file) {
   std::error_code error;
   if (!fs::is_regular_file(file, error)) throw InputError(file, 0, "image pack not found");
-  Hdf5Session session;
+  hdf5::verify_seal(file);
+  hdf5::Session session;
   auto storage = std::make_unique<Storage>();  // closed on failure while the session still holds the lock
   try {
     if (!H5::H5File::isHdf5(file.string())) {
@@ -346,13 +302,13 @@ ImagePack::ImagePack(const fs::path& file) : file_(file) {
       }
     }
   } catch (const H5::Exception& h5_error) {
-    throw InputError(file, 0, "cannot read image pack: " + reason(h5_error));
+    throw InputError(file, 0, "cannot read image pack: " + hdf5::reason(h5_error));
   }
   storage_ = std::move(storage);
 }
 
 ImagePack::~ImagePack() {
-  Hdf5Session session;
+  hdf5::Session session;
   storage_.reset();
 }
 
@@ -369,7 +325,7 @@ cv::Mat ImagePack::read(std::size_t index) const {
   }
   const std::int32_t* shape = &storage_->shapes[3 * index];
   cv::Mat image(shape[0], shape[1], CV_8UC(shape[2]));
-  Hdf5Session session;
+  hdf5::Session session;
   try {
     const hsize_t start = storage_->offsets[index];
     const hsize_t bytes = image.total() * image.elemSize();
@@ -377,7 +333,7 @@ cv::Mat ImagePack::read(std::size_t index) const {
     file_space.selectHyperslab(H5S_SELECT_SET, &bytes, &start);
     storage_->pixels.read(image.data, H5::PredType::NATIVE_UINT8, H5::DataSpace(1, &bytes), file_space);
   } catch (const H5::Exception& error) {
-    throw InputError(file_, 0, "cannot read image " + paths_[index] + ": " + reason(error));
+    throw InputError(file_, 0, "cannot read image " + paths_[index] + ": " + hdf5::reason(error));
   }
   return image;
 }

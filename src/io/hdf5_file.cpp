@@ -18,12 +18,23 @@ H5::FileAccPropList in_memory() {
 
 }  // namespace
 
-Writer::Writer() : file_("in-memory.h5", H5F_ACC_TRUNC, H5::FileCreatPropList::DEFAULT, in_memory()) {}
+Writer::Writer()
+    : file_(translate_errors("in-memory.h5", "cannot create", [] {
+        return H5::H5File("in-memory.h5", H5F_ACC_TRUNC, H5::FileCreatPropList::DEFAULT, in_memory());
+      })) {}
 
-void Writer::group(const std::string& path) { file_.createGroup(path); }
+Writer::~Writer() {
+  const data::hdf5::Session session;
+  file_.close();
+}
+
+void Writer::group(const std::string& path) {
+  translate_errors("in-memory.h5", "cannot create " + path, [&] { file_.createGroup(path); });
+}
 
 void Writer::write(const std::string& path, std::vector<hsize_t> dims, const H5::PredType& type, const void* data,
                    std::size_t element_size) {
+  const data::hdf5::Session session;
   if (dims.empty()) dims = {1};
   // Chunked (a checksum needs chunks) with an unlimited first dimension, so that empty arrays work too.
   std::vector<hsize_t> max_dims = dims;
@@ -48,12 +59,14 @@ void Writer::text(const std::string& path, std::string_view text) {
 }
 
 void Writer::attribute(const std::string& object, const std::string& name, const std::string& value) {
+  const data::hdf5::Session session;
   const H5::StrType type(H5::PredType::C_S1, std::max<std::size_t>(1, value.size()));
   file_.openGroup(object).createAttribute(name, type, H5::DataSpace()).write(type, value);
   attributes_[object + "\t" + name] = value;
 }
 
 void Writer::attribute(const std::string& object, const std::string& name, std::int64_t value) {
+  const data::hdf5::Session session;
   H5::Attribute attribute = file_.openGroup(object).createAttribute(name, H5::PredType::NATIVE_INT64, H5::DataSpace());
   attribute.write(H5::PredType::NATIVE_INT64, &value);
   attributes_[object + "\t" + name] = std::to_string(value);
@@ -63,20 +76,40 @@ std::string Writer::bytes() {
   std::string listing;  // one "object<TAB>name<TAB>value" line each; values hold no line breaks
   for (const auto& [key, value] : attributes_) listing += key + "\t" + value + "\n";
   text("/attributes", listing);
+  const data::hdf5::Session session;
   file_.flush(H5F_SCOPE_GLOBAL);
   const ssize_t size = H5Fget_file_image(file_.getId(), nullptr, 0);
   if (size < 0) throw std::runtime_error("cannot take the image of an in-memory HDF5 file");
   std::string image(static_cast<std::size_t>(size), '\0');
   H5Fget_file_image(file_.getId(), image.data(), image.size());
+  data::hdf5::seal_image(image);
   return image;
 }
 
-Reader::Reader(const std::filesystem::path& file)
-    : path_(file), file_(translate_errors(file, "cannot open as HDF5", [&] {
-        H5::Exception::dontPrint();
-        if (!std::filesystem::is_regular_file(file)) throw std::runtime_error(file.string() + ": file not found");
-        return H5::H5File(file.string(), H5F_ACC_RDONLY);
-      })) {
+namespace {
+
+// The seal is verified before libhdf5 reads the file, and outside the session: hashing needs no lock.
+H5::H5File open_sealed(const std::filesystem::path& file) {
+  data::hdf5::verify_seal(file);
+  return translate_errors(file, "cannot open as HDF5", [&] {
+    H5::Exception::dontPrint();
+    return H5::H5File(file.string(), H5F_ACC_RDONLY);
+  });
+}
+
+}  // namespace
+
+Reader::Reader(const std::filesystem::path& file) : path_(file), file_(open_sealed(file)) {
+  try {
+    read_attribute_listing();
+  } catch (...) {
+    const data::hdf5::Session session;  // the destructor does not run for a failed constructor
+    file_.close();
+    throw;
+  }
+}
+
+void Reader::read_attribute_listing() {
   if (!exists("/attributes")) return;
   attributes_.emplace();
   const std::string listing = text("/attributes");
@@ -89,6 +122,11 @@ Reader::Reader(const std::filesystem::path& file)
     if (end == std::string::npos) break;
     start = end + 1;
   }
+}
+
+Reader::~Reader() {
+  const data::hdf5::Session session;
+  file_.close();
 }
 
 void Reader::check_attribute(const std::string& object, const std::string& name, const std::string& value) const {

@@ -1,8 +1,9 @@
 #pragma once
-// HDF5 files of the io stage (checkpoints, bundles): written in memory and then to disk atomically, every
-// dataset chunked with a Fletcher-32 checksum so that a flipped byte is an error on reading, not a silent
+// HDF5 files of the io stage (checkpoints, bundles), sealed as ile/data/hdf5.h describes: written in memory and
+// then to disk atomically, every dataset chunked with a Fletcher-32 checksum so that a flipped byte is an error on reading, not a silent
 // change. HDF5 has no checksum for attributes, so the writer also stores every attribute in the checksummed
 // dataset /attributes, and the reader checks each attribute it reads against that copy. Private to src/io.
+#include "ile/data/hdf5.h"
 #include "ile/memory/cluster_memory.h"
 
 #include <ATen/core/Tensor.h>
@@ -33,6 +34,9 @@ const H5::PredType& type_of() {
 class Writer {
  public:
   Writer();
+  ~Writer();
+  Writer(const Writer&) = delete;
+  Writer& operator=(const Writer&) = delete;
   void group(const std::string& path);
   template <typename T>
   void array(const std::string& path, const std::vector<hsize_t>& dims, const T* data) {
@@ -41,7 +45,7 @@ class Writer {
   void text(const std::string& path, std::string_view text);  // as a uint8 dataset, so it is checksummed
   void attribute(const std::string& object, const std::string& name, const std::string& value);
   void attribute(const std::string& object, const std::string& name, std::int64_t value);
-  std::string bytes();
+  std::string bytes();  // sealed
 
  private:
   void write(const std::string& path, std::vector<hsize_t> dims, const H5::PredType& type, const void* data,
@@ -50,10 +54,13 @@ class Writer {
   std::map<std::string, std::string> attributes_;  // "object\tname" -> value, for /attributes
 };
 
-// A file read from disk; every error names the file.
+// A file read from disk, its seal verified first; every error names the file.
 class Reader {
  public:
   explicit Reader(const std::filesystem::path& file);
+  ~Reader();
+  Reader(const Reader&) = delete;
+  Reader& operator=(const Reader&) = delete;
   bool exists(const std::string& path) const;
   std::vector<hsize_t> dims(const std::string& path) const;
   template <typename T>
@@ -73,6 +80,7 @@ class Reader {
   const std::filesystem::path& file() const { return path_; }
 
  private:
+  void read_attribute_listing();
   void read(const std::string& path, const H5::PredType& type, void* data) const;
   // The number of elements of `shape`, refused when it overflows or exceeds what the file stores (a damaged
   // shape would otherwise size an allocation of gigabytes).
@@ -84,9 +92,10 @@ class Reader {
   std::optional<std::map<std::string, std::string>> attributes_;
 };
 
-// Runs `work`, turning HDF5's exceptions into std::runtime_error("<file>: <what>: <HDF5's reason>").
+// Runs `work` in an HDF5 session, turning HDF5's exceptions into std::runtime_error("<file>: <what>: <HDF5's reason>").
 template <typename Work>
 auto translate_errors(const std::filesystem::path& file, const std::string& what, Work&& work) {
+  const data::hdf5::Session session;
   try {
     return work();
   } catch (const H5::Exception& e) {

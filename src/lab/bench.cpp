@@ -56,6 +56,7 @@ struct KnnBench {
   int repeats = 5;
   std::string metric = "euclidean";
   int threads = 0;
+  BenchJsonOut out;
 };
 
 void bench_knn(const KnnBench& b) {
@@ -65,6 +66,7 @@ void bench_knn(const KnnBench& b) {
   if (gigabytes > 8)
     throw CLI::ValidationError("bench knn", "--queries, --centroids and --dim need " + std::to_string(gigabytes) +
                                                 " GB of floats; at most 8 GB is allowed");
+  b.out.stage();
   const int threads = configure_threads(b.threads);
   std::mt19937 random(0);
   const memory::Matrix queries = random_unit_rows(b.queries, b.dim, random);
@@ -84,7 +86,11 @@ void bench_knn(const KnnBench& b) {
   std::printf("%-10s %10s %10s\n", "", "seconds", "GFLOP/s");
   std::printf("%-10s %10.4f %10.1f\n", "gemm", gemm, flops / gemm / 1e9);
   std::printf("%-10s %10.4f %10.1f\n", "knn", knn, flops / knn / 1e9);
-  std::printf("knn / gemm = %.2f (target <= 1.5)\n", knn / gemm);
+  std::printf("knn / gemm = %.2f\n", knn / gemm);
+  b.out.write({{"queries", b.queries}, {"centroids", b.centroids}, {"dim", b.dim}, {"k", b.k}, {"metric", b.metric},
+               {"threads", threads}, {"repeats", b.repeats}, {"gemm_seconds", gemm}, {"knn_seconds", knn},
+               {"knn_over_gemm", knn / gemm}},
+              "knn");
 }
 
 struct EncoderBench {
@@ -95,6 +101,7 @@ struct EncoderBench {
   int rounds = 5;
   bool python = true;
   int threads = 0;
+  BenchJsonOut out;
 };
 
 // Images per second of `step` over `iterations` calls after one warm-up call.
@@ -184,7 +191,14 @@ double best_of(const std::map<std::string, Spread>& spreads, const std::string& 
 
 // Rounds alternate ILE and PyTorch so that this VM's speed drift, which reaches 2x within minutes, hits both
 // sides alike; each side is scored by its best round.
+nlohmann::json spreads_json(const std::map<std::string, Spread>& spreads) {
+  nlohmann::json json = nlohmann::json::object();
+  for (const auto& [name, spread] : spreads) json[name] = {{"best", spread.best}, {"worst", spread.worst}};
+  return json;
+}
+
 void bench_encoder(const EncoderBench& b) {
+  b.out.stage();
   const int threads = configure_threads(b.threads);
   torch::manual_seed(0);
   const encoders::Encoder encoder = encoders::make_encoder(b.arch);
@@ -204,19 +218,22 @@ void bench_encoder(const EncoderBench& b) {
   std::printf("%-44s %10s %10s\n", "images/s", "best", "worst");
   for (const auto& [name, spread] : ile)
     std::printf("ile %-40s %10.1f %10.1f\n", name.c_str(), spread.best, spread.worst);
-  if (!b.python) return;
-  if (pytorch.empty()) {
-    std::printf("PyTorch figures unavailable\n");
-    return;
-  }
+  nlohmann::json result = {{"arch", b.arch}, {"size", b.size}, {"batch", b.batch}, {"threads", threads},
+                           {"rounds", b.rounds}, {"iterations", b.iterations}, {"allocator", allocator_summary()},
+                           {"ile", spreads_json(ile)}};
+  if (b.python && pytorch.empty()) std::printf("PyTorch figures unavailable\n");
+  if (!b.python || pytorch.empty()) return b.out.write(result, "encoder");
   for (const auto& [name, spread] : pytorch)
     std::printf("pytorch %-36s %10.1f %10.1f\n", name.c_str(), spread.best, spread.worst);
   const double best_inference = std::max({pytorch["eager_inference"].best, pytorch["eager_channels_last_inference"].best,
                                           pytorch["torchscript_optimized_inference"].best});
-  std::printf("inference: ile best / pytorch best = %.2f (target >= 1.0)\n",
-              best_of(ile, "inference") / best_inference);
-  std::printf("training: ile channels_last / pytorch eager channels_last = %.2f (target >= 1.0)\n",
-              ile["train_channels_last"].best / pytorch["eager_channels_last_train"].best);
+  const double inference = best_of(ile, "inference") / best_inference;
+  const double training = ile["train_channels_last"].best / pytorch["eager_channels_last_train"].best;
+  std::printf("inference: ile best / pytorch best = %.2f\n", inference);
+  std::printf("training: ile channels_last / pytorch eager channels_last = %.2f\n", training);
+  result["pytorch"] = spreads_json(pytorch);
+  result["ratios"] = {{"inference", inference}, {"training", training}};
+  b.out.write(result, "encoder");
 }
 
 }  // namespace
@@ -236,6 +253,7 @@ void add_bench_command(CLI::App& app) {
       ->check(CLI::IsMember(memory::metric_names()))
       ->capture_default_str();
   add_threads_option(*knn, b->threads);
+  b->out.add_options(*knn);
   knn->callback([b] { bench_knn(*b); });
 
   auto* encoder = bench->add_subcommand("encoder", "CNN inference and training-step images/s, against PyTorch");
@@ -254,6 +272,7 @@ void add_bench_command(CLI::App& app) {
   encoder->add_option("--python", e->python, "also time torchvision in /usr/bin/python3 (scripts/bench_encoder.py)")
       ->capture_default_str();
   add_threads_option(*encoder, e->threads);
+  e->out.add_options(*encoder);
   encoder->callback([e] { bench_encoder(*e); });
 
   add_classify_benchmark(*bench);

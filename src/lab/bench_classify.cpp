@@ -1,6 +1,7 @@
 // `ile bench classify`: what a robot pipeline waits for per image with an exported bundle.
 #include "ile/lab/commands.h"
 
+#include "bench_support.h"
 #include "cli/runtime.h"
 
 #include "ile/data/stream.h"
@@ -26,9 +27,11 @@ struct ClassifyBench {
   std::vector<std::string> images;
   int repeats = 200;
   int threads = 0;
+  BenchJsonOut out;
 };
 
 void bench_classify(const ClassifyBench& b) {
+  b.out.stage();
   const int threads = configure_threads(b.threads);
   Recognizer recognizer = Recognizer::open(b.bundle);
   std::vector<cv::Mat> images;
@@ -55,6 +58,10 @@ void bench_classify(const ClassifyBench& b) {
               recognizer.labels().size(), threads, b.repeats);
   std::printf("| p50 ms | p99 ms | images/s |\n|---:|---:|---:|\n| %.2f | %.2f | %.1f |\n", percentile(0.5),
               percentile(0.99), b.repeats / total);
+  b.out.write({{"bundle", b.bundle.string()}, {"labels", recognizer.labels().size()}, {"threads", threads},
+               {"calls", b.repeats}, {"p50_ms", percentile(0.5)}, {"p99_ms", percentile(0.99)},
+               {"images_per_second", b.repeats / total}},
+              "classify");
 }
 
 }  // namespace
@@ -66,6 +73,7 @@ void add_classify_benchmark(CLI::App& bench) {
   bench_command->add_option("images", b->images, "images to classify in turn (default: one random 128 px view)");
   bench_command->add_option("--repeats", b->repeats, "timed calls")->check(count_within(1, 1e9))->capture_default_str();
   add_threads_option(*bench_command, b->threads);
+  b->out.add_options(*bench_command);
   bench_command->callback([b] { bench_classify(*b); });
 }
 

@@ -52,8 +52,7 @@ struct ContentionBench {
   int python_iterations = 5;  // PyTorch's calls per figure (scripts/bench_encoder.py times a fixed count)
   bool python = true;
   std::vector<std::string> loads = {"busy-thread", "two-busy-threads", "libtorch-job"};
-  fs::path out;
-  bool force = false;
+  BenchJsonOut out;
   // Internal modes: --worker measures one subject and prints its JSON; --competitor runs one competitor.
   bool worker = false;
   int threads = 2;
@@ -199,8 +198,7 @@ std::map<std::string, double> read_rates(const std::string& command, const std::
 }
 
 void bench_contention(const ContentionBench& b) {
-  std::optional<io::StagedOutput> staged;
-  if (!b.out.empty()) staged.emplace(b.out, bench_json_output(), b.force);
+  b.out.stage();
   std::vector<std::string> loads = {"alone"};
   loads.insert(loads.end(), b.loads.begin(), b.loads.end());
   const std::vector<Subject> list = subjects(b);
@@ -235,7 +233,7 @@ void bench_contention(const ContentionBench& b) {
       out["loads"][load][subject.name] = {{"describe", r.at("describe")}, {"step", r.at("step")},
                                           {"describe_ratio", describe_ratio}, {"step_ratio", step_ratio}};
     }
-  if (staged) write_bench_json(*staged, out, "contention");
+  b.out.write(out, "contention");
 }
 
 }  // namespace
@@ -264,8 +262,7 @@ void add_contention_benchmark(CLI::App& bench) {
       ->delimiter(',')
       ->check(CLI::IsMember({"busy-thread", "two-busy-threads", "libtorch-job"}))
       ->capture_default_str();
-  command->add_option("--out", b->out, "write the figures as JSON");
-  add_force_flag(*command, b->force);
+  b->out.add_options(*command);
   command->add_flag("--worker", b->worker, "(internal) measure one subject and print its JSON");
   add_threads_option(*command, b->threads)->default_val(2);
   command->add_option("--competitor", b->competitor, "(internal) be a competitor: spin or torch")

@@ -127,9 +127,11 @@ struct DataBench {
   fs::path root;
   fs::path pack;
   std::size_t limit = 2000;
+  BenchJsonOut out;
 };
 
 void bench_data(const DataBench& b) {
+  b.out.stage();
   fs::path image_root = b.root;
   if (fs::is_directory(b.root / "core50_128x128")) image_root = b.root / "core50_128x128";
   if (!fs::exists(b.pack)) {
@@ -165,6 +167,9 @@ void bench_data(const DataBench& b) {
               count / pack_seconds);
   std::printf("pack / PNG: %.2fx (one thread each, files in the page cache after the first pass)\n",
               png_seconds / pack_seconds);
+  b.out.write({{"root", image_root.string()}, {"pack", b.pack.string()}, {"images", count},
+               {"png_seconds", png_seconds}, {"pack_seconds", pack_seconds}, {"pack_speedup", png_seconds / pack_seconds}},
+              "data");
 }
 
 }  // namespace
@@ -201,6 +206,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
       ->required();
   data_bench->add_option("--pack", d->pack, "pack of that folder; written first if it does not exist")->required();
   data_bench->add_option("--limit", d->limit, "images to read each way (0 = all)")->capture_default_str();
+  d->out.add_options(*data_bench);
   data_bench->callback([d] { bench_data(*d); });
 }
 

@@ -50,8 +50,7 @@ struct DistBench {
   fs::path projection;      // `ile bench project-core50 --out` JSON of the run to project onto N machines
   double latency_us = 100;  // per message, in the network model of the projection
   int classes = 50;         // head size of the projected run's network (CORe50: 50)
-  fs::path out;
-  bool force = false;
+  BenchJsonOut out;
   // --worker: one measurement of phase 2 on the world from the environment; rank 0 prints it as JSON.
   bool worker = false;
   bool sync_batchnorm = true;
@@ -163,8 +162,7 @@ nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_
 }
 
 void bench_dist(const DistBench& b) {
-  std::optional<io::StagedOutput> staged;
-  if (!b.out.empty()) staged.emplace(b.out, bench_json_output(), b.force);
+  b.out.stage();
   configure_threads(0);
   nlohmann::json out = {{"arch", b.arch}, {"size", b.size}, {"views", b.views}, {"epochs", b.epochs}};
 
@@ -294,7 +292,7 @@ void bench_dist(const DistBench& b) {
                                                      {"hours_10gbit_sync_batchnorm", hours[3]}};
     }
   }
-  if (staged) write_bench_json(*staged, out, "dist");
+  b.out.write(out, "dist");
 }
 
 }  // namespace
@@ -325,8 +323,7 @@ void add_dist_benchmark(CLI::App& bench) {
   command->add_option("--classes", b->classes, "head size of the projected run's network (CORe50: 50)")
       ->check(count_within(1, 1e6))
       ->capture_default_str();
-  command->add_option("--out", b->out, "write the figures as JSON");
-  add_force_flag(*command, b->force);
+  b->out.add_options(*command);
   command->add_flag("--worker", b->worker, "(internal) one phase-2 measurement on the world of the environment");
   command->add_option("--sync-batchnorm", b->sync_batchnorm, "(with --worker) SyncBatchNorm on several ranks")
       ->capture_default_str();

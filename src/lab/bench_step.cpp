@@ -7,6 +7,7 @@
 
 #include "ile/data/core50.h"
 #include "ile/data/stream.h"
+#include "ile/data/temp_dir.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
 #include "ile/eval/evaluator.h"
@@ -66,8 +67,7 @@ struct StepBench {
   int repeats = 1;
   std::uint64_t seed = 0;
   int threads = 0;
-  fs::path out;   // JSON with the measurement and per-view costs
-  bool force = false;
+  BenchJsonOut out;  // JSON with the measurement and per-view costs
   fs::path keep;  // keep the generated data here instead of a temporary folder
 };
 
@@ -296,31 +296,17 @@ Seconds python_stages(const nlohmann::json& p) {
   return s;
 }
 
-void print_target(const std::string& what, double value, bool met, const std::string& detail) {
-  std::printf("target %-58s %6.2f  %s (%s)\n", what.c_str(), value, met ? "met" : "NOT met", detail.c_str());
+void print_ratio(const std::string& what, double value, const std::string& detail) {
+  std::printf("ratio %-58s %6.2f  (%s)\n", what.c_str(), value, detail.c_str());
 }
 
 void bench_step(const StepBench& b) {
   const int threads = configure_threads(b.threads);
   if (b.cap != 0 && b.batch_views == 0) throw CLI::ValidationError("--batch-views", "must be positive");
-  std::optional<io::StagedOutput> out;
-  if (!b.out.empty()) out.emplace(b.out, bench_json_output(), b.force);
-  std::unique_ptr<fs::path> temporary;
-  fs::path dir = b.keep;
-  if (dir.empty()) {
-    std::random_device random;
-    do {
-      dir = fs::temp_directory_path() / ("ile-bench-step-" + std::to_string(random()));
-    } while (fs::exists(dir));
-    temporary = std::make_unique<fs::path>(dir);
-  }
-  struct Cleanup {
-    const fs::path* path;
-    ~Cleanup() {
-      std::error_code ignored;
-      if (path != nullptr) fs::remove_all(*path, ignored);
-    }
-  } cleanup{temporary.get()};
+  b.out.stage();
+  std::optional<TempDir> scratch;
+  if (b.keep.empty()) scratch.emplace("ile-bench-step");
+  const fs::path dir = scratch ? scratch->path() : b.keep;
 
   auto start = std::chrono::steady_clock::now();
   const Workload w = make_workload(b, dir);
@@ -405,25 +391,29 @@ void bench_step(const StepBench& b) {
                 torchscript_wins ? "TorchScript incl. freeze" : "eager", total_of(ile), py_total,
                 py_total / total_of(ile));
     const double phase1 = ile.at("phase1_features") + ile.at("phase1_head");
-    std::printf("targets (same-run ratios):\n");
-    print_target("phase 2: ile img/s / PyTorch eager channels_last >= 1.2", py.at("phase2") / ile.at("phase2"),
-                 py.at("phase2") / ile.at("phase2") >= 1.2,
-                 fmt::format("{} vs {} img/s", rate(images.at("phase2"), ile.at("phase2")),
-                             rate(images.at("phase2"), py.at("phase2"))));
-    print_target("re-embed: ile img/s / TorchScript optimize_for_inference >= 1.0", py_ts_reembed / ile.at("reembed"),
-                 py_ts_reembed / ile.at("reembed") >= 1.0,
-                 fmt::format("{} vs {} img/s, freeze {:.2f} s not counted", rate(double(b.views), ile.at("reembed")),
-                             rate(double(b.views), py_ts_reembed), py_freeze));
-    print_target("phase 1 / phase 2 (ile) <= 0.1", phase1 / ile.at("phase2"), phase1 / ile.at("phase2") <= 0.1,
-                 fmt::format("{:.2f} s vs {:.2f} s", phase1, ile.at("phase2")));
-    print_target("whole update: ile / scripts/reference_step.py <= 0.7", total_of(ile) / py_total,
-                 total_of(ile) / py_total <= 0.7, fmt::format("{:.2f} s vs {:.2f} s", total_of(ile), py_total));
+    // Same-run ratios only: the goals they are held against are the README's, not this command's.
+    const nlohmann::json ratios = {{"phase2_speed", py.at("phase2") / ile.at("phase2")},
+                                   {"reembed_speed_vs_torchscript", py_ts_reembed / ile.at("reembed")},
+                                   {"phase1_over_phase2", phase1 / ile.at("phase2")},
+                                   {"update_time", total_of(ile) / py_total}};
+    std::printf("same-run ratios:\n");
+    print_ratio("phase 2 speed: ile img/s / PyTorch eager channels_last", ratios["phase2_speed"],
+                fmt::format("{} vs {} img/s", rate(images.at("phase2"), ile.at("phase2")),
+                            rate(images.at("phase2"), py.at("phase2"))));
+    print_ratio("re-embed speed: ile img/s / TorchScript optimize_for_inference", ratios["reembed_speed_vs_torchscript"],
+                fmt::format("{} vs {} img/s, freeze {:.2f} s not counted", rate(double(b.views), ile.at("reembed")),
+                            rate(double(b.views), py_ts_reembed), py_freeze));
+    print_ratio("phase 1 time / phase 2 time (ile)", ratios["phase1_over_phase2"],
+                fmt::format("{:.2f} s vs {:.2f} s", phase1, ile.at("phase2")));
+    print_ratio("whole update time: ile / scripts/reference_step.py", ratios["update_time"],
+                fmt::format("{:.2f} s vs {:.2f} s", total_of(ile), py_total));
+    result["ratios"] = ratios;
     result["pytorch"] = py;
     result["pytorch_runs"] = python_json;
     result["pytorch_total"] = py_total;
   }
   result["ile_total"] = total_of(ile);
-  if (out) write_bench_json(*out, result, "step");
+  b.out.write(result, "step");
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -440,8 +430,7 @@ struct ProjectBench {
   bool full_test_at_end = true;
   fs::path costs;    // JSON from `bench step --out`; without it a short measurement is made
   fs::path against;  // results.json of a real run of these lists, to compare per stage
-  fs::path out;
-  bool force = false;
+  BenchJsonOut out;
   StepBench measure;  // the short measurement
 };
 
@@ -511,8 +500,7 @@ T config_value(const nlohmann::json& config, const char* section, const char* ke
 
 void bench_project(ProjectBench p) {
   const int threads = configure_threads(p.measure.threads);
-  std::optional<io::StagedOutput> staged;
-  if (!p.out.empty()) staged.emplace(p.out, bench_json_output(), p.force);
+  p.out.stage();
   nlohmann::json measured_run;
   if (!p.against.empty()) {
     measured_run = io::read_json_file(p.against);
@@ -547,20 +535,11 @@ void bench_project(ProjectBench p) {
     StepBench m = p.measure;
     m.threads = threads;
     m.compare = false;
-    fs::path dir;
-    std::random_device random;
-    do {
-      dir = fs::temp_directory_path() / ("ile-project-" + std::to_string(random()));
-    } while (fs::exists(dir));
     Seconds s;
-    try {
-      const Workload w = make_workload(m, dir);
-      s = ile_step(m, w);
-    } catch (...) {
-      fs::remove_all(dir);
-      throw;
+    {
+      const TempDir scratch("ile-project");
+      s = ile_step(m, make_workload(m, scratch.path()));
     }
-    fs::remove_all(dir);
     measurement = {{"config", {{"arch", m.arch}, {"size", m.size}, {"image_size", m.image_size}, {"views", m.views},
                                {"batch_views", m.batch_views}, {"epochs_all", m.epochs_all},
                                {"epochs_head", m.epochs_head}, {"test", m.test}, {"threads", threads},
@@ -666,14 +645,14 @@ void bench_project(ProjectBench p) {
                 100 * projected[key] / total);
   constexpr double kThesisSeconds = 38591;
   std::printf("| **whole run** | **%.0f** | **%.2f** | |\n", total, total / 3600);
-  std::printf("thesis (GPU, CORe50 inc+d+r MobileNet): %.0f s = %.2f h; projected / thesis = %.2f (%s the goal of "
-              "<= 10.7 h)\n",
-              kThesisSeconds, kThesisSeconds / 3600, total / kThesisSeconds, total <= kThesisSeconds ? "meets" : "misses");
+  std::printf("thesis (GPU, CORe50 inc+d+r MobileNet): %.0f s = %.2f h; projected / thesis = %.2f\n", kThesisSeconds,
+              kThesisSeconds / 3600, total / kThesisSeconds);
 
   nlohmann::json out = {{"scenario", p.scenario},       {"run", p.run},         {"cap", p.cap},
                         {"epochs_all", p.epochs_all},   {"epochs_head", p.epochs_head},
                         {"test_subsample", subsample},  {"stored", stored},     {"projected_seconds", projected},
                         {"total_seconds", total},       {"per_step_seconds", per_step_total},
+                        {"thesis_gpu_seconds", kThesisSeconds},
                         {"measurement", measurement}};
 
   if (!measured_run.is_null()) {
@@ -706,11 +685,10 @@ void bench_project(ProjectBench p) {
     const double error = (projected_sum - measured_sum) / measured_sum;
     std::printf("| **all recorded stages** | **%.2f** | **%.2f** | **%+.1f%%** |\n", projected_sum, measured_sum,
                 100 * error);
-    std::printf("projection error on the whole: %+.1f%% (%s 10%%)\n", 100 * error,
-                std::abs(error) <= 0.10 ? "within" : "NOT within");
+    std::printf("projection error on the whole: %+.1f%%\n", 100 * error);
     out["against"] = {{"file", p.against.string()}, {"stages", errors}, {"error", error}};
   }
-  if (staged) write_bench_json(*staged, out, "project-core50");
+  p.out.write(out, "project-core50");
 }
 
 void add_step_options(CLI::App& command, StepBench& b, bool measurement_only) {
@@ -771,8 +749,7 @@ void add_step_benchmarks(CLI::App& bench) {
   step->add_option("--repeats", b->repeats, "ile and PyTorch alternately this many times; best per stage reported")
       ->check(count_within(1, 1e9))
       ->capture_default_str();
-  step->add_option("--out", b->out, "write the measurement and per-view costs as JSON (for bench project-core50)");
-  add_force_flag(*step, b->force);
+  b->out.add_options(*step);  // the measurement and per-view costs, for bench project-core50
   step->add_option("--keep", b->keep, "write the generated views here and keep them (default: a temporary folder)");
   step->callback([b] { bench_step(*b); });
 
@@ -798,8 +775,7 @@ void add_step_benchmarks(CLI::App& bench) {
   project->add_option("--costs", p->costs, "per-view costs from `ile bench step --out FILE` (else measured now)");
   project->add_option("--against", p->against,
                       "results.json of a real run of these lists: compare per stage (its epochs, S, subsample win)");
-  project->add_option("--out", p->out, "write the projection as JSON");
-  add_force_flag(*project, p->force);
+  p->out.add_options(*project);
   add_step_options(*project, p->measure, true);
   project->callback([p] { bench_project(*p); });
 }

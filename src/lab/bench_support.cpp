@@ -1,5 +1,7 @@
 #include "bench_support.h"
 
+#include "cli/runtime.h"
+
 #include "ile/io/atomic_file.h"
 
 #include <opencv2/imgproc.hpp>
@@ -36,6 +38,8 @@ cv::Mat synthetic_view(int label, std::size_t index, int side, std::uint64_t see
   return image;
 }
 
+namespace {
+
 io::OutputKind bench_json_output() {
   return {"a benchmark JSON", false, [](const std::filesystem::path& file) {
             try {
@@ -47,11 +51,23 @@ io::OutputKind bench_json_output() {
           }};
 }
 
-void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench) {
+}  // namespace
+
+void BenchJsonOut::add_options(CLI::App& command) {
+  command.add_option("--out", out_, "write the figures as JSON (what scripts/readme_figures.sh reads)");
+  cli::add_force_flag(command, force_);
+}
+
+void BenchJsonOut::stage() const {
+  if (!out_.empty()) staged_.emplace(out_, bench_json_output(), force_);
+}
+
+void BenchJsonOut::write(nlohmann::json result, const std::string& bench) const {
+  if (!staged_) return;
   result["bench"] = bench;
-  io::write_file_atomically(out.path(), result.dump(2) + "\n");
-  out.commit();
-  std::printf("wrote %s\n", out.target().string().c_str());
+  io::write_file_atomically(staged_->path(), result.dump(2) + "\n");
+  staged_->commit();
+  std::printf("wrote %s\n", staged_->target().string().c_str());
 }
 
 std::string python_binary() {

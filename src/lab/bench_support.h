@@ -1,11 +1,14 @@
 #pragma once
 #include "ile/io/output.h"
 
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 #include <opencv2/core/mat.hpp>
 
 #include <cstddef>
 #include <cstdint>
+#include <filesystem>
+#include <optional>
 #include <string>
 
 // What the benchmarks share: their synthetic views, their JSON output, and the PyTorch they compare against.
@@ -15,10 +18,29 @@ namespace ile::lab {
 // noise: synthetic data for benchmarks, whose accuracy means nothing.
 cv::Mat synthetic_view(int label, std::size_t index, int side, std::uint64_t seed);
 
-// A benchmark's --out: JSON that names its benchmark ({"bench": "step", ...}), which a later --out replaces.
-io::OutputKind bench_json_output();
-// Writes `result` with its "bench" name into a staged --out, renames it into place and prints "wrote FILE".
-void write_bench_json(io::StagedOutput& out, nlohmann::json result, const std::string& bench);
+// A benchmark's `--out FILE [--force]`: JSON that names its benchmark ({"bench": "step", ...}), which a later --out
+// replaces. stage() checks the target before the benchmark runs, so a bad --out fails at once, not after it.
+class BenchJsonOut {
+ public:
+  BenchJsonOut() = default;
+  // A copy (options copied for a sub-measurement) names the same --out but is not staged.
+  BenchJsonOut(const BenchJsonOut& other) : out_(other.out_), force_(other.force_) {}
+  BenchJsonOut& operator=(const BenchJsonOut& other) {
+    out_ = other.out_;
+    force_ = other.force_;
+    staged_.reset();
+    return *this;
+  }
+  void add_options(CLI::App& command);
+  void stage() const;
+  // Writes `result` with its "bench" name into the staged --out (if one was given) and prints "wrote FILE".
+  void write(nlohmann::json result, const std::string& bench) const;
+
+ private:
+  std::filesystem::path out_;
+  bool force_ = false;
+  mutable std::optional<io::StagedOutput> staged_;  // the run's, not an option: the options stay const
+};
 
 // The Python that benchmarks compare against: $ILE_PYTHON, else /usr/bin/python3 (which has torch here).
 std::string python_binary();

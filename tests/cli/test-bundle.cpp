@@ -5,7 +5,7 @@
 #include "ile/io/bundle.h"
 #include "ile/io/checkpoint.h"
 #include "ile/io/recognizer.h"
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -19,7 +19,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ile::testing::run_ile;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 const std::string kData = " --data.train_per_class 20 --data.test_per_class 10 --data.classes_per_batch 5";
 
@@ -146,9 +146,14 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
   EXPECT_EQ(reopened.labels().back(), "checkerboard");
   EXPECT_EQ(reopened.classify(checker).label, "checkerboard");
 
-  const auto bench = run_ile("bench classify --bundle " + bundle.string() + " --repeats 20 " + image.string());
+  const fs::path figures_file = dir_.path() / "classify.json";
+  const auto bench = run_ile("bench classify --bundle " + bundle.string() + " --repeats 20 " + image.string() +
+                             " --out " + figures_file.string());
   ASSERT_EQ(bench.status, 0) << bench.output;
   EXPECT_NE(bench.output.find("| p50 ms | p99 ms | images/s |"), std::string::npos) << bench.output;
+  const nlohmann::json figures = ile::testing::read_json(figures_file);
+  EXPECT_EQ(figures["calls"], 20);
+  EXPECT_LE(figures["p50_ms"].get<double>(), figures["p99_ms"].get<double>());
 }
 
 // Labels that would break classify's output, or are not names at all, are refused; any other label comes out of

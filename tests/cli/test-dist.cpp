@@ -3,7 +3,7 @@
 #include "cli/ile_command.h"
 #include "ile/dist/world.h"
 #include "ile/io/checkpoint.h"
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -26,7 +26,7 @@ using ile::testing::read_json;
 using ile::testing::read_text;
 using ile::testing::run_ile;
 using ile::testing::start_ile;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 const std::string kRun = ile::testing::kSmallFinetuningRun + " --quiet";
 

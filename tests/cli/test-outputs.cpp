@@ -2,7 +2,7 @@
 // never replaces an earlier one unasked, inputs are checked before anything is written, and output.dir is
 // locked for the whole run.
 #include "cli/ile_command.h"
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -17,7 +17,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ile::testing::run_ile;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 const std::string kRun = "run --data.train_per_class 5 --data.test_per_class 2 --descriptor.kind raw "
                          "--descriptor.size 8 --learner.variant inc --output.dir ";

@@ -2,7 +2,7 @@
 // during a checkpoint write, during a resumed run).
 #include "cli/ile_command.h"
 #include "ile/io/checkpoint.h"
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 
@@ -25,7 +25,7 @@ using ile::testing::read_json;
 using ile::testing::read_text;
 using ile::testing::run_ile;
 using ile::testing::start_ile;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 const std::string kRun = ile::testing::kSmallFinetuningRun + " --checkpoint.keep 3";
 

@@ -1,5 +1,6 @@
 // End to end: the `ile` binary on a small generated manifest dataset.
 #include "cli/ile_command.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 
@@ -25,9 +26,6 @@ class RunCommand : public ::testing::Test {
  protected:
   // Three colour classes of noisy 24x24 patches; batch 0 brings red and green, batch 1 blue.
   void SetUp() override {
-    dir = std::filesystem::temp_directory_path() /
-          ("ile-test-run-" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
-    std::filesystem::remove_all(dir);
     std::filesystem::create_directories(dir / "images");
     std::mt19937 random(1);
     std::normal_distribution<double> noise(0, 20);
@@ -50,8 +48,8 @@ class RunCommand : public ::testing::Test {
             << '\n';
       }
   }
-  void TearDown() override { std::filesystem::remove_all(dir); }
-  std::filesystem::path dir;
+  ile::TempDir scratch_{"ile-test-run"};
+  const std::filesystem::path& dir = scratch_.path();
 };
 
 }  // namespace
@@ -205,21 +203,6 @@ TEST_F(RunCommand, InfoAndResultsNameTheOneDnnIsa) {
                               "DNNL_MAX_CPU_ISA=AVX2");
   ASSERT_EQ(run.status, 0) << run.output;
   EXPECT_EQ(read_json(out / "results.json")["runtime"]["onednn_isa"], "avx2");
-}
-
-TEST(BenchKnnCommand, PrintsTheRatioToGemm) {
-  const Command command = run_ile("bench knn --queries 64 --centroids 200 --dim 32 --repeats 1");
-  ASSERT_EQ(command.status, 0) << command.output;
-  EXPECT_NE(command.output.find("knn / gemm = "), std::string::npos) << command.output;
-}
-
-TEST(BenchEncoderCommand, TimesIleAndPyTorchWithTheOptimisedGraph) {
-  const Command command = run_ile("bench encoder --arch mobilenet_v2 --size 32 --batch 2 --iterations 1 --rounds 2");
-  ASSERT_EQ(command.status, 0) << command.output;
-  for (const char* measure : {"ile inference_optimized_channels_last", "ile train_channels_last",
-                              "pytorch torchscript_optimized_inference", "inference: ile best / pytorch best = ",
-                              "training: ile channels_last / pytorch eager channels_last = "})
-    EXPECT_NE(command.output.find(measure), std::string::npos) << measure << "\n" << command.output;
 }
 
 TEST_F(RunCommand, BuildsAnOrbVocabularyAndLearnsWithBowOrb) {

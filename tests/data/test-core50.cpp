@@ -2,7 +2,7 @@
 #include "ile/data/error.h"
 #include "ile/data/image_pack.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -18,7 +18,7 @@ namespace ile::data {
 namespace {
 
 namespace fs = std::filesystem;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 // The official lists, found by CMake (ILE_CORE50_METADATA); a missing folder fails the test, never skips it.
 fs::path metadata() {

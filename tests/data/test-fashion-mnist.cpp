@@ -1,7 +1,7 @@
 #include "ile/data/error.h"
 #include "ile/data/fashion_mnist.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <zlib.h>
@@ -24,7 +24,7 @@ namespace fs = std::filesystem;
 constexpr std::uint32_t kImagesMagic = 0x00000803;
 constexpr std::uint32_t kLabelsMagic = 0x00000801;
 
-using ile::testing::TempDir;
+using ile::TempDir;
 
 void append_uint32(std::string& bytes, std::uint32_t value) {
   for (int shift = 24; shift >= 0; shift -= 8) bytes += static_cast<char>(value >> shift & 0xFF);

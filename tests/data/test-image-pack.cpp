@@ -1,8 +1,9 @@
 #include "ile/data/error.h"
+#include "ile/data/hdf5.h"
 #include "ile/data/image_pack.h"
 #include "ile/data/stream.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <H5Cpp.h>
 #include <gtest/gtest.h>
@@ -23,7 +24,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-using ile::testing::TempDir;
+using ile::TempDir;
 
 void write_file(const fs::path& file, const std::string& bytes) {
   std::ofstream(file, std::ios::binary) << bytes;
@@ -214,35 +215,64 @@ TEST_F(ImagePackTest, RejectsFilesThatAreNotPacks) {
 
   const fs::path text = out_dir() / "text.h5";
   write_file(text, "just some text, long enough to look like a file header........\n");
-  expect_input_error([&] { ImagePack{text}; }, text, "not an HDF5 file");
+  expect_input_error([&] { ImagePack{text}; }, text, "not a sealed ILE file");
 
   write_image_pack(root(), pack_file());
   const std::string bytes = read_file(pack_file());
   const fs::path truncated = out_dir() / "truncated.h5";
   write_file(truncated, bytes.substr(0, bytes.size() / 2));
-  expect_input_error([&] { ImagePack{truncated}; }, truncated, "cannot read image pack: ");
+  expect_input_error([&] { ImagePack{truncated}; }, truncated, "damaged or truncated: holds");
 
+  // An HDF5 file that ILE did not write (or an image pack of version 2) has no seal; sealed, it still is no pack.
   const fs::path foreign = out_dir() / "foreign.h5";
   {
-    H5::H5File file(foreign.string(), H5F_ACC_TRUNC);
+    H5::H5File file(foreign.string(), H5F_ACC_TRUNC, hdf5::sealed_creation());
     const hsize_t count = 4;
     const int values[] = {1, 2, 3, 4};
     file.createDataSet("values", H5::PredType::STD_I32LE, H5::DataSpace(1, &count))
         .write(values, H5::PredType::NATIVE_INT);
   }
+  fs::copy_file(foreign, out_dir() / "unsealed.h5");
+  expect_input_error([&] { ImagePack{out_dir() / "unsealed.h5"}; }, out_dir() / "unsealed.h5",
+                     "not a sealed ILE file");
+  hdf5::seal_file(foreign);
   expect_input_error([&] { ImagePack{foreign}; }, foreign, "not an ILE image pack");
 }
 
-TEST_F(ImagePackTest, RejectsANewerVersionAndAnOlderOneWithoutChecksums) {
+// libhdf5 crashes inside its own parser on some damaged files (tests/fuzz/README.md), so the whole file is
+// checked against its seal before libhdf5 reads it: one flipped byte anywhere is a named error.
+TEST_F(ImagePackTest, AFlippedByteAnywhereIsRefusedBeforeHdf5ReadsTheFile) {
+  write_image_pack(root(), pack_file());
+  const std::string pristine = read_file(pack_file());
+  EXPECT_EQ(pristine.substr(0, 18), "ile-sealed-hdf5 1\n");
+  for (const std::size_t at : {std::size_t{600}, pristine.size() / 2, pristine.size() - 1}) {
+    std::string bytes = pristine;
+    bytes[at] = static_cast<char>(bytes[at] ^ 0x01);
+    write_file(pack_file(), bytes);
+    expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(),
+                       "damaged: its contents do not match the SHA-256 of its seal");
+  }
+  std::string bytes = pristine;
+  bytes[20] = 'X';  // inside "sha256"
+  write_file(pack_file(), bytes);
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "damaged seal");
+}
+
+// The checks behind the seal, on files changed through HDF5 and sealed again (as a damaged file with a valid
+// seal would be).
+TEST_F(ImagePackTest, RejectsANewerVersionAndAnOlderOne) {
   write_image_pack(root(), pack_file());
   const auto set_version = [&](int version) {
-    H5::H5File file(pack_file().string(), H5F_ACC_RDWR);
-    file.openAttribute("version").write(H5::PredType::NATIVE_INT, &version);
+    {
+      H5::H5File file(pack_file().string(), H5F_ACC_RDWR);
+      file.openAttribute("version").write(H5::PredType::NATIVE_INT, &version);
+    }
+    hdf5::seal_file(pack_file());
   };
-  set_version(3);
-  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 3 is newer");
-  set_version(1);
-  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 1 carries no checksums");
+  set_version(4);
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 4 is newer");
+  set_version(2);
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "image pack version 2 is older");
 }
 
 // Found by tests/fuzz: reading a variable-length string attribute follows a heap pointer from the file, which a
@@ -255,11 +285,10 @@ TEST_F(ImagePackTest, AVariableLengthFormatAttributeIsNotAPack) {
     const H5::StrType variable(H5::PredType::C_S1, H5T_VARIABLE);
     file.createAttribute("format", variable, H5::DataSpace(H5S_SCALAR)).write(variable, std::string("ile-image-pack"));
   }
+  hdf5::seal_file(pack_file());
   expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "not an ILE image pack");
 }
 
-// Every dataset carries a Fletcher-32 checksum: a flipped pixel fails the read of its image, naming the pack and
-// the image, instead of silently changing what is learned.
 // Found by fuzzing: 'paths' stored with 2-byte values made libhdf5 read past its own buffer.
 TEST_F(ImagePackTest, ADatasetOfAnotherValueSizeIsRefusedBeforeItIsRead) {
   write_image_pack(root(), pack_file());
@@ -271,10 +300,13 @@ TEST_F(ImagePackTest, ADatasetOfAnotherValueSizeIsRefusedBeforeItIsRead) {
     file.createDataSet("paths", H5::PredType::NATIVE_UINT16, H5::DataSpace(1, &length))
         .write(wide.data(), H5::PredType::NATIVE_UINT16);
   }
+  hdf5::seal_file(pack_file());
   expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "'paths' does not hold 1-byte values");
 }
 
-TEST_F(ImagePackTest, AFlippedByteFailsTheReadNamingTheImage) {
+// Behind the seal, every dataset carries a Fletcher-32 checksum: a flipped pixel in a sealed file fails the read
+// of its image, naming the pack and the image, instead of silently changing what is learned.
+TEST_F(ImagePackTest, AFlippedPixelBehindAValidSealFailsTheReadNamingTheImage) {
   write_image_pack(root(), pack_file());
   const ImagePack pristine(pack_file());
   const cv::Mat photo = pristine.read("s2/photo.jpg");
@@ -285,6 +317,7 @@ TEST_F(ImagePackTest, AFlippedByteFailsTheReadNamingTheImage) {
   ASSERT_NE(at, std::string::npos);
   bytes[at + 40] = static_cast<char>(bytes[at + 40] ^ 0x01);
   write_file(pack_file(), bytes);
+  hdf5::seal_file(pack_file());
   const ImagePack damaged(pack_file());
   expect_input_error([&] { damaged.read("s2/photo.jpg"); }, pack_file(), "cannot read image s2/photo.jpg");
 }

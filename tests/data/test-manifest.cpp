@@ -2,7 +2,7 @@
 #include "ile/data/manifest.h"
 #include "ile/data/utf8.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -20,7 +20,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-using ile::testing::TempDir;
+using ile::TempDir;
 
 void write_file(const fs::path& file, const std::string& bytes) {
   std::ofstream(file, std::ios::binary) << bytes;

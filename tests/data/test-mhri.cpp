@@ -3,7 +3,7 @@
 #include "ile/data/manifest.h"
 #include "ile/data/mhri.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -16,7 +16,7 @@ namespace ile::data {
 namespace {
 
 namespace fs = std::filesystem;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 // root/<user>/<label>/<n>.png for users user1, user2, user10 (natural order puts user10 last) and labels
 // bottle and cup; user10 shows only the cup.

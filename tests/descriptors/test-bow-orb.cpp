@@ -1,7 +1,7 @@
 #include "ile/descriptors/bow_orb.h"
 #include "ile/descriptors/factory.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -52,7 +52,7 @@ const OrbVocabulary& shared_vocabulary() {
   return vocabulary;
 }
 
-using ile::testing::TempDir;
+using ile::TempDir;
 
 template <typename E, typename F>
 void expect_throw_with(F&& call, const std::string& fragment) {

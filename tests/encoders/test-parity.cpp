@@ -6,7 +6,6 @@
 #include "encoders/python_runner.h"
 #include <torch/csrc/jit/serialization/pickle.h>
 #include <torch/torch.h>
-#include <unistd.h>
 
 #include <cstdlib>
 #include <filesystem>
@@ -17,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "ile/data/temp_dir.h"
 #include "ile/encoders/preprocess.h"
 #include "ile/encoders/weights.h"
 
@@ -74,15 +74,8 @@ void expect_train_mode_gradients_close(ile::encoders::EncoderImpl& encoder, cons
 
 class Parity : public ::testing::TestWithParam<std::string> {
  protected:
-  void SetUp() override {
-    directory_ =
-        fs::temp_directory_path() / ("ile-test-parity-" + GetParam() + "-" + std::to_string(::getpid()));
-    fs::remove_all(directory_);
-    fs::create_directories(directory_);
-  }
-  void TearDown() override { fs::remove_all(directory_); }
-
-  fs::path directory_;
+  ile::TempDir scratch_{"ile-test-parity-" + GetParam()};
+  const fs::path& directory_ = scratch_.path();
 };
 
 }  // namespace

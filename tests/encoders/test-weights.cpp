@@ -3,17 +3,18 @@
 
 #include "encoders/python_runner.h"
 #include <torch/torch.h>
-#include <unistd.h>
 
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <random>
 #include <sstream>
 #include <string>
 #include <vector>
 
+#include "ile/data/temp_dir.h"
 #include "ile/encoders/weights.h"
 
 namespace {
@@ -66,16 +67,15 @@ class WeightFiles : public ::testing::Test {
  protected:
   // Python takes seconds to start: the files are written once for the whole suite.
   static void SetUpTestSuite() {
-    directory_ = fs::temp_directory_path() / ("ile-test-weights-" + std::to_string(::getpid()));
-    fs::remove_all(directory_);
-    fs::create_directories(directory_);
+    scratch_ = std::make_unique<ile::TempDir>("ile-test-weights");
+    directory_ = scratch_->path();
     try {
       setup_error_ = write_files();
     } catch (const std::exception& error) {
       setup_error_ = error.what();
     }
   }
-  static void TearDownTestSuite() { fs::remove_all(directory_); }
+  static void TearDownTestSuite() { scratch_.reset(); }
   void SetUp() override {
     if (!setup_error_.empty()) GTEST_FAIL() << setup_error_;
   }
@@ -114,6 +114,7 @@ class WeightFiles : public ::testing::Test {
     return error;
   }
 
+  static inline std::unique_ptr<ile::TempDir> scratch_;
   static inline fs::path directory_;
   static inline std::string setup_error_;
 };

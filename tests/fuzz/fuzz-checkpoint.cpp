@@ -1,7 +1,8 @@
-// ile::io::read_checkpoint on an HDF5 checkpoint (format ile-checkpoint, version 2), which documents
+// ile::io::read_checkpoint on a sealed HDF5 checkpoint (format ile-checkpoint, version 4), which documents
 // std::runtime_error for a missing, truncated, corrupt, foreign or other-version file.
 #include "fuzz_common.h"
 
+#include "ile/data/hdf5.h"
 #include "ile/io/checkpoint.h"
 
 #include <H5Cpp.h>
@@ -14,7 +15,7 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::filesystem::path file = ile_fuzz::scratch_dir("checkpoint") / "step-000005.h5";
-  ile_fuzz::write_file(file, data, size);
+  ile_fuzz::write_hdf5_input(file, data, size, ile::data::hdf5::seal_image);
   try {
     const ile::io::Checkpoint checkpoint = ile::io::read_checkpoint(file);
     ile_fuzz::accepted((checkpoint.variant + ", " + std::to_string(checkpoint.record.steps.size()) +

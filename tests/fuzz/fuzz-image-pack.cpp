@@ -3,6 +3,7 @@
 #include "fuzz_common.h"
 
 #include "ile/data/error.h"
+#include "ile/data/hdf5.h"
 #include "ile/data/image_pack.h"
 
 #include <H5Cpp.h>
@@ -15,7 +16,7 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::filesystem::path file = ile_fuzz::scratch_dir("image-pack") / "pack.h5";
-  ile_fuzz::write_file(file, data, size);
+  ile_fuzz::write_hdf5_input(file, data, size, ile::data::hdf5::seal_image);
   try {
     const ile::data::ImagePack pack(file);
     for (std::size_t i = 0; i < pack.size(); ++i) {

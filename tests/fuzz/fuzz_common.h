@@ -56,6 +56,19 @@ inline void write_file(const std::filesystem::path& file, const std::uint8_t* da
   }
 }
 
+// The HDF5 targets' input as a file. Every HDF5 file of ILE is sealed (src/data/hdf5.cpp): a mutated input fails
+// the seal, so fuzzing tests the seal's check. ILE_FUZZ_BEHIND_SEAL=1 seals each input before the parser sees it,
+// to fuzz libhdf5 and ILE's checks behind the seal by hand. CI does not: it finds libhdf5's own crashes
+// (README.md), which a damaged file cannot reach.
+template <typename Seal>
+void write_hdf5_input(const std::filesystem::path& file, const std::uint8_t* data, std::size_t size, Seal seal) {
+  static const bool behind_seal = std::getenv("ILE_FUZZ_BEHIND_SEAL") != nullptr;
+  if (!behind_seal) return write_file(file, data, size);
+  std::string sealed(reinterpret_cast<const char*>(data), size);
+  seal(sealed);
+  write_file(file, reinterpret_cast<const std::uint8_t*>(sealed.data()), sealed.size());
+}
+
 inline std::string demangled(const char* name) {
   int status = 0;
   char* readable = abi::__cxa_demangle(name, nullptr, nullptr, &status);

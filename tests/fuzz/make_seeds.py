@@ -2,7 +2,8 @@
 """Writes the generated seed inputs of tests/fuzz/corpus/: the IDX pairs (fuzz-idx's input is a 2-byte big-endian
 length of the images file, the images file, then the labels file) and the bundle manifests (fuzz-bundle writes
 memory.h5 and labels.json with fixed contents next to the manifest, so these seeds can name them with their true
-size and SHA-256). The checkpoint and image-pack seeds come from the ile binary instead (see scripts/fuzz.sh).
+size and SHA-256). The valid checkpoint and image-pack seeds come from the ile binary instead (see README.md); this
+script seals the damaged ones that are not sealed yet (see seal_hdf5_seeds).
 
 Run from anywhere: python3 tests/fuzz/make_seeds.py
 """
@@ -109,12 +110,34 @@ def write_bundle_seeds():
         "self-named.json": json.dumps(self_named) + "\n",
         "old-version.json": json.dumps(old_version) + "\n",
         "static-with-encoder.json": json.dumps(static_with_encoder) + "\n",
-        "not-json.json": '{"format": "ile-bundle", "version": 3,\n',
+        "not-json.json": '{"format": "ile-bundle", "version": 4,\n',
     }
     for name, text in seeds.items():
         (folder / name).write_text(text)
 
 
+SEAL_TAG = b"ile-sealed-hdf5 1\n"
+SEAL_BYTES = 512
+
+
+def seal(hdf5_bytes):
+    """The file with ILE's seal (src/data/hdf5.cpp) in front. HDF5 finds a superblock at offset 512 too and then
+    takes 512 as its base address, so an HDF5 file written without a user block reads the same behind it."""
+    header = SEAL_TAG + b"sha256 " + hashlib.sha256(hdf5_bytes).hexdigest().encode() + b"\nbytes %d\n" % len(hdf5_bytes)
+    return header.ljust(SEAL_BYTES, b"\0") + hdf5_bytes
+
+
+def seal_hdf5_seeds():
+    """Seals the damaged HDF5 seeds, which were found before files had seals, so that the fuzzers start from inputs
+    that reach the code behind the seal. The `unsealed-` seeds stay as they are: they must be refused at the seal."""
+    for target in ("checkpoint", "image-pack"):
+        for seed in sorted((CORPUS / target).glob("*.h5")):
+            data = seed.read_bytes()
+            if not data.startswith(SEAL_TAG) and not seed.name.startswith("unsealed-"):
+                seed.write_bytes(seal(data))
+
+
 if __name__ == "__main__":
     write_idx_seeds()
     write_bundle_seeds()
+    seal_hdf5_seeds()

@@ -1,7 +1,8 @@
+#include "ile/data/hdf5.h"
 #include "ile/descriptors/factory.h"
 #include "ile/io/checkpoint.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <H5Cpp.h>
 #include <gtest/gtest.h>
@@ -14,7 +15,7 @@ namespace ile::io {
 namespace {
 
 namespace fs = std::filesystem;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 data::Batch colour_batch(int label, int count, int seed) {
   data::Batch batch;
@@ -140,13 +141,26 @@ TEST(Checkpoint, TruncatedCorruptForeignAndMissingFilesAreNamedErrors) {
   fs::resize_file(truncated, fs::file_size(good) / 2);
   expect_error(truncated, "");
 
+  const fs::path flipped = dir.path() / "flipped.h5";
+  fs::copy_file(good, flipped);
+  {
+    std::fstream bytes(flipped, std::ios::in | std::ios::out | std::ios::binary);
+    bytes.seekp(static_cast<std::streamoff>(fs::file_size(good) / 3));
+    bytes.put('\x5a');
+  }
+  expect_error(flipped, "damaged: its contents do not match the SHA-256 of its seal");
+
+  const fs::path unsealed = dir.path() / "unsealed.h5";
+  { H5::H5File(unsealed.string(), H5F_ACC_TRUNC).createGroup("/something"); }
+  expect_error(unsealed, "not a sealed ILE file");
   const fs::path foreign = dir.path() / "foreign.h5";
-  { H5::H5File(foreign.string(), H5F_ACC_TRUNC).createGroup("/something"); }
+  { H5::H5File(foreign.string(), H5F_ACC_TRUNC, data::hdf5::sealed_creation()).createGroup("/something"); }
+  data::hdf5::seal_file(foreign);
   expect_error(foreign, "not an ILE checkpoint");
 
   const fs::path text = dir.path() / "text.h5";
   std::ofstream(text) << "hello";
-  expect_error(text, "cannot open as HDF5");
+  expect_error(text, "not a sealed ILE file");
   expect_error(dir.path() / "absent.h5", "not found");
 }
 
@@ -192,9 +206,12 @@ TEST(CheckpointFolder, ATamperedAttributeIsSkippedForTheNextOlderCheckpoint) {
     folder.save(capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, record));
   }
   const fs::path newest = folder.dir() / "step-000002.h5";
-  const auto set_next_id = [&](std::int64_t value) {
-    H5::H5File file(newest.string(), H5F_ACC_RDWR);
-    file.openGroup("/views").openAttribute("next_id").write(H5::PredType::NATIVE_INT64, &value);
+  const auto set_next_id = [&](std::int64_t value) {  // sealed again, so that the check behind the seal is reached
+    {
+      H5::H5File file(newest.string(), H5F_ACC_RDWR);
+      file.openGroup("/views").openAttribute("next_id").write(H5::PredType::NATIVE_INT64, &value);
+    }
+    data::hdf5::seal_file(newest);
   };
   set_next_id(7);
   try {
@@ -219,6 +236,10 @@ TEST(Checkpoint, ADamagedShapeIsANamedErrorNotAnAllocation) {
   const fs::path file = dir.path() / "step.h5";
   const auto replace_centroids = [&](const std::vector<hsize_t>& dims, bool write) {
     write_checkpoint(file, capture_checkpoint(fixture.learner, nullptr, {}, "inc", {}, two_steps()));
+    const struct Reseal {
+      const fs::path& file;
+      ~Reseal() { data::hdf5::seal_file(file); }  // after h5 closes: the check behind the seal is tested
+    } reseal{file};
     H5::H5File h5(file.string(), H5F_ACC_RDWR);
     h5.unlink("/memory/centroids");
     H5::DSetCreatPropList properties;

@@ -1,3 +1,4 @@
+#include "ile/data/temp_dir.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/report.h"
 #include "ile/io/results.h"
@@ -16,17 +17,10 @@ using namespace ile;
 
 namespace {
 
-class TempDir : public ::testing::Test {
+class ScratchFolder : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir = std::filesystem::temp_directory_path() /
-          ("ile-test-results-" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) + "-" +
-           ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::remove_all(dir);
-    std::filesystem::create_directories(dir);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir); }
-  std::filesystem::path dir;
+  ile::TempDir scratch_{"ile-test-results"};
+  const std::filesystem::path& dir = scratch_.path();
 };
 
 std::string read(const std::filesystem::path& path) {
@@ -72,8 +66,8 @@ eval::RunRecord scored_steps() {
 
 }  // namespace
 
-using AtomicFile = TempDir;
-using Results = TempDir;
+using AtomicFile = ScratchFolder;
+using Results = ScratchFolder;
 
 TEST_F(AtomicFile, WritesAndReplacesWithoutLeavingTemporaries) {
   io::write_file_atomically(dir / "a.txt", "first");

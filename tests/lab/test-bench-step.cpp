@@ -1,13 +1,12 @@
 // End to end: `ile bench step` (one inc+d+r update timed per stage, against scripts/reference_step.py) and
 // `ile bench project-core50` (per-view costs on the official NICv2-79 memory trajectory), at tiny sizes.
 #include "cli/ile_command.h"
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 
 #include <cstdlib>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -18,7 +17,7 @@ namespace fs = std::filesystem;
 using ile::testing::Command;
 using ile::testing::read_json;
 using ile::testing::run_ile;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 const char* const kTinyStep =
     "bench step --views 40 --batch-views 10 --test 20 --size 32 --image-size 32 --epochs-all 1 --epochs-head 1 "
@@ -57,9 +56,7 @@ TEST(BenchStep, TimesEveryStageAgainstPyTorch) {
   }
   EXPECT_NE(command.output.find("**whole update**"), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("TorchScript optimize_for_inference"), std::string::npos);
-  for (const char* target : {"target phase 2", "target re-embed", "target phase 1 / phase 2", "target whole update"})
-    EXPECT_TRUE(std::regex_search(command.output, std::regex(std::string(target) + ".*(met|NOT met)")))
-        << target << "\n" << command.output;
+  EXPECT_EQ(command.output.find("target"), std::string::npos) << "goals are the README's\n" << command.output;
 
   const nlohmann::json result = read_json(out);
   EXPECT_EQ(result["config"]["views"], 40);
@@ -68,6 +65,10 @@ TEST(BenchStep, TimesEveryStageAgainstPyTorch) {
     EXPECT_GT(result["pytorch"][stage].get<double>(), 0) << stage;
   }
   EXPECT_EQ(result["pytorch_runs"][0]["stored_views"], 40);  // the Python side trained on the same memory
+  EXPECT_DOUBLE_EQ(result["ratios"]["phase2_speed"].get<double>(),
+                   result["pytorch"]["phase2"].get<double>() / result["ile"]["phase2"].get<double>());
+  EXPECT_DOUBLE_EQ(result["ratios"]["update_time"].get<double>(),
+                   result["ile_total"].get<double>() / result["pytorch_total"].get<double>());
   EXPECT_GT(result["costs"]["phase2_per_stored_epoch"].get<double>(), 0);
   EXPECT_GT(result["costs"]["reembed_per_stored"].get<double>(), 0);
 }

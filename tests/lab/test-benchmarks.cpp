@@ -1,11 +1,13 @@
-// End to end: the dataset commands (`ile data ...`, `ile bench core50|mhri|data`) on generated trees.
+// End to end: the dataset commands (`ile data ...`, `ile bench core50|mhri|data`) on generated trees, and the
+// JSON of `ile bench knn` and `ile bench encoder`.
 #include "cli/ile_command.h"
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
 #include <cstdlib>
 #include <string>
 
@@ -17,7 +19,7 @@ using ile::testing::make_synthetic_core50;
 using ile::testing::read_json;
 using ile::testing::read_text;
 using ile::testing::run_ile;
-using ile::testing::TempDir;
+using ile::TempDir;
 
 std::vector<double> step_accuracies(const nlohmann::json& results) {
   std::vector<double> accuracies;
@@ -172,6 +174,13 @@ TEST_F(SyntheticCore50, BenchDataComparesPngDecodeWithThePack) {
   EXPECT_NE(command.output.find("| PNG decode"), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("| pack read"), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("pack / PNG:"), std::string::npos) << command.output;
+  const Command again = run_ile("bench data --root " + root().string() + " --pack " + pack.string() + " --out " +
+                                (dir_.path() / "data.json").string());
+  ASSERT_EQ(again.status, 0) << again.output;
+  const nlohmann::json figures = read_json(dir_.path() / "data.json");
+  EXPECT_EQ(figures["bench"], "data");
+  EXPECT_EQ(figures["images"], 120);
+  EXPECT_GT(figures["pack_speedup"].get<double>(), 0);
 }
 
 TEST(BenchMhri, LeaveOneUserOutOverThreeUsers) {
@@ -227,6 +236,41 @@ TEST(BenchMhri, LeaveOneUserOutOverThreeUsers) {
   EXPECT_EQ(both["folds"][3]["seed"], 1);
   EXPECT_EQ(read_json(seeded / "fold-user1" / "seed-1" / "results.json")["config"]["run"]["seed"], 1);
   EXPECT_DOUBLE_EQ(both["accuracy_mean"].get<double>(), 1.0);
+}
+
+// A bench prints same-run ratios, no goals (those are the README's), and writes them as JSON for
+// scripts/readme_figures.sh.
+TEST(BenchKnn, WritesTheRatioToGemm) {
+  TempDir dir{"ile-test-bench-knn"};
+  const Command command =
+      run_ile("bench knn --queries 64 --centroids 200 --dim 32 --repeats 1 --out " + (dir.path() / "knn.json").string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("knn / gemm = "), std::string::npos) << command.output;
+  EXPECT_EQ(command.output.find("target"), std::string::npos) << command.output;
+  const nlohmann::json figures = read_json(dir.path() / "knn.json");
+  EXPECT_EQ(figures["bench"], "knn");
+  EXPECT_EQ(figures["centroids"], 200);
+  EXPECT_DOUBLE_EQ(figures["knn_over_gemm"].get<double>(),
+                   figures["knn_seconds"].get<double>() / figures["gemm_seconds"].get<double>());
+}
+
+TEST(BenchEncoder, TimesIleAndPyTorchWithTheOptimisedGraph) {
+  TempDir dir{"ile-test-bench-encoder"};
+  const Command command = run_ile("bench encoder --arch mobilenet_v2 --size 32 --batch 2 --iterations 1 --rounds 2 "
+                                  "--out " + (dir.path() / "encoder.json").string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_EQ(command.output.find("target"), std::string::npos) << command.output;
+  const nlohmann::json figures = read_json(dir.path() / "encoder.json");
+  for (const char* measure : {"inference_optimized_channels_last", "train_channels_last"})
+    EXPECT_GT(figures["ile"][measure]["best"].get<double>(), 0) << measure;
+  EXPECT_GT(figures["pytorch"]["torchscript_optimized_inference"]["best"].get<double>(), 0);
+  const double best_pytorch = std::max({figures["pytorch"]["eager_inference"]["best"].get<double>(),
+                                        figures["pytorch"]["eager_channels_last_inference"]["best"].get<double>(),
+                                        figures["pytorch"]["torchscript_optimized_inference"]["best"].get<double>()});
+  double best_ile = 0;
+  for (const auto& [name, spread] : figures["ile"].items())
+    if (name.rfind("inference", 0) == 0) best_ile = std::max(best_ile, spread["best"].get<double>());
+  EXPECT_DOUBLE_EQ(figures["ratios"]["inference"].get<double>(), best_ile / best_pytorch);
 }
 
 TEST(BenchKnn, RefusesAShapeThatNeedsTooMuchMemory) {

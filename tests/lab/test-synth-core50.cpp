@@ -1,6 +1,6 @@
 #include "ile/lab/synth_core50.h"
 
-#include "temp_dir.h"
+#include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -27,7 +27,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-using ile::testing::TempDir;
+using ile::TempDir;
 
 constexpr int kObjects = 10;
 constexpr int kSessions = 4;  // 1, 2 and 4 train; 3 tests

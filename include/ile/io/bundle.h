@@ -16,8 +16,8 @@ namespace ile::io {
 
 inline constexpr const char* kBundleFormat = "ile-bundle";
 // 2: every file's size and SHA-256 in the manifest; the memory and labels files renamed at each teach.
-// 3: encoder.h5 (tensors) instead of a TorchScript encoder.pt.
-inline constexpr int kBundleVersion = 3;
+// 3: encoder.h5 (tensors) instead of a TorchScript encoder.pt. 4: its HDF5 files sealed (ile/data/hdf5.h).
+inline constexpr int kBundleVersion = 4;
 
 // The descriptor and memory a run's effective config describes (what `ile run` built).
 descriptors::DescriptorConfig descriptor_config_from(const nlohmann::json& config);

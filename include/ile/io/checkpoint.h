@@ -24,7 +24,8 @@ namespace ile::io {
 
 inline constexpr const char* kCheckpointFormat = "ile-checkpoint";
 // 2: attributes checksummed (hdf5_file.h). 3: the run record holds the continual-learning scores.
-inline constexpr int kCheckpointVersion = 3;
+// 4: sealed (ile/data/hdf5.h): the SHA-256 of the file in its first 512 bytes, verified before HDF5 parses it.
+inline constexpr int kCheckpointVersion = 4;
 
 struct Checkpoint {
   nlohmann::json config;   // the run's effective config
