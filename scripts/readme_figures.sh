@@ -1,21 +1,41 @@
 #!/usr/bin/env bash
-# Re-runs the jobs whose tables and pictures the README shows and copies the pictures into scripts/figures/.
-# About 30 minutes on 2 cores: the default job, the Fashion-MNIST ablation over 3 seeds, the forgetting probe
-# the soak and the shared-CPU benchmark.
+# Runs every job whose figures the README shows, into runs/readme/, then writes the README's tables from their
+# JSON (scripts/readme_tables.py) and copies its pictures into scripts/figures/. Run it alone on the machine:
+# the timings are void beside another CPU-bound job. 43 min on 2 cores of an AVX2 EPYC (2026-12-17).
+#
+#   scripts/readme_figures.sh            # SEEDS=N (default 1): the ablation's seeds, for its std column
 set -euo pipefail
 cd "$(dirname "$0")/.."
-build/ile run --config configs/default.toml --output.dir runs/readme-default --overwrite
-cp runs/readme-default/accuracy.png scripts/figures/default-accuracy.png
-for picture in accuracy_matrix confusion per_class; do
-  cp runs/readme-default/$picture.png scripts/figures/default-$picture.png
-done
-build/ile ablate --config configs/ablation-fashion.toml --seeds 3 --output.dir runs/readme-ablation
-cp runs/readme-ablation/accuracy.png scripts/figures/ablation-accuracy.png
-cp runs/readme-ablation/time.png scripts/figures/ablation-time.png
-build/ile forgetting --config configs/ablation-fashion.toml --output.dir runs/readme-forgetting
-cp runs/readme-forgetting/forgetting.png scripts/figures/forgetting.png
-/usr/bin/python3 scripts/soak.py --threads 1 --out runs/readme-soak
-cp runs/readme-soak/soak.png scripts/figures/soak.png
-mkdir -p runs/bench
-build/ile bench contention --out runs/bench/contention.json --force
-cat runs/readme-ablation/ablation.md runs/readme-forgetting/forgetting.md
+seeds=${SEEDS:-1}
+out=runs/readme
+ile=build/ile
+rm -rf "$out"  # this script's own folder: every figure comes from this run
+mkdir -p "$out"
+
+/usr/bin/python3 - "$out/machine.json" <<'PY'
+import json, os, subprocess, sys, datetime
+cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+isa = subprocess.run(["build/ile", "info"], capture_output=True, text=True).stdout
+isa = next((line.split()[-1] for line in isa.splitlines() if line.startswith("onednn") and "kernels for" in line), "unknown")
+json.dump({"date": datetime.date.today().isoformat(), "cpu": cpu, "onednn_isa": isa, "threads": os.cpu_count()},
+          open(sys.argv[1], "w"))
+PY
+
+$ile run --config configs/default.toml --output.dir "$out/default"
+$ile ablate --config configs/ablation-fashion.toml --seeds "$seeds" --output.dir "$out/ablation"
+$ile forgetting --config configs/ablation-fashion.toml --output.dir "$out/forgetting"
+$ile bench knn --out "$out/knn.json" --force
+$ile bench encoder --arch mobilenet_v2 --size 128 --batch 32 --iterations 15 --out "$out/encoder.json" --force
+$ile bench step --size 128 --views 1200 --epochs-all 5 --compare true --repeats 1 --out "$out/step.json" --force
+$ile bench project-core50 --filelists ../shared/data/core50 --scenario nicv2_79 --run 0 \
+  --costs "$out/step.json" --out "$out/project.json" --force
+$ile bench dist --size 128 --views 256 --epochs 1 --repeats 2 --projection "$out/project.json" \
+  --out "$out/dist.json" --force
+$ile bench contention --out "$out/contention.json" --force
+
+/usr/bin/python3 scripts/readme_tables.py --runs "$out"
+cp "$out/default/accuracy.png" scripts/figures/default-accuracy.png
+cp "$out/default/accuracy_matrix.png" scripts/figures/default-accuracy_matrix.png
+cp "$out/ablation/accuracy.png" scripts/figures/ablation-accuracy.png
+cp "$out/ablation/time.png" scripts/figures/ablation-time.png
+cp "$out/forgetting/forgetting.png" scripts/figures/forgetting.png

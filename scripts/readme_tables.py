@@ -1,0 +1,146 @@
+#!/usr/bin/env python3
+"""Writes the README's figures from the JSON and Markdown that scripts/readme_figures.sh's runs left in a folder
+(default runs/readme). Each figure sits between `<!-- figures: NAME -->` and `<!-- /figures -->` in README.md and
+is replaced whole; a figure whose inputs are missing is an error, so the README never mixes runs of two sessions
+without saying so.
+
+    python3 scripts/readme_tables.py [--runs runs/readme] [--readme README.md]
+
+Only the standard library: it runs on any python3.
+"""
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+
+def load(path):
+    try:
+        with open(path) as file:
+            return json.load(file)
+    except FileNotFoundError:
+        sys.exit(f"readme_tables.py: {path} is missing: run scripts/readme_figures.sh first")
+
+
+def table_lines(markdown_file):
+    """The Markdown table of a report (`ile ablate`'s ablation.md, `ile forgetting`'s forgetting.md)."""
+    try:
+        lines = Path(markdown_file).read_text().splitlines()
+    except FileNotFoundError:
+        sys.exit(f"readme_tables.py: {markdown_file} is missing: run scripts/readme_figures.sh first")
+    return "\n".join(line for line in lines if line.startswith("|"))
+
+
+def machine(runs):
+    info = load(runs / "machine.json")
+    return f"{info['date']}, {info['cpu']}, oneDNN ISA `{info['onednn_isa']}`, {info['threads']} threads"
+
+
+def percent(value):
+    return "–" if value is None else f"{100 * value:.2f} %"
+
+
+def default_run(runs):
+    results = load(runs / "default" / "results.json")
+    rows = ["| step | labels seen | accuracy | clusters | stored MB | train s | test s |",
+            "|---:|---:|---:|---:|---:|---:|---:|"]
+    for step in results["steps"]:
+        seconds = step["seconds"]
+        train = seconds["describe"] + seconds["insert"] + seconds["update"] + seconds["reembed"]
+        test = seconds["test_describe"] + seconds["test_predict"]
+        rows.append(f"| {step['step']} | {step['seen_labels']} | {percent(step['accuracy'])} | {step['clusters']} | "
+                    f"{step['stored_bytes'] / 1e6:.1f} | {train:.1f} | {test:.1f} |")
+    final = results["final"]
+    rows.append("")
+    rows.append(f"Final accuracy **{percent(final['accuracy'])}**; average accuracy {percent(final['average_accuracy'])}, "
+                f"forgetting {percent(final['forgetting'])}, BWT {percent(final['bwt'])}; {final['seconds']:.0f} s "
+                f"({machine(runs)}).")
+    return "\n".join(rows)
+
+
+def report(name):
+    return lambda runs: table_lines(runs / name / f"{name}.md") + f"\n\n({machine(runs)}.)"
+
+
+def performance(runs):
+    step = load(runs / "step.json")
+    project = load(runs / "project.json")
+    encoder = load(runs / "encoder.json")
+    knn = load(runs / "knn.json")
+    contention = load(runs / "contention.json")
+    dist = load(runs / "dist.json")
+    config = step["config"]
+    ratios = step["ratios"]
+    loads = contention["loads"]
+    auto, fixed = "ile, threads auto", "ile, 2 threads"
+    hours = project["total_seconds"] / 3600
+    thesis_hours = project["thesis_gpu_seconds"] / 3600
+    rows = [
+        "| measure (same-run ratios) | figure | goal |",
+        "|---|---:|---:|",
+        f"| phase 2 speed, ile / PyTorch eager channels_last (`bench step`) | {ratios['phase2_speed']:.2f} | ≥ 1.2 |",
+        f"| re-embedding speed, ile / TorchScript `optimize_for_inference` | {ratios['reembed_speed_vs_torchscript']:.2f} | ≥ 1.0 |",
+        f"| phase 1 time / phase 2 time | {ratios['phase1_over_phase2']:.3f} | ≤ 0.1 |",
+        f"| whole update time, ile / `scripts/reference_step.py` | {ratios['update_time']:.2f} | ≤ 0.7 |",
+        f"| inference speed, ile best / PyTorch best (`bench encoder`) | {encoder['ratios']['inference']:.2f} | ≥ 1.0 |",
+        f"| training step speed, ile / PyTorch eager channels_last | {encoder['ratios']['training']:.2f} | ≥ 1.0 |",
+        f"| k-NN time / GEMM time, {knn['queries']} × {knn['centroids']} × {knn['dim']} (`bench knn`) | "
+        f"{knn['knn_over_gemm']:.2f} | ≤ 1.5 |",
+        f"| beside one busy thread, `--run.threads auto` / alone, describe / step (`bench contention`) | "
+        f"{loads['busy-thread'][auto]['describe_ratio']:.2f} / {loads['busy-thread'][auto]['step_ratio']:.2f} | ≥ 0.4 |",
+        f"| the same with the fixed default of 2 threads | {loads['busy-thread'][fixed]['describe_ratio']:.2f} / "
+        f"{loads['busy-thread'][fixed]['step_ratio']:.2f} | |",
+        f"| beside a 2-thread LibTorch job, `auto` / alone | {loads['libtorch-job'][auto]['describe_ratio']:.2f} / "
+        f"{loads['libtorch-job'][auto]['step_ratio']:.2f} | ≥ 0.3 |",
+        f"| phase 2 on 2 ranks × 1 thread / 1 rank × 2 threads (`bench dist`) | "
+        f"{dist['phase2']['two_ranks_per_rank_batchnorm'] / dist['phase2']['one_rank_two_threads']:.2f} | |",
+        f"| time SyncBatchNorm adds to phase 2 on 2 ranks | +{100 * dist['phase2']['sync_batchnorm_cost']:.0f} % | ≤ +10 % to be on by default |",
+        "",
+        "| projected faithful CORe50 NICv2-79 `inc+d+r` run (`bench project-core50`) | hours | goal |",
+        "|---|---:|---:|",
+        f"| one machine of 2 cores | {hours:.2f} | ≤ {thesis_hours:.1f} (the thesis's GPU) |",
+    ]
+    for machines, goal in (("2", f"≤ {thesis_hours:.1f}"), ("4", "≤ 6"), ("8", "")):
+        figure = dist["projection"][machines]["hours_10gbit"]
+        rows.append(f"| {machines} machines, 10 Gbit/s (`bench dist --projection`) | {figure:.2f} | {goal} |")
+    rows.append("")
+    rows.append(f"`bench step` ran MobileNetV2 at {config['size']} px on {config['views']} stored views, "
+                f"{config['epochs_head']} head and {config['epochs_all']} all-layer epochs (eager inference); phase 2's share of the projection is "
+                f"{100 * project['projected_seconds']['phase2'] / project['total_seconds']:.1f} % ({machine(runs)}).")
+    return "\n".join(rows)
+
+
+FIGURES = {
+    "default-run": default_run,
+    "ablation": report("ablation"),
+    "forgetting": report("forgetting"),
+    "performance": performance,
+}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, default=Path("runs/readme"))
+    parser.add_argument("--readme", type=Path, default=Path("README.md"))
+    args = parser.parse_args()
+    text = args.readme.read_text()
+    block = re.compile(r"(<!-- figures: ([a-z-]+) -->\n).*?(<!-- /figures -->)", re.S)
+    found = set()
+
+    def replace(match):
+        name = match.group(2)
+        if name not in FIGURES:
+            sys.exit(f"readme_tables.py: {args.readme} names an unknown figure '{name}'")
+        found.add(name)
+        return match.group(1) + FIGURES[name](args.runs) + "\n" + match.group(3)
+
+    text = block.sub(replace, text)
+    if found != set(FIGURES):
+        sys.exit(f"readme_tables.py: {args.readme} lacks the figures {sorted(set(FIGURES) - found)}")
+    args.readme.write_text(text)
+    print(f"readme_tables.py: wrote {len(found)} figures into {args.readme}")
+
+
+if __name__ == "__main__":
+    main()
