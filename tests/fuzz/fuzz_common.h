@@ -1,7 +1,10 @@
 #pragma once
 // Shared by the fuzz targets: ILE's parsers take paths, so each input is written to a file in a scratch folder
-// of this process (under $TMPDIR), removed at a normal exit. An exception that a parser does not document is a
-// finding: report_unexpected() prints its type and message and aborts, which libFuzzer records as a crash.
+// of this process (an ile::TempDir under $TMPDIR), removed at a normal exit. An exception that a parser does not
+// document is a finding: report_unexpected() prints its type and message and aborts, which libFuzzer records as a
+// crash.
+#include "ile/data/temp_dir.h"
+
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -10,39 +13,15 @@
 #include <fstream>
 #include <stdexcept>
 #include <string>
-#include <system_error>
 #include <typeinfo>
-#include <unistd.h>
 
 #include <cxxabi.h>
 
 namespace ile_fuzz {
 
-class ScratchDir {
- public:
-  explicit ScratchDir(const std::string& target) {
-    std::string pattern = (std::filesystem::temp_directory_path() / ("ile-fuzz-" + target + "-XXXXXX")).string();
-    if (::mkdtemp(pattern.data()) == nullptr) {
-      std::perror("ile-fuzz: mkdtemp");
-      std::abort();
-    }
-    path_ = pattern;
-  }
-  ~ScratchDir() {
-    std::error_code ignored;
-    std::filesystem::remove_all(path_, ignored);
-  }
-  ScratchDir(const ScratchDir&) = delete;
-  ScratchDir& operator=(const ScratchDir&) = delete;
-  const std::filesystem::path& path() const { return path_; }
-
- private:
-  std::filesystem::path path_;
-};
-
 // The scratch folder of this process (made on first use).
 inline const std::filesystem::path& scratch_dir(const std::string& target) {
-  static const ScratchDir dir(target);
+  static const ile::TempDir dir("ile-fuzz-" + target);
   return dir.path();
 }
 
