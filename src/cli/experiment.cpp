@@ -733,8 +733,7 @@ nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& g
       spdlog::info("repetition {}/{}: {}: finished earlier, reading {}", *job + 1, runs.size(), names[*job],
                    (runs[*job].output_dir / "results.json").string());
     } else {
-      if (sharing->size() > 1) spdlog::info("job {}/{}: {}", *job + 1, names.size(), names[*job]);
-      log_repetition(c, *job, runs.size(), runs[*job]);
+      log_repetition(c, *job, runs.size(), runs[*job]);  // in jobs mode `ile launch` prefixes the rank
       results = run_one(command, runs[*job], c.output_dir);
     }
     queue.finish(*job, results.dump());

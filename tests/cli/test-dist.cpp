@@ -15,6 +15,7 @@
 
 #include <chrono>
 #include <fstream>
+#include <regex>
 #include <sstream>
 #include <thread>
 
@@ -296,7 +297,9 @@ TEST(Jobs, Core50RunsSharedByTwoRanksGiveTheNumbersOfOneProcess) {
   const auto shared = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + runs +
                               " --dist.mode jobs --output.dir " + (dir.path() / "two").string());
   ASSERT_EQ(shared.status, 0) << shared.output;
-  EXPECT_NE(shared.output.find("job 4/4: run 1 seed 1"), std::string::npos) << shared.output;
+  // Each job is logged once, by the rank that runs it.
+  EXPECT_TRUE(std::regex_search(shared.output, std::regex(R"(\[rank [01]\][^\n]*repetition 4/4: run 1 seed 1)")))
+      << shared.output;
   const std::vector<std::string> one = ablation_numbers(dir.path() / "one" / "runs.csv");
   ASSERT_EQ(one.size(), 2U) << "the header and one row of 4 repetitions";
   EXPECT_EQ(one[1].substr(0, 8), "inc+d,4,");
