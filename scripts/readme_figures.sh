@@ -12,13 +12,11 @@ ile=build/ile
 rm -rf "$out"  # this script's own folder: every figure comes from this run
 mkdir -p "$out"
 
+# The CPU and the date; the ISA and threads are the main job's own (its results.json `runtime`).
 /usr/bin/python3 - "$out/machine.json" <<'PY'
-import json, os, subprocess, sys, datetime
+import datetime, json, sys
 cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-isa = subprocess.run(["build/ile", "info"], capture_output=True, text=True).stdout
-isa = next((line.split()[-1] for line in isa.splitlines() if line.startswith("onednn") and "kernels for" in line), "unknown")
-json.dump({"date": datetime.date.today().isoformat(), "cpu": cpu, "onednn_isa": isa, "threads": os.cpu_count()},
-          open(sys.argv[1], "w"))
+json.dump({"date": datetime.date.today().isoformat(), "cpu": cpu}, open(sys.argv[1], "w"))
 PY
 
 $ile run --config configs/default.toml --output.dir "$out/default"

@@ -34,7 +34,8 @@ def table_lines(markdown_file):
 
 def machine(runs):
     info = load(runs / "machine.json")
-    return f"{info['date']}, {info['cpu']}, oneDNN ISA `{info['onednn_isa']}`, {info['threads']} threads"
+    runtime = load(runs / "default" / "results.json")["runtime"]
+    return f"{info['date']}, {info['cpu']}, oneDNN ISA `{runtime['onednn_isa']}`, {runtime['threads']} threads"
 
 
 def percent(value):
