@@ -97,8 +97,9 @@ target_precompile_headers(ile_io REUSE_FROM ile_encoders)
 
 # What an experiment is, apart from how the command line asks for it.
 ile_add_stage(experiment
-  SOURCES src/experiment/variant.cpp
-  DEPS ile_learner)
+  SOURCES src/experiment/variant.cpp src/experiment/spec.cpp src/experiment/pipeline.cpp
+  DEPS ile_eval nlohmann_json::nlohmann_json spdlog::spdlog)
+target_precompile_headers(ile_experiment REUSE_FROM ile_encoders)
 
 # The command line: every product command, as a library so that the lab can build on it.
 ile_add_stage(cli
@@ -179,6 +180,7 @@ ile_add_test(eval metrics LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
 ile_add_test(io checkpoint LIBS ile_io TORCH)
 ile_add_test(experiment variant LIBS ile_experiment)
+ile_add_test(experiment spec LIBS ile_experiment TORCH)
 ile_add_test(cli run LIBS ile_io)
 ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)

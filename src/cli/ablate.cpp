@@ -1,8 +1,10 @@
 #include "commands.h"
+#include "distributed.h"
 #include "experiment.h"
 #include "runtime.h"
 
 #include "ile/dist/jobs.h"
+#include "ile/experiment/pipeline.h"
 #include "ile/io/report.h"
 #include "ile/io/results.h"
 
@@ -16,17 +18,17 @@ namespace ile::cli {
 namespace {
 
 struct AblationOptions {
-  ExperimentConfig experiment;
+  ExperimentOptions experiment;
   std::vector<std::string> variants = {"off", "inc", "inc+d", "inc+r", "inc+d+r"};
 };
 
 // Each variant's own results go to output.dir/<variant>/ (with repetitions, below it in repetition_folder), the
 // comparison to output.dir/.
-nlohmann::json write_variant(const CLI::App& command, const ExperimentConfig& c, const data::Stream& stream,
+nlohmann::json write_variant(const experiment::ExperimentSpec& one, const data::Stream& stream,
                              const VariantRun& run, const std::filesystem::path& dir) {
-  nlohmann::json config = experiment_config(command, c);
-  config["learner"]["variant"] = run.variant;
-  config["output"]["dir"] = dir.string();
+  experiment::ExperimentSpec written = one;
+  written.output_dir = dir;
+  const nlohmann::json config = written;
   const nlohmann::json context = {
       {"config", config}, {"stream", stream.description}, {"descriptor", run.descriptor}, {"memory", memory_table(run)}};
   return io::write_run_outputs(dir, run.record, context, run.variant + " - " + stream.description);
@@ -35,33 +37,34 @@ nlohmann::json write_variant(const CLI::App& command, const ExperimentConfig& c,
 // The jobs are (repetition, variant) in the order one process runs them; in jobs mode each rank runs the ones it
 // takes and writes their folders, and rank 0 writes the comparison from every job's results.json.
 void ablate(const CLI::App& command, const AblationOptions& o) {
-  const ExperimentConfig& c = o.experiment;
+  const experiment::ExperimentSpec& c = o.experiment.spec;
   configure_threads(c.threads);
-  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
+  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, nlohmann::json(c));
   // In data mode only rank 0 writes; in jobs mode the process's world is of one and each rank writes its jobs.
   const bool writes = dist::world().is_root();
-  std::vector<ExperimentConfig> runs = repetitions(c);
+  std::vector<experiment::ExperimentSpec> runs = experiment::repetitions(c);
   std::vector<std::string> jobs;
-  for (const ExperimentConfig& run : runs)
+  for (const experiment::ExperimentSpec& run : runs)
     for (const std::string& variant : o.variants)
-      jobs.push_back(runs.size() == 1 ? variant : variant + " " + repetition_name(c, run));
+      jobs.push_back(runs.size() == 1 ? variant : variant + " " + experiment::repetition_name(c, run));
   if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "ablation.md");
   dist::JobQueue queue(*sharing, "ablate", jobs);
   std::optional<std::size_t> loaded;  // the repetition whose stream is in `stream`
   std::optional<data::Stream> stream;
   while (const std::optional<std::size_t> job = queue.take()) {
     const std::size_t i = *job / o.variants.size(), v = *job % o.variants.size();
-    ExperimentConfig& one = runs[i];
-    if (!dist::world().is_root()) one.quiet = true;
+    experiment::ExperimentSpec& one = runs[i];
     if (loaded != i) {
       log_repetition(c, i, runs.size(), one);
-      stream = load_stream(one);
+      stream = experiment::load_stream(one);
       loaded = i;
     }
     if (sharing->size() > 1) spdlog::info("job {}/{}: {}", *job + 1, jobs.size(), jobs[*job]);
-    const VariantRun run = run_variant(*stream, one, experiment::Variant::parse(o.variants[v]));
+    one.variant = experiment::Variant::parse(o.variants[v]);
+    const VariantRun run = run_variant(*stream, one, o.experiment.quiet || !dist::world().is_root());
     const nlohmann::json results =
-        writes ? write_variant(command, one, *stream, run, repetition_folder(c.output_dir / o.variants[v], c, one))
+        writes ? write_variant(one, *stream, run,
+                               experiment::repetition_folder(c.output_dir / o.variants[v], c, one))
                : nlohmann::json();
     queue.finish(*job, results.dump());
   }
@@ -86,8 +89,8 @@ void add_ablate_command(CLI::App& app) {
       app.add_subcommand("ablate", "run the Off / Inc / +d / +r variants on one stream and compare them (thesis 8.4.1)");
   auto o = std::make_shared<AblationOptions>();
   add_experiment_options(*command, o->experiment);
-  add_seeds_option(*command, o->experiment);
-  add_dist_options(*command, o->experiment.dist);
+  add_seeds_option(*command, o->experiment.spec);
+  add_dist_options(*command, o->experiment.spec.dist);
   command->add_option("--variants", o->variants, "comma-separated variants")
       ->delimiter(',')
       ->check(CLI::IsMember(experiment::variant_names()))

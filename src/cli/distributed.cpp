@@ -29,7 +29,7 @@ extern char** environ;
 
 namespace ile::cli {
 
-void add_dist_options(CLI::App& command, DistOptions& options) {
+void add_dist_options(CLI::App& command, experiment::DistSpec& options) {
   dist::WorldConfig& world = options.world;
   command.add_option("--dist.world_size", world.world_size,
                      "ranks that run this experiment together (else $WORLD_SIZE, else 1); `ile launch` sets it")
@@ -57,12 +57,12 @@ void add_dist_options(CLI::App& command, DistOptions& options) {
                   "data: the ranks run each experiment together; jobs: each rank runs whole jobs alone (run and "
                   "bench core50: the data.run runs x seeds; ablate: variants x those; bench mhri: folds x seeds), "
                   "the next one when it is free (same results as one process running them in turn)")
-      ->transform(CLI::CheckedTransformer(std::map<std::string, DistMode>{{"data", DistMode::data},
-                                                                          {"jobs", DistMode::jobs}}))
+      ->transform(CLI::CheckedTransformer(std::map<std::string, experiment::DistSpec::Mode>{
+                    {"data", experiment::DistSpec::Mode::data}, {"jobs", experiment::DistSpec::Mode::jobs}}))
       ->default_str("data");
 }
 
-std::unique_ptr<dist::World> join_world(const CLI::App& command, const DistOptions& options,
+std::unique_ptr<dist::World> join_world(const CLI::App& command, const experiment::DistSpec& options,
                                         const nlohmann::json& config) {
   const dist::WorldConfig& flags = options.world;
   dist::WorldConfig world = dist::from_environment(flags);
@@ -74,7 +74,7 @@ std::unique_ptr<dist::World> join_world(const CLI::App& command, const DistOptio
   if (world.rank >= world.world_size)
     throw CLI::ValidationError("--dist.rank", "rank " + std::to_string(world.rank) + " is not in a world of " +
                                                   std::to_string(world.world_size));
-  const bool jobs = options.mode == DistMode::jobs;
+  const bool jobs = options.mode == experiment::DistSpec::Mode::jobs;
   if (world.world_size == 1) return dist::connect(world);
   spdlog::info("rank {} of {}: joining the world at {}:{} (timeout {} s){}", world.rank, world.world_size,
                world.master_addr, world.master_port, world.timeout_seconds, jobs ? " to share jobs" : "");

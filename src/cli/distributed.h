@@ -1,5 +1,5 @@
 #pragma once
-#include "ile/dist/world.h"
+#include "ile/experiment/spec.h"
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json_fwd.hpp>
@@ -9,19 +9,9 @@
 // How a command joins a world of ranks (ile run, ablate, bench core50, bench mhri) and how `ile launch` starts one.
 namespace ile::cli {
 
-// How the ranks of a world share a command. data: they run each experiment together (sharded describing,
-// all-reduced gradients). jobs: each rank runs whole independent jobs (CORe50 runs, ablation variants, MHRI
-// folds, and their seeds) alone, taking the next one from a queue when it is free.
-enum class DistMode { data, jobs };
-
-struct DistOptions {
-  dist::WorldConfig world;
-  DistMode mode = DistMode::data;
-};
-
 // --dist.world_size, --dist.rank, --dist.master_addr, --dist.master_port, --dist.timeout, --dist.sync_batchnorm
 // and --dist.mode.
-void add_dist_options(CLI::App& command, DistOptions& options);
+void add_dist_options(CLI::App& command, experiment::DistSpec& options);
 
 // Joins the world that the --dist.* flags describe, each unset one taken from torchrun's environment
 // (WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT) where set. Then every rank's `config` is compared with rank 0's:
@@ -30,7 +20,7 @@ void add_dist_options(CLI::App& command, DistOptions& options);
 // Returns the world that the command's jobs are shared in (a dist::JobQueue's): in jobs mode the joined one,
 // while the process's dist::world() stays a world of one; in data mode a world of one (every rank runs every
 // job), the joined world being the process's.
-std::unique_ptr<dist::World> join_world(const CLI::App& command, const DistOptions& flags,
+std::unique_ptr<dist::World> join_world(const CLI::App& command, const experiment::DistSpec& flags,
                                         const nlohmann::json& config);
 
 void add_launch_command(CLI::App& app);

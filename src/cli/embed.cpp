@@ -3,6 +3,7 @@
 
 #include "ile/data/manifest.h"
 #include "ile/descriptors/encoder_descriptor.h"
+#include "ile/experiment/spec.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/output.h"
 #include "ile/learner/learner.h"
@@ -101,7 +102,7 @@ void add_embed_command(CLI::App& app) {
   command->add_option("--gap512", o->encoder.gap512, "vgg16: pooled conv features instead of fc7")->capture_default_str();
   command->add_option("--batch", o->encoder.batch_size, "images per forward pass")->check(count_within(1, 4096))->capture_default_str();
   command->add_option("--seed", o->encoder.seed, "seed of the random init when no weights are given")
-      ->check(count_within(0, kMaxSeed))
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
   command->add_option("--manifest", o->manifest, "embed every row of a manifest CSV (train rows, then test rows)");
   command->add_option("--out", o->out, "CSV file to write")->required();

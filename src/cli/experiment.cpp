@@ -4,14 +4,10 @@
 #include "progress.h"
 #include "runtime.h"
 
-#include "ile/data/image_pack.h"
-#include "ile/data/manifest.h"
-#include "ile/data/mhri.h"
-#include "ile/data/utf8.h"
+#include "ile/data/clock.h"
 #include "ile/dist/jobs.h"
-#include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/cpu_isa.h"
-#include "ile/experiment/variant.h"
+#include "ile/experiment/pipeline.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/report.h"
 #include "ile/io/results.h"
@@ -64,23 +60,24 @@ std::vector<int> parse_data_runs(const std::string& text) {
 
 }  // namespace
 
-void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases aliases) {
+void add_experiment_options(CLI::App& run, ExperimentOptions& o, DataAliases aliases) {
+  experiment::ExperimentSpec& c = o.spec;
   const bool core50 = aliases == DataAliases::core50;
-  // Every setting must be recordable before anything runs, not only when the first results are written.
-  run.parse_complete_callback([&run] { effective_config(run); });
+  // The rules between keys are checked before anything runs, not only when the first results are written.
+  run.parse_complete_callback([&c] { experiment::validate(c); });
   const auto name = [](const std::string& option, bool alias) {
     return "--data." + option + (alias ? ",--" + option : "");
   };
-  run.add_option("--data.source", c.source, "fashion_mnist, manifest, core50 or mhri (ile bench mhri)")
+  run.add_option("--data.source", c.data.source, "fashion_mnist, manifest, core50 or mhri (ile bench mhri)")
       ->check(CLI::IsMember({"fashion_mnist", "manifest", "core50", "mhri"}))
       ->capture_default_str();
-  run.add_option("--data.manifest", c.manifest,
+  run.add_option("--data.manifest", c.data.manifest,
                  "manifest CSV (path,label,split,batch[,group]) for data.source = manifest");
-  run.add_option(name("root", aliases != DataAliases::none), c.core50.root,
+  run.add_option(name("root", aliases != DataAliases::none), c.data.core50.root,
                  "core50: folder that contains core50_128x128/ (or is it); mhri: folder of <user>/<label>/<image>");
-  run.add_option(name("filelists", core50), c.core50.filelists,
+  run.add_option(name("filelists", core50), c.data.core50.filelists,
                  "core50: the official batches_filelists folder (or one holding the scenario folders)");
-  run.add_option(name("scenario", core50), c.core50.scenario,
+  run.add_option(name("scenario", core50), c.data.core50.scenario,
                  "core50: ni, nc, nic, nicv2_79, nicv2_196, nicv2_391 (or nicv2_<N>)")
       ->check([](const std::string& scenario) {
         try {
@@ -94,8 +91,8 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option_function<std::string>(
          name("run", core50),
          [&c](const std::string& text) {
-           c.data_runs = parse_data_runs(text);
-           c.core50.run = c.data_runs.front();
+           c.data.runs = parse_data_runs(text);
+           c.data.core50.run = c.data.runs.front();
          },
          "core50: run<N> of the scenario; several (0-9, or 0,3,5) are learned one after another into run-<N>/ "
          "and compared in runs.md (each a job of its own with --dist.mode jobs)")
@@ -108,37 +105,37 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
         }
       })
       ->default_str("0");
-  run.add_option("--data.label_level", c.core50.label_level,
+  run.add_option("--data.label_level", c.data.core50.label_level,
                  "core50: object (50 labels, as listed) or category (10, from the path's object)")
       ->check(CLI::IsMember({"object", "category"}))
       ->capture_default_str();
-  run.add_option("--data.allow_missing", c.core50.allow_missing,
+  run.add_option("--data.allow_missing", c.data.core50.allow_missing,
                  "core50: skip listed images that are missing, with a counted warning, instead of failing")
       ->capture_default_str();
-  run.add_option("--data.class_names", c.core50.class_names,
+  run.add_option("--data.class_names", c.data.core50.class_names,
                  "core50: names file, one per label (empty = core50_class_names.txt beside the lists or images)");
-  run.add_option("--data.pack", c.pack,
+  run.add_option("--data.pack", c.data.pack,
                  "HDF5 pack from `ile data pack` of the image folder (core50_128x128/, the mhri root or the "
                  "manifest's folder): read images from it instead of files, same results");
-  run.add_option("--data.test_subsample", c.test_subsample,
+  run.add_option("--data.test_subsample", c.data.test_subsample,
                  "score intermediate steps on every n-th test sample (20 = CORe50's reduced test set)")
       ->check(count_within(1, 1e6))
       ->capture_default_str();
-  run.add_option("--data.full_test_at_end", c.full_test_at_end,
+  run.add_option("--data.full_test_at_end", c.data.full_test_at_end,
                  "score the last step on the whole test set (and on the subsample, for comparison)")
       ->capture_default_str();
-  run.add_option("--data.dir", c.fashion.dir, "folder of the Fashion-MNIST IDX .gz files")->capture_default_str();
-  run.add_option("--data.classes_per_batch", c.fashion.classes_per_batch, "fashion_mnist: new classes per batch")
+  run.add_option("--data.dir", c.data.fashion.dir, "folder of the Fashion-MNIST IDX .gz files")->capture_default_str();
+  run.add_option("--data.classes_per_batch", c.data.fashion.classes_per_batch, "fashion_mnist: new classes per batch")
       ->check(count_within(1, 1e4))
       ->capture_default_str();
-  run.add_option("--data.train_per_class", c.fashion.train_per_class, "fashion_mnist: training images per class (0 = all)")
+  run.add_option("--data.train_per_class", c.data.fashion.train_per_class, "fashion_mnist: training images per class (0 = all)")
       ->check(count_within(0, 1e7))
       ->capture_default_str();
-  run.add_option("--data.test_per_class", c.fashion.test_per_class, "fashion_mnist: test images per class (0 = all)")
+  run.add_option("--data.test_per_class", c.data.fashion.test_per_class, "fashion_mnist: test images per class (0 = all)")
       ->check(count_within(0, 1e7))
       ->capture_default_str();
-  run.add_option("--data.seed", c.fashion.seed, "fashion_mnist: seed of the in-batch shuffle")
-      ->check(count_within(0, kMaxSeed))
+  run.add_option("--data.seed", c.data.fashion.seed, "fashion_mnist: seed of the in-batch shuffle")
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
   run.add_option("--descriptor.kind", c.descriptor.kind, "raw, hc_rgb, hog, bow_orb, mobilenet_v2, resnet50 or vgg16")
       ->check(CLI::IsMember(descriptors::descriptor_kinds()))
@@ -169,63 +166,68 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
   run.add_option("--encoder.batch_size", c.descriptor.encoder.batch_size, "CNN kinds: images per forward pass")
       ->check(count_within(1, 1e5))
       ->capture_default_str();
-  run.add_option("--learner.variant", c.variant,
-                 "off, off+r, inc, inc+d (memory.cap applies), inc+r, inc+d+r (finetune a CNN after each batch) "
-                 "or softmax (incremental softmax regression on fixed descriptors)")
+  run.add_option_function<std::string>(
+         "--learner.variant", [&c](const std::string& name) { c.variant = experiment::Variant::parse(name); },
+         "off, off+r, inc, inc+d (memory.cap applies), inc+r, inc+d+r (finetune a CNN after each batch) "
+         "or softmax (incremental softmax regression on fixed descriptors)")
       ->check(CLI::IsMember(experiment::variant_names()))
-      ->capture_default_str();
-  run.add_option("--train.head_epochs", c.finetune.head_epochs, "+r phase 1: epochs on the head, backbone frozen")
+      ->default_str(c.variant.name());
+  run.add_option("--train.head_epochs", c.train.finetune.head_epochs, "+r phase 1: epochs on the head, backbone frozen")
       ->check(count_within(0, 1e5))
       ->capture_default_str();
-  run.add_option("--train.head_lr", c.finetune.head_lr, "+r phase 1: SGD learning rate")
+  run.add_option("--train.head_lr", c.train.finetune.head_lr, "+r phase 1: SGD learning rate")
       ->check(within(0, 1e3, "("))
       ->capture_default_str();
-  run.add_option("--train.all_epochs", c.finetune.all_epochs, "+r phase 2: epochs on all layers")
+  run.add_option("--train.all_epochs", c.train.finetune.all_epochs, "+r phase 2: epochs on all layers")
       ->check(count_within(0, 1e5))
       ->capture_default_str();
-  run.add_option("--train.all_lr", c.finetune.all_lr, "+r phase 2: SGD learning rate")
+  run.add_option("--train.all_lr", c.train.finetune.all_lr, "+r phase 2: SGD learning rate")
       ->check(within(0, 1e3, "("))
       ->capture_default_str();
-  run.add_option("--train.offline_epochs", c.offline_epochs, "off+r: epochs on all layers over all training data")
+  run.add_option("--train.offline_epochs", c.train.offline_epochs, "off+r: epochs on all layers over all training data")
       ->check(count_within(0, 1e5))
       ->capture_default_str();
-  run.add_option("--train.offline_lr", c.offline_lr, "off+r: SGD learning rate")
+  run.add_option("--train.offline_lr", c.train.offline_lr, "off+r: SGD learning rate")
       ->check(within(0, 1e3, "("))
       ->capture_default_str();
-  run.add_option("--train.batch_size", c.finetune.batch_size, "views per SGD step (changes results)")
+  run.add_option("--train.batch_size", c.train.finetune.batch_size, "views per SGD step (changes results)")
       ->check(count_within(2, 4096))
       ->capture_default_str();
-  run.add_option("--train.momentum", c.finetune.momentum, "SGD momentum (the thesis says only SGD)")
+  run.add_option("--train.momentum", c.train.finetune.momentum, "SGD momentum (the thesis says only SGD)")
       ->check(within(0, 1, ")"))
       ->capture_default_str();
-  run.add_option("--train.weight_decay", c.finetune.weight_decay, "SGD weight decay")
+  run.add_option("--train.weight_decay", c.train.finetune.weight_decay, "SGD weight decay")
       ->check(within(0, 1e3))
       ->capture_default_str();
-  run.add_option("--train.seed", c.finetune.seed, "seed of the minibatch order and of augmentation")
-      ->check(count_within(0, kMaxSeed))
+  run.add_option("--train.seed", c.train.finetune.seed, "seed of the minibatch order and of augmentation")
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
-  run.add_option("--train.augment", c.finetune.augment, "random horizontal flips in phase 2")->capture_default_str();
-  run.add_option("--memory.cap", c.cap, "clusters kept per label, S, for the +d variants (0 = unlimited)")
+  run.add_option("--train.augment", c.train.finetune.augment, "random horizontal flips in phase 2")->capture_default_str();
+  run.add_option("--memory.cap", c.memory.cap, "clusters kept per label, S, for the +d variants (0 = unlimited)")
       ->check(count_within(0, 1e7))
       ->capture_default_str();
-  run.add_option("--memory.policy", c.policy, "closest, combination or random: how a full label is shrunk")
+  run.add_option_function<std::string>(
+         "--memory.policy", [&c](const std::string& name) { c.memory.policy = memory::parse_policy(name); },
+         "closest, combination or random: how a full label is shrunk")
       ->check(CLI::IsMember(memory::policy_names()))
-      ->capture_default_str();
-  run.add_option("--memory.metric", c.metric, "euclidean, cosine or bhattacharyya")
+      ->default_str(memory::policy_name(c.memory.policy));
+  run.add_option_function<std::string>(
+         "--memory.metric", [&c](const std::string& name) { c.memory.metric = memory::parse_metric(name); },
+         "euclidean, cosine or bhattacharyya")
       ->check(CLI::IsMember(memory::metric_names()))
-      ->capture_default_str();
-  run.add_option("--memory.k", c.k, "neighbours voting in k-NN")
+      ->default_str(memory::metric_name(c.memory.metric));
+  run.add_option("--memory.k", c.memory.k, "neighbours voting in k-NN")
       ->check(count_within(1, 1e6))
       ->capture_default_str();
-  run.add_option("--memory.n_updates", c.n_updates, "combination: every n-th full insert removes the worst cluster")
+  run.add_option("--memory.n_updates", c.memory.n_updates, "combination: every n-th full insert removes the worst cluster")
       ->check(count_within(1, 1e9))
       ->capture_default_str();
-  run.add_option("--memory.unknown_distance", c.unknown_distance,
+  run.add_option("--memory.unknown_distance", c.memory.unknown_distance,
                  "predict `unknown` when the nearest centroid is farther than this (0 = off)")
       ->check(within(0, 1e30))
       ->capture_default_str();
   run.add_option("--run.seed", c.seed, "seed of the random memory policy and of a CNN's random init")
-      ->check(count_within(0, kMaxSeed))
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
   add_threads_option(run, c.threads, "--run.threads");
   run.add_option("--checkpoint.every", c.checkpoint_every,
@@ -237,26 +239,12 @@ void add_experiment_options(CLI::App& run, ExperimentConfig& c, DataAliases alia
       ->capture_default_str();
   run.add_option("--output.dir", c.output_dir, "folder for results.json, steps.csv and accuracy.png")
       ->capture_default_str();
-  run.add_flag("--quiet", c.quiet,
+  run.add_flag("--quiet", o.quiet,
                "no progress line (on a terminal one line with views/s and the ETAs of the phase, the step and "
                "the run; elsewhere a log line every 30 s)");
 }
 
 namespace {
-
-// A config value as JSON: numbers and booleans typed, everything else a string.
-nlohmann::json typed(const std::string& text) {
-  if (text == "true" || text == "false") return text == "true";
-  try {
-    std::size_t used = 0;
-    const long long integer = std::stoll(text, &used);
-    if (used == text.size()) return integer;
-    const double real = std::stod(text, &used);
-    if (used == text.size()) return real;
-  } catch (const std::exception&) {
-  }
-  return text;
-}
 
 // Linux resets a process's peak RSS when "5" is written to clear_refs, so each variant gets its own peak.
 void reset_peak_rss() { std::ofstream("/proc/self/clear_refs") << "5"; }
@@ -270,14 +258,15 @@ double peak_rss_mb() {
 }
 
 // What each step of `learned` will describe, finetune on and test, for the run's ETA (progress.h).
-std::vector<StepPlan> step_plans(const data::Stream& learned, std::size_t cap, bool retrain,
-                                 learner::RetrainData retrain_data, bool softmax, const eval::TestSchedule& schedule,
+std::vector<StepPlan> step_plans(const data::Stream& learned, const experiment::Pipeline& p,
+                                 const experiment::Variant& v, const eval::TestSchedule& schedule,
                                  std::size_t first_step) {
   std::vector<std::size_t> views_of_label;
   std::vector<StepPlan> plans;
   const std::size_t steps = learned.train_batches.size();
   const std::size_t subsample = std::max<std::size_t>(1, schedule.subsample);
   const std::size_t reduced = (learned.test.size() + subsample - 1) / subsample;
+  const std::size_t cap = p.memory.cap;
   for (std::size_t s = 0; s < steps; ++s) {
     const data::Batch& batch = learned.train_batches[s];
     for (const data::Sample& sample : batch) {
@@ -287,11 +276,11 @@ std::vector<StepPlan> step_plans(const data::Stream& learned, std::size_t cap, b
     }
     StepPlan plan;
     plan.batch_views = batch.size();
-    if (retrain && !softmax) {
+    if (v.retrains && !v.softmax()) {
       for (std::size_t views : views_of_label) plan.stored_views += cap > 0 ? std::min(cap, views) : views;
-      plan.train_views = retrain_data == learner::RetrainData::batch ? batch.size() : plan.stored_views;
+      plan.train_views = v.retrains_on == learner::RetrainData::batch ? batch.size() : plan.stored_views;
     }
-    const bool changed = s == first_step || retrain;  // the test descriptors are stale
+    const bool changed = s == first_step || v.retrains;  // the test descriptors are stale
     const bool last = s + 1 == steps;
     if (subsample == 1)
       plan.test_views = changed ? learned.test.size() : 0;
@@ -302,80 +291,7 @@ std::vector<StepPlan> step_plans(const data::Stream& learned, std::size_t cap, b
   return plans;
 }
 
-// The offline variants see every training sample as one batch.
-data::Stream all_at_once(const data::Stream& stream) {
-  data::Stream offline = stream;
-  offline.train_batches.assign(1, {});
-  for (const data::Batch& batch : stream.train_batches)
-    offline.train_batches[0].insert(offline.train_batches[0].end(), batch.begin(), batch.end());
-  return offline;
-}
-
 }  // namespace
-
-nlohmann::json effective_config(const CLI::App& command) {
-  nlohmann::json config = nlohmann::json::object();
-  for (const CLI::Option* option : command.get_options()) {
-    const std::string name = option->get_single_name();
-    const auto dot = name.find('.');
-    if (dot == std::string::npos) continue;
-    const std::string value = option->count() > 0 ? option->as<std::string>() : option->get_default_str();
-    if (!data::is_valid_utf8(value))
-      throw CLI::ValidationError("--" + name, "is not valid UTF-8: results.json and checkpoints record it as text");
-    config[name.substr(0, dot)][name.substr(dot + 1)] = typed(value);
-  }
-  return config;
-}
-
-namespace {
-
-std::shared_ptr<const data::ImagePack> open_pack(const ExperimentConfig& c) {
-  if (c.pack.empty()) return nullptr;
-  auto pack = std::make_shared<const data::ImagePack>(c.pack);
-  spdlog::info("reading images from pack {} ({} images)", c.pack.string(), pack->size());
-  return pack;
-}
-
-data::Stream manifest_source(const ExperimentConfig& c) {
-  if (c.manifest.empty()) throw CLI::ValidationError("--data.manifest", "is required when data.source = manifest");
-  return data::manifest_stream(c.manifest, open_pack(c));
-}
-
-void require_root(const ExperimentConfig& c) {
-  if (c.core50.root.empty() && c.pack.empty())
-    throw CLI::ValidationError("--data.root", "is required when data.source = " + c.source + " (or data.pack)");
-}
-
-}  // namespace
-
-data::Stream load_stream(const ExperimentConfig& c) {
-  if (c.source == "manifest") return manifest_source(c);
-  if (c.source == "core50") {
-    require_root(c);
-    if (c.core50.filelists.empty())
-      throw CLI::ValidationError("--data.filelists", "is required when data.source = core50");
-    data::Core50Config core50 = c.core50;
-    core50.pack = open_pack(c);
-    std::size_t skipped = 0;
-    data::Stream stream = data::core50_stream(core50, &skipped);
-    if (skipped > 0) spdlog::warn("data.allow_missing: skipped {} listed images that do not exist", skipped);
-    return stream;
-  }
-  if (c.source == "mhri") {
-    throw CLI::ValidationError("--data.source", "mhri is the leave-one-user-out protocol: run it with `ile bench mhri`");
-  }
-  return data::fashion_mnist_stream(c.fashion);
-}
-
-std::vector<data::Stream> load_folds(const ExperimentConfig& c) {
-  if (c.source == "mhri") {
-    require_root(c);
-    return data::leave_one_group_out(data::mhri_tree(c.core50.root, open_pack(c)));
-  }
-  if (c.source == "manifest") return data::leave_one_group_out(data::pool_by_group(manifest_source(c)));
-  throw CLI::ValidationError("--data.source", "leave-one-user-out needs mhri or a manifest with a group column, not " +
-                                                  c.source);
-}
 
 nlohmann::json runtime_json(int threads) {
   return {{"threads", threads},
@@ -386,68 +302,37 @@ nlohmann::json runtime_json(int threads) {
           {"onednn_isa", encoders::onednn_cpu_isa()}};
 }
 
-eval::TestSchedule test_schedule(const ExperimentConfig& c) { return {c.test_subsample, c.full_test_at_end}; }
-
-VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, const experiment::Variant& v,
+VariantRun run_variant(const data::Stream& stream, const experiment::ExperimentSpec& spec, bool quiet,
                        Checkpointing* checkpointing) {
   reset_peak_rss();
+  const experiment::Variant& v = spec.variant;
   const std::string variant = v.name();
-  const bool offline = v.offline();
-  const bool retrain = v.retrains;
-  descriptors::DescriptorConfig descriptor_config = c.descriptor;
-  descriptor_config.encoder.seed = c.seed;
-  const std::unique_ptr<descriptors::Descriptor> descriptor = descriptors::make_descriptor(descriptor_config);
-  auto* encoder = dynamic_cast<descriptors::EncoderDescriptor*>(descriptor.get());
-  if (retrain && encoder == nullptr)
-    throw CLI::ValidationError("--learner.variant", variant + " retrains the encoder: descriptor.kind must be a CNN");
-
-  train::FinetuneConfig finetune = c.finetune;
-  if (offline) {  // thesis: "the re-training is done for 50 epochs with SGD and learning rate 0.001"
-    finetune.head_epochs = 0;
-    finetune.all_epochs = c.offline_epochs;
-    finetune.all_lr = c.offline_lr;
-  }
-  std::unique_ptr<train::TwoPhaseFinetuner> finetuner;
-  if (retrain) finetuner = std::make_unique<train::TwoPhaseFinetuner>(*encoder, finetune);
-
-  memory::MemoryConfig memory_config;
-  memory_config.cap = v.capped_memory ? c.cap : 0;
-  memory_config.policy = memory::parse_policy(c.policy);
-  memory_config.metric = memory::parse_metric(c.metric);
-  memory_config.k = c.k;
-  memory_config.n_updates = c.n_updates;
-  if (c.unknown_distance > 0) memory_config.unknown_distance = c.unknown_distance;
-  memory_config.seed = c.seed;
-  std::unique_ptr<train::SoftmaxRegression> softmax;
-  if (v.softmax()) softmax = std::make_unique<train::SoftmaxRegression>(c.finetune);
-  learner::Learner learner(*descriptor, memory_config, finetuner.get(), v.retrains_on, softmax.get());
-  if (softmax && checkpointing) {
+  experiment::Pipeline p = experiment::build_pipeline(spec, stream);
+  learner::Learner& learner = *p.learner;
+  train::TwoPhaseFinetuner* finetuner = p.updater.get();
+  if (p.softmax && checkpointing) {
     if (checkpointing->resume) throw CLI::ValidationError("--resume", "the softmax baseline has no checkpoints");
     spdlog::warn("the softmax baseline writes no checkpoints");
     checkpointing = nullptr;
   }
   eval::RunRecord resumed;
   if (checkpointing && checkpointing->resume) {
-    io::restore_checkpoint(*checkpointing->resume, learner, finetuner.get());
+    io::restore_checkpoint(*checkpointing->resume, learner, finetuner);
     resumed = checkpointing->resume->record;
   }
 
-  // Only the offline variants need a re-batched stream; the others learn `stream` itself, uncopied.
-  const std::optional<data::Stream> offline_stream =
-      offline ? std::optional<data::Stream>(all_at_once(stream)) : std::nullopt;
-  const data::Stream& learned = offline ? *offline_stream : stream;
-  spdlog::info("{}: {}, descriptor {}", variant, learned.description, descriptor->summary());
+  const data::Stream& learned = *p.stream;
+  const eval::TestSchedule schedule = experiment::test_schedule(spec);
+  spdlog::info("{}: {}, descriptor {}", variant, learned.description, p.descriptor->summary());
   const std::size_t steps = learned.train_batches.size();
-  ProgressLine line(c.quiet);
-  RunProgress progress(line, variant,
-                       step_plans(learned, memory_config.cap, retrain, v.retrains_on, softmax != nullptr,
-                                  test_schedule(c), resumed.steps.size()),
-                       resumed.steps.size(), finetune.head_epochs, finetune.all_epochs);
+  ProgressLine line(quiet);
+  RunProgress progress(line, variant, step_plans(learned, p, v, schedule, resumed.steps.size()),
+                       resumed.steps.size(), p.finetune.head_epochs, p.finetune.all_epochs);
   learner.set_progress({progress.reporter(RunPhase::describe), progress.reporter(RunPhase::reembed)});
   if (finetuner)
     finetuner->set_progress({progress.reporter(RunPhase::features), progress.reporter(RunPhase::head),
                              progress.reporter(RunPhase::finetune)});
-  VariantRun run{variant, {}, descriptor->summary(), 0, 0};
+  VariantRun run{variant, {}, p.descriptor->summary(), 0, 0};
   run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
     progress.step_done();
     std::string training = fmt::format("describe {:.2f} s, insert {:.2f} s", s.train.describe, s.train.insert);
@@ -463,24 +348,18 @@ VariantRun run_variant(const data::Stream& stream, const ExperimentConfig& c, co
                  s.clusters, s.stored_bytes / 1e6, training,
                  s.evaluation.describe_seconds + s.evaluation.predict_seconds);
     if (s.subsampled)
-      spdlog::info("{} step {}/{}: on every {}th test sample {:.2f}%", variant, s.step, steps, c.test_subsample,
+      spdlog::info("{} step {}/{}: on every {}th test sample {:.2f}%", variant, s.step, steps, schedule.subsample,
                    100 * s.subsampled->accuracy);
     if (checkpointing && checkpointing->every > 0 &&
         (s.step % checkpointing->every == 0 || static_cast<std::size_t>(s.step) == steps)) {
       const auto start = std::chrono::steady_clock::now();
       const std::filesystem::path file = checkpointing->folder.save(
-          io::capture_checkpoint(learner, finetuner.get(), checkpointing->config, variant, learned.label_names,
-                                 so_far));
+          io::capture_checkpoint(learner, finetuner, checkpointing->config, variant, learned.label_names, so_far));
       spdlog::info("checkpoint {} ({:.1f} MB, {:.2f} s)", file.string(), std::filesystem::file_size(file) / 1e6,
                    seconds_since(start));
     }
-  }, test_schedule(c), std::move(resumed), progress.reporter(RunPhase::test));
-  if (encoder != nullptr) {
-    int64_t parameters = 0;
-    for (const at::Tensor& p : encoder->encoder().parameters()) parameters += p.numel();
-    run.network_mb = static_cast<double>(parameters) * sizeof(float) / 1e6;
-  }
-  if (softmax) run.network_mb += static_cast<double>(softmax->parameter_count()) * sizeof(float) / 1e6;
+  }, schedule, std::move(resumed), progress.reporter(RunPhase::test));
+  run.network_mb = experiment::network_mb(p);
   run.peak_rss_mb = peak_rss_mb();
   return run;
 }
@@ -490,118 +369,72 @@ nlohmann::json memory_table(const VariantRun& run) {
   return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
 }
 
-void add_resume_option(CLI::App& command, ExperimentConfig& c) {
-  command.add_option("--resume", c.resume,
+void add_resume_option(CLI::App& command, ExperimentOptions& o) {
+  command.add_option("--resume", o.resume,
                      "continue the run whose output.dir is DIR from its newest valid checkpoint (give the same "
                      "config: a difference that changes results is refused)");
-  command.add_flag("--overwrite", c.overwrite,
+  command.add_flag("--overwrite", o.overwrite,
                    "start afresh in an output.dir that holds an earlier run, removing that run's files "
                    "(results.json, steps.csv, accuracy.png, checkpoints/step-N.h5; nothing else)");
 }
 
-nlohmann::json experiment_config(const CLI::App& command, const ExperimentConfig& c) {
-  nlohmann::json config = effective_config(command);
-  config["run"]["seed"] = c.seed;
-  config["train"]["seed"] = c.finetune.seed;
-  config["data"]["seed"] = c.fashion.seed;
-  if (c.data_runs.size() == 1) config["data"]["run"] = c.data_runs.front();  // a repetition's run
-  config["output"]["dir"] = c.output_dir.string();
-  return config;
-}
-
-void add_seeds_option(CLI::App& command, ExperimentConfig& c) {
+void add_seeds_option(CLI::App& command, experiment::ExperimentSpec& spec) {
   command
-      .add_option("--seeds", c.seeds,
+      .add_option("--seeds", spec.seeds,
                   "runs per variant: the i-th (from 0) moves run.seed, train.seed and data.seed by i, writes "
                   "into seed-<run.seed>/ and the reports give the mean and std over the runs")
       ->check(count_within(1, 1000))
       ->capture_default_str();
 }
 
-std::vector<ExperimentConfig> repetitions(const ExperimentConfig& c) {
-  if (c.data_runs.size() > 1 && c.source != "core50")
-    throw CLI::ValidationError("--data.run", "several runs are CORe50's, and data.source is " + c.source);
-  const std::size_t last = c.seeds - 1;
-  for (const auto& [key, seed] : {std::pair<const char*, std::uint64_t>{"run.seed", c.seed},
-                                  {"train.seed", c.finetune.seed},
-                                  {"data.seed", c.fashion.seed}})
-    if (static_cast<double>(seed) + static_cast<double>(last) > kMaxSeed)
-      throw CLI::ValidationError("--seeds", std::to_string(c.seeds) + " runs would move " + key + " " +
-                                                std::to_string(seed) + " beyond " + fmt::format("{:.0f}", kMaxSeed) +
-                                                ", the largest seed: lower " + key + " or --seeds");
-  std::vector<ExperimentConfig> runs;
-  for (const int data_run : c.data_runs)
-    for (std::size_t i = 0; i < c.seeds; ++i) {
-      ExperimentConfig& one = runs.emplace_back(c);
-      one.data_runs = {data_run};
-      one.core50.run = data_run;
-      one.seed += i;
-      one.finetune.seed += i;
-      one.fashion.seed += i;
-    }
-  return runs;
-}
-
-std::string repetition_name(const ExperimentConfig& c, const ExperimentConfig& one) {
-  std::string name;
-  if (c.data_runs.size() > 1) name = "run " + std::to_string(one.core50.run);
-  if (c.seeds > 1) name += (name.empty() ? "seed " : " seed ") + std::to_string(one.seed);
-  return name;
-}
-
-void log_repetition(const ExperimentConfig& c, std::size_t i, std::size_t count, const ExperimentConfig& one) {
+void log_repetition(const experiment::ExperimentSpec& spec, std::size_t i, std::size_t count,
+                    const experiment::ExperimentSpec& one) {
   if (count > 1)
     spdlog::info("repetition {}/{}: {} (run.seed {}, train.seed {}, data.seed {})", i + 1, count,
-                 repetition_name(c, one), one.seed, one.finetune.seed, one.fashion.seed);
+                 experiment::repetition_name(spec, one), one.seed, one.train.finetune.seed, one.data.fashion.seed);
 }
 
-std::string for_each_repetition(const ExperimentConfig& c,
-                                const std::function<void(const ExperimentConfig&, const data::Stream&)>& learn) {
+std::string for_each_repetition(
+    const experiment::ExperimentSpec& spec,
+    const std::function<void(const experiment::ExperimentSpec&, const data::Stream&)>& learn) {
   std::string description;
-  const std::vector<ExperimentConfig> runs = repetitions(c);
+  const std::vector<experiment::ExperimentSpec> runs = experiment::repetitions(spec);
   for (std::size_t i = 0; i < runs.size(); ++i) {
-    log_repetition(c, i, runs.size(), runs[i]);
-    const data::Stream stream = load_stream(runs[i]);
+    log_repetition(spec, i, runs.size(), runs[i]);
+    const data::Stream stream = experiment::load_stream(runs[i]);
     description = stream.description;
     learn(runs[i], stream);
   }
   return description;
 }
 
-fs::path repetition_folder(const fs::path& dir, const ExperimentConfig& c, const ExperimentConfig& one) {
-  fs::path folder = dir;
-  if (c.data_runs.size() > 1) folder /= "run-" + std::to_string(one.core50.run);
-  if (c.seeds > 1) folder /= "seed-" + std::to_string(one.seed);
-  return folder;
-}
-
 namespace {
 
 // --resume DIR: the run continues in DIR, and another --output.dir or --overwrite contradicts that.
-ExperimentConfig resolve_resume(const CLI::App& command, const ExperimentConfig& given) {
-  ExperimentConfig c = given;
-  if (c.resume.empty()) return c;
+ExperimentOptions resolve_resume(const CLI::App& command, const ExperimentOptions& given) {
+  ExperimentOptions o = given;
+  if (o.resume.empty()) return o;
   const CLI::Option* output = command.get_option("--output.dir");
-  if (output->count() > 0 && fs::weakly_canonical(output->as<fs::path>()) != fs::weakly_canonical(c.resume))
-    throw CLI::ValidationError("--resume", "a resumed run writes into its own folder " + c.resume.string() +
+  if (output->count() > 0 && fs::weakly_canonical(output->as<fs::path>()) != fs::weakly_canonical(o.resume))
+    throw CLI::ValidationError("--resume", "a resumed run writes into its own folder " + o.resume.string() +
                                                ": drop --output.dir " + output->as<std::string>());
-  if (c.overwrite) throw CLI::ValidationError("--overwrite", "cannot be combined with --resume");
-  if (!fs::is_directory(c.resume))
-    throw std::runtime_error("--resume " + c.resume.string() + ": no such folder, so no valid checkpoint to resume");
-  c.output_dir = c.resume;
-  return c;
+  if (o.overwrite) throw CLI::ValidationError("--overwrite", "cannot be combined with --resume");
+  if (!fs::is_directory(o.resume))
+    throw std::runtime_error("--resume " + o.resume.string() + ": no such folder, so no valid checkpoint to resume");
+  o.spec.output_dir = o.resume;
+  return o;
 }
 
-// `resume_folder` is what --resume takes to continue this run (output.dir, or the --seeds parent folder).
 // What run_one checks of its locked output.dir before it learns: a `checkpoints` path it can write, and that a
 // fresh run replaces an earlier one only with --overwrite. `resume_folder` is what --resume takes to continue
 // this run (output.dir, or the --seeds parent folder).
-void require_usable(const io::RunFolder& folder, const ExperimentConfig& c, const fs::path& resume_folder) {
+void require_usable(const io::RunFolder& folder, const ExperimentOptions& o, const fs::path& resume_folder) {
+  const experiment::ExperimentSpec& c = o.spec;
   if (const fs::path checkpoints = c.output_dir / "checkpoints";
       c.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
     throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
                              "move it away or give --checkpoint.every 0");
-  if (!c.resume.empty() || c.overwrite) return;
+  if (!o.resume.empty() || o.overwrite) return;
   if (const std::vector<fs::path> earlier = folder.earlier_run_files(); !earlier.empty())
     throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
                              earlier.front().lexically_relative(c.output_dir).string() +
@@ -610,20 +443,21 @@ void require_usable(const io::RunFolder& folder, const ExperimentConfig& c, cons
                              " to continue it, --overwrite to replace it, or another output.dir");
 }
 
-nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const fs::path& resume_folder) {
+nlohmann::json run_one(const CLI::App& command, const ExperimentOptions& o, const fs::path& resume_folder) {
+  const experiment::ExperimentSpec& c = o.spec;
   const int threads = configure_threads(c.threads);
   // Everything that can be checked before the run is, so that a bad input fails before anything is written.
-  const data::Stream stream = load_stream(c);
+  const data::Stream stream = experiment::load_stream(c);
   // Of several ranks only rank 0 writes (and locks output.dir); the others read a checkpoint to resume.
   const bool writes = dist::world().is_root();
   std::optional<io::RunFolder> folder;
   if (writes) {
     folder.emplace(c.output_dir);
-    require_usable(*folder, c, resume_folder);
+    require_usable(*folder, o, resume_folder);
   }
   Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
-                              writes ? c.checkpoint_every : 0, experiment_config(command, c), std::nullopt};
-  if (!c.resume.empty()) {
+                              writes ? c.checkpoint_every : 0, nlohmann::json(c), std::nullopt};
+  if (!o.resume.empty()) {
     auto found = checkpointing.folder.newest_valid([](const std::filesystem::path& file, const std::string& why) {
       spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
     });
@@ -640,7 +474,7 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
     checkpointing.resume = std::move(found->second);
     // A failed resumed run must leave no results.json behind: the one there may be of an earlier end.
     if (writes) fs::remove(c.output_dir / "results.json");
-  } else if (writes && c.overwrite && !folder->earlier_run_files().empty()) {
+  } else if (writes && o.overwrite && !folder->earlier_run_files().empty()) {
     spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder->remove_earlier_run(),
                  c.output_dir.string());
   }
@@ -652,7 +486,7 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
                threads_follow_load() ? " (auto: following the load)" : "",
                dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
                c.output_dir.string());
-  const VariantRun run = run_variant(stream, c, experiment::Variant::parse(c.variant), &checkpointing);
+  const VariantRun run = run_variant(stream, c, o.quiet, &checkpointing);
   if (!writes) return {};
   const nlohmann::json context = {{"config", checkpointing.config},
                                   {"stream", stream.description},
@@ -660,7 +494,7 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
                                   {"memory", memory_table(run)},
                                   {"runtime", runtime_json(threads)}};
   nlohmann::json results =
-      io::write_run_outputs(c.output_dir, run.record, context, c.variant + " - " + stream.description);
+      io::write_run_outputs(c.output_dir, run.record, context, run.variant + " - " + stream.description);
   const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
   const auto percent = [](const std::optional<double>& v) -> std::string {
     return v ? fmt::format("{:.2f}%", 100 * *v) : "–";
@@ -674,13 +508,13 @@ nlohmann::json run_one(const CLI::App& command, const ExperimentConfig& c, const
 }
 
 // A repetition's results.json from an earlier run, refused (naming it) unless it ran what `one` would run.
-nlohmann::json finished_repetition(const CLI::App& command, const ExperimentConfig& one) {
+nlohmann::json finished_repetition(const experiment::ExperimentSpec& one) {
   const fs::path file = one.output_dir / "results.json";
   nlohmann::json results = io::read_json_file(file);
   try {
     io::run_summary(results);
     const std::vector<std::string> differences =
-        io::result_changing_differences(results.at("config"), experiment_config(command, one));
+        io::result_changing_differences(results.at("config"), nlohmann::json(one));
     if (!differences.empty()) {
       std::string list;
       for (const std::string& difference : differences) list += "\n  " + difference;
@@ -694,46 +528,49 @@ nlohmann::json finished_repetition(const CLI::App& command, const ExperimentConf
 
 }  // namespace
 
-nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& given) {
-  ExperimentConfig c = resolve_resume(command, given);
-  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
-  if (!dist::world().is_root()) c.quiet = true;
+nlohmann::json run_experiment(const CLI::App& command, const ExperimentOptions& given) {
+  ExperimentOptions o = resolve_resume(command, given);
+  const experiment::ExperimentSpec& c = o.spec;
+  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, nlohmann::json(c));
+  if (!dist::world().is_root()) o.quiet = true;
   // In data mode only rank 0 writes; in jobs mode each rank writes the repetitions it learns, and rank 0 of the
   // sharing world merges.
   const bool merges = dist::world().is_root() && sharing->is_root();
-  std::vector<ExperimentConfig> runs = repetitions(c);
+  const std::vector<experiment::ExperimentSpec> specs = experiment::repetitions(c);
+  std::vector<ExperimentOptions> runs;
+  for (const experiment::ExperimentSpec& spec : specs) runs.push_back({spec, {}, false, o.quiet});
   std::vector<nlohmann::json> finished(runs.size());
   std::vector<std::string> names;
   if (runs.size() == 1) {
-    runs[0] = c;  // learns in output.dir itself, and --resume needs its checkpoint
+    runs[0] = o;  // learns in output.dir itself, and --resume needs its checkpoint
     names.push_back("the run");
   }
   // Of several, every repetition's folder is checked, and a finished one read back, before the first learns.
   for (std::size_t i = 0; runs.size() > 1 && i < runs.size(); ++i) {
-    ExperimentConfig& one = runs[i];
-    names.push_back(repetition_name(c, one));
-    one.output_dir = repetition_folder(c.output_dir, c, one);
-    one.resume.clear();
-    if (!c.resume.empty()) {  // a finished one is read back, one with a checkpoint continues, others start
-      if (fs::exists(one.output_dir / "results.json")) {
-        finished[i] = finished_repetition(command, one);
+    ExperimentOptions& one = runs[i];
+    names.push_back(experiment::repetition_name(c, one.spec));
+    one.spec.output_dir = experiment::repetition_folder(c.output_dir, c, one.spec);
+    one.overwrite = o.overwrite;
+    if (!o.resume.empty()) {  // a finished one is read back, one with a checkpoint continues, others start
+      if (fs::exists(one.spec.output_dir / "results.json")) {
+        finished[i] = finished_repetition(one.spec);
         continue;
       }
-      if (!io::CheckpointFolder(one.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
-        one.resume = one.output_dir;
+      if (!io::CheckpointFolder(one.spec.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
+        one.resume = one.spec.output_dir;
       else
         one.overwrite = true;  // interrupted before its first checkpoint: leftovers of that start are replaced
     }
-    if (merges) require_usable(io::RunFolder(one.output_dir), one, c.output_dir);
+    if (merges) require_usable(io::RunFolder(one.spec.output_dir), one, c.output_dir);
   }
   dist::JobQueue queue(*sharing, "runs", names);
   while (const std::optional<std::size_t> job = queue.take()) {
     nlohmann::json results = finished[*job];
     if (!results.is_null()) {
       spdlog::info("repetition {}/{}: {}: finished earlier, reading {}", *job + 1, runs.size(), names[*job],
-                   (runs[*job].output_dir / "results.json").string());
+                   (runs[*job].spec.output_dir / "results.json").string());
     } else {
-      log_repetition(c, *job, runs.size(), runs[*job]);  // in jobs mode `ile launch` prefixes the rank
+      log_repetition(c, *job, runs.size(), runs[*job].spec);  // in jobs mode `ile launch` prefixes the rank
       results = run_one(command, runs[*job], c.output_dir);
     }
     queue.finish(*job, results.dump());
@@ -742,13 +579,14 @@ nlohmann::json run_experiment(const CLI::App& command, const ExperimentConfig& g
   const std::vector<std::string> texts = queue.results();
   const nlohmann::json last = nlohmann::json::parse(texts.back());
   if (runs.size() == 1) return last;
-  io::ComparedRun compared{c.variant, {}};
+  const std::string variant = c.variant.name();
+  io::ComparedRun compared{variant, {}};
   for (const std::string& text : texts) compared.seeds.push_back(io::run_summary(nlohmann::json::parse(text)));
-  const bool data_runs = c.data_runs.size() > 1;
+  const bool data_runs = c.data.runs.size() > 1;
   const std::string stem = data_runs ? "runs" : "seeds";
-  std::string over = data_runs ? std::to_string(c.data_runs.size()) + " runs" : "";
+  std::string over = data_runs ? std::to_string(c.data.runs.size()) + " runs" : "";
   if (c.seeds > 1) over += (data_runs ? " x " : "") + std::to_string(c.seeds) + " seeds";
-  const std::string title = c.variant + " over " + over + " - " + last.value("stream", "");
+  const std::string title = variant + " over " + over + " - " + last.value("stream", "");
   io::write_comparison(c.output_dir, stem, {compared}, title, stem + ".png", "");
   spdlog::info("wrote {}", (c.output_dir / (stem + ".md")).string());
   return last;

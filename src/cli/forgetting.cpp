@@ -15,7 +15,8 @@ namespace {
 
 // Thesis Fig. 8.4: retraining on the new data only forgets; on the selection (inc+d+r) it keeps up with
 // retraining on all data (inc+r) at a fraction of the stored bytes.
-void forgetting(const ExperimentConfig& c) {
+void forgetting(const ExperimentOptions& o) {
+  const experiment::ExperimentSpec& c = o.spec;
   configure_threads(c.threads);
   std::filesystem::remove(c.output_dir / "forgetting.md");
   struct Probe {
@@ -33,9 +34,11 @@ void forgetting(const ExperimentConfig& c) {
   std::vector<io::ComparedRun> compared;
   for (const Probe& probe : probes) compared.push_back({probe.name, {}});
   const std::string description =
-      for_each_repetition(c, [&](const ExperimentConfig& one, const data::Stream& stream) {
+      for_each_repetition(c, [&](const experiment::ExperimentSpec& repetition, const data::Stream& stream) {
         for (std::size_t p = 0; p < probes.size(); ++p) {
-          const VariantRun run = run_variant(stream, one, probes[p].variant);
+          experiment::ExperimentSpec one = repetition;
+          one.variant = probes[p].variant;
+          const VariantRun run = run_variant(stream, one, o.quiet);
           compared[p].seeds.push_back(
               io::run_summary(io::results_json(run.record, {{"memory", memory_table(run)}})));
         }
@@ -50,9 +53,9 @@ void forgetting(const ExperimentConfig& c) {
 void add_forgetting_command(CLI::App& app) {
   auto* command = app.add_subcommand(
       "forgetting", "retrain on the new batch only, on the selection, or on all data, and compare (thesis Fig. 8.4)");
-  auto c = std::make_shared<ExperimentConfig>();
+  auto c = std::make_shared<ExperimentOptions>();
   add_experiment_options(*command, *c);
-  add_seeds_option(*command, *c);
+  add_seeds_option(*command, c->spec);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([c] { forgetting(*c); });

@@ -2,6 +2,7 @@
 #include "distributed.h"
 #include "runtime.h"
 
+#include "ile/experiment/spec_error.h"
 #include "ile/lab/commands.h"
 
 #include <opencv2/core/utils/logger.hpp>
@@ -41,6 +42,8 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
+  } catch (const ile::experiment::SpecError& e) {  // a config key, named as its flag
+    return app.exit(CLI::ValidationError("--" + e.key(), e.reason()));
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

@@ -9,11 +9,11 @@ namespace ile::cli {
 
 void add_run_command(CLI::App& app) {
   auto* command = app.add_subcommand("run", "learn a stream batch by batch and evaluate after each batch");
-  auto config = std::make_shared<ExperimentConfig>();
+  auto config = std::make_shared<ExperimentOptions>();
   add_experiment_options(*command, *config);
   add_resume_option(*command, *config);
-  add_seeds_option(*command, *config);
-  add_dist_options(*command, config->dist);
+  add_seeds_option(*command, config->spec);
+  add_dist_options(*command, config->spec.dist);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([command, config] { run_experiment(*command, *config); });

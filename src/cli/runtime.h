@@ -45,8 +45,6 @@ double cores_used_by_others(std::chrono::milliseconds window);
 CLI::Validator within(double low, double high, const std::string& open_ends = "");
 // A whole number in [low, high].
 CLI::Validator count_within(double low, double high);
-// The largest seed an option takes: every seed fits 32 bits, so that each generator sees the value given.
-inline constexpr double kMaxSeed = 4294967295.0;
 
 // Adds --force to a command that writes --out: replace an existing target that is not what it writes.
 CLI::Option* add_force_flag(CLI::App& command, bool& force);

@@ -3,6 +3,7 @@
 
 #include "ile/data/stream.h"
 #include "ile/descriptors/bow_orb.h"
+#include "ile/experiment/spec.h"
 #include "ile/io/output.h"
 
 #include <opencv2/core.hpp>
@@ -115,7 +116,7 @@ void add_vocab_command(CLI::App& app) {
       ->check(count_within(16, 4096))
       ->capture_default_str();
   build->add_option("--seed", options->seed, "Seed of the k-means initialisation")
-      ->check(count_within(0, kMaxSeed))
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
   build->add_option("--out", options->out, "Vocabulary file to write (.yml, or .yml.gz to compress)")
       ->required();

@@ -7,6 +7,7 @@
 #include "ile/data/image_pack.h"
 #include "ile/data/stream.h"
 #include "ile/dist/jobs.h"
+#include "ile/experiment/pipeline.h"
 #include "ile/io/checkpoint.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/report.h"
@@ -33,15 +34,15 @@ namespace fs = std::filesystem;
 
 // The jobs are (seed, fold) in the order one process runs them. In data mode the ranks learn each fold together
 // and rank 0 writes; in jobs mode each rank learns and writes whole folds, and rank 0 merges the reports.
-void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
-  ExperimentConfig c = given;
+void bench_mhri(const CLI::App& command, const ExperimentOptions& o) {
+  const experiment::ExperimentSpec& c = o.spec;
   const int threads = configure_threads(c.threads);
-  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, experiment_config(command, c));
+  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, nlohmann::json(c));
   const bool writes = dist::world().is_root();
-  if (!writes) c.quiet = true;
+  const bool quiet = o.quiet || !writes;
   if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "mhri.md");  // only of a finished protocol
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
-  std::vector<ExperimentConfig> seeds = repetitions(c);
+  const std::vector<experiment::ExperimentSpec> seeds = experiment::repetitions(c);
   std::vector<std::vector<data::Stream>> folds;  // of each seed; images are read when learned
   struct FoldJob {
     std::size_t seed, fold;
@@ -50,8 +51,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
   std::vector<FoldJob> jobs;
   std::vector<std::string> names;
   for (std::size_t i = 0; i < seeds.size(); ++i) {
-    seeds[i].quiet = c.quiet;
-    folds.push_back(load_folds(seeds[i]));
+    folds.push_back(experiment::load_folds(seeds[i]));
     for (std::size_t f = 0; f < folds[i].size(); ++f) {
       const data::Stream& fold = folds[i][f];
       const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
@@ -62,27 +62,27 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
   dist::JobQueue queue(*sharing, "mhri", names);
   while (const std::optional<std::size_t> job = queue.take()) {
     const auto& [i, f, user] = jobs[*job];
-    const ExperimentConfig& one = seeds[i];
+    const experiment::ExperimentSpec& one = seeds[i];
     const data::Stream& fold = folds[i][f];
     spdlog::info("fold {}/{}{}: {}", f + 1, folds[i].size(),
                  c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
-    const VariantRun run = run_variant(fold, one, experiment::Variant::parse(one.variant));
+    const VariantRun run = run_variant(fold, one, quiet);
     spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds[i].size(), user,
                  100 * run.record.steps.back().evaluation.accuracy);
     if (!writes) {
       queue.finish(*job, "");
       continue;
     }
-    const fs::path dir = repetition_folder(c.output_dir / ("fold-" + user), c, one);
-    nlohmann::json config = experiment_config(command, one);
-    config["output"]["dir"] = dir.string();
-    const nlohmann::json context = {{"config", config},
+    experiment::ExperimentSpec written = one;
+    written.output_dir = experiment::repetition_folder(c.output_dir / ("fold-" + user), c, one);
+    const fs::path& dir = written.output_dir;
+    const nlohmann::json context = {{"config", written},
                                     {"stream", fold.description},
                                     {"descriptor", run.descriptor},
                                     {"memory", memory_table(run)},
                                     {"runtime", runtime_json(threads)}};
     const nlohmann::json results =
-        io::write_run_outputs(dir, run.record, context, one.variant + " - " + fold.description);
+        io::write_run_outputs(dir, run.record, context, run.variant + " - " + fold.description);
     const nlohmann::json fold_result = {{"fold", user},
                                         {"seed", one.seed},
                                         {"accuracy", run.record.steps.back().evaluation.accuracy},
@@ -104,7 +104,7 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
   std::vector<double> finals;
   for (const io::FoldRun& run : runs) finals.push_back(run.record.steps.back().evaluation.accuracy);
   const io::MeanStd summary = io::mean_std(finals);
-  nlohmann::json results = {{"config", effective_config(command)},
+  nlohmann::json results = {{"config", c},
                             {"seeds", c.seeds},
                             {"folds", fold_results},
                             {"accuracy_mean", summary.mean},
@@ -118,8 +118,8 @@ void bench_mhri(const CLI::App& command, const ExperimentConfig& given) {
     results[std::string(figure) + "_std"] = m.std;
   }
   io::write_file_atomically(c.output_dir / "mhri.json", results.dump(2) + "\n");
-  io::write_folds(c.output_dir, "mhri", runs, "MHRI leave-one-user-out: " + c.variant);
-  spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} fold runs ({} seed(s)); wrote {}", c.variant, 100 * summary.mean,
+  io::write_folds(c.output_dir, "mhri", runs, "MHRI leave-one-user-out: " + c.variant.name());
+  spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} fold runs ({} seed(s)); wrote {}", c.variant.name(), 100 * summary.mean,
                100 * summary.std, runs.size(), c.seeds, (c.output_dir / "mhri.md").string());
 }
 
@@ -177,25 +177,25 @@ void bench_data(const DataBench& b) {
 void add_dataset_benchmarks(CLI::App& bench) {
   auto* core50 = bench.add_subcommand(
       "core50", "a CORe50 run (NI, NC, NIC, NICv2) with any variant; the usual results in output.dir");
-  auto core50_config = std::make_shared<ExperimentConfig>();
-  core50_config->source = "core50";
-  core50_config->output_dir = "runs/core50";
+  auto core50_config = std::make_shared<ExperimentOptions>();
+  core50_config->spec.data.source = "core50";
+  core50_config->spec.output_dir = "runs/core50";
   add_experiment_options(*core50, *core50_config, DataAliases::core50);
   add_resume_option(*core50, *core50_config);
-  add_seeds_option(*core50, *core50_config);
-  add_dist_options(*core50, core50_config->dist);
+  add_seeds_option(*core50, core50_config->spec);
+  add_dist_options(*core50, core50_config->spec.dist);
   core50->fallthrough();
   core50->footer(kConfigFooter);
   core50->callback([core50, core50_config] { run_experiment(*core50, *core50_config); });
 
   auto* mhri = bench.add_subcommand(
       "mhri", "MHRI leave-one-user-out: one fold per user, per-fold accuracy per step, mean ± std over folds");
-  auto mhri_config = std::make_shared<ExperimentConfig>();
-  mhri_config->source = "mhri";
-  mhri_config->output_dir = "runs/mhri";
+  auto mhri_config = std::make_shared<ExperimentOptions>();
+  mhri_config->spec.data.source = "mhri";
+  mhri_config->spec.output_dir = "runs/mhri";
   add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
-  add_seeds_option(*mhri, *mhri_config);
-  add_dist_options(*mhri, mhri_config->dist);
+  add_seeds_option(*mhri, mhri_config->spec);
+  add_dist_options(*mhri, mhri_config->spec.dist);
   mhri->fallthrough();
   mhri->footer(kConfigFooter);
   mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });

@@ -11,6 +11,7 @@
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
 #include "ile/eval/evaluator.h"
+#include "ile/experiment/spec.h"
 #include "ile/io/atomic_file.h"
 #include "ile/learner/learner.h"
 #include "ile/train/finetuner.h"
@@ -470,34 +471,6 @@ void check_costs(const nlohmann::json& measurement) {
   }
 }
 
-// config.section.key of a results.json, in [low, high] (a number, or its text as older runs wrote it), else
-// `fallback` when the key is absent.
-template <typename T>
-T config_value(const nlohmann::json& config, const char* section, const char* key, T fallback, double low,
-               double high) {
-  if (!config.is_object() || !config.contains(section) || !config[section].contains(key)) return fallback;
-  const nlohmann::json& v = config[section][key];
-  const std::string name = std::string(section) + "." + key;
-  double value = 0;
-  if (v.is_boolean()) {
-    value = v.get<bool>();
-  } else if (v.is_number()) {
-    value = v.get<double>();
-  } else if (v.is_string()) {
-    const std::string text = v.get<std::string>();
-    char* end = nullptr;
-    value = text == "true" ? 1 : text == "false" ? 0 : std::strtod(text.c_str(), &end);
-    if (end != nullptr && (text.empty() || *end != '\0'))
-      throw std::invalid_argument("config." + name + " is \"" + text + "\", not a number");
-  } else {
-    throw std::invalid_argument("config." + name + " is not a number");
-  }
-  if (!(value >= low && value <= high))
-    throw std::invalid_argument("config." + name + " = " + v.dump() + " is outside [" + std::to_string(low) + ", " +
-                                std::to_string(high) + "]");
-  return static_cast<T>(value);
-}
-
 void bench_project(ProjectBench p) {
   const int threads = configure_threads(p.measure.threads);
   p.out.stage();
@@ -505,13 +478,20 @@ void bench_project(ProjectBench p) {
   if (!p.against.empty()) {
     measured_run = io::read_json_file(p.against);
     try {
-      const nlohmann::json& config = measured_run.at("config");
-      if (!config.is_object()) throw std::invalid_argument("\"config\" is not an object");
-      p.epochs_all = config_value<int>(config, "train", "all_epochs", p.epochs_all, 0, 1e6);
-      p.epochs_head = config_value<int>(config, "train", "head_epochs", p.epochs_head, 0, 1e6);
-      p.cap = config_value<std::size_t>(config, "memory", "cap", p.cap, 0, 1e9);
-      p.test_subsample = config_value<std::size_t>(config, "data", "test_subsample", p.test_subsample, 1, 1e9);
-      p.full_test_at_end = config_value<bool>(config, "data", "full_test_at_end", p.full_test_at_end, 0, 1);
+      experiment::ExperimentSpec run;
+      run.train.finetune.all_epochs = p.epochs_all;
+      run.train.finetune.head_epochs = p.epochs_head;
+      run.memory.cap = p.cap;
+      run.data.test_subsample = p.test_subsample;
+      run.data.full_test_at_end = p.full_test_at_end;
+      experiment::from_json(measured_run.at("config"), run);
+      if (run.train.finetune.all_epochs < 0 || run.train.finetune.head_epochs < 0 || run.data.test_subsample < 1)
+        throw std::invalid_argument("its epochs are negative or its test subsample is 0");
+      p.epochs_all = run.train.finetune.all_epochs;
+      p.epochs_head = run.train.finetune.head_epochs;
+      p.cap = run.memory.cap;
+      p.test_subsample = run.data.test_subsample;
+      p.full_test_at_end = run.data.full_test_at_end;
     } catch (const std::exception& e) {
       throw std::runtime_error(p.against.string() + ": not the results.json of an ile run (" + e.what() + ")");
     }
@@ -731,7 +711,7 @@ void add_step_options(CLI::App& command, StepBench& b, bool measurement_only) {
   command.add_option("--in-memory", b.in_memory, "batch and test views decoded up front (no PNG decode timed)")
       ->capture_default_str();
   command.add_option("--seed", b.seed, "seed of the views, the network and the minibatch order")
-      ->check(count_within(0, kMaxSeed))
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
   add_threads_option(command, b.threads);
 }

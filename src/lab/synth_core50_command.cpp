@@ -5,6 +5,7 @@
 #include "cli/progress.h"
 #include "cli/runtime.h"
 
+#include "ile/experiment/spec.h"
 #include "ile/io/output.h"
 
 #include <spdlog/spdlog.h>
@@ -63,7 +64,7 @@ void add_synth_core50_command(CLI::App& data) {
       ->capture_default_str();
   synth_command->add_option("--batches", s->batches, "training batches (folder NIC_v2_<batches>)")->capture_default_str();
   synth_command->add_option("--seed", s->seed, "seed of the batch order")
-      ->check(count_within(0, kMaxSeed))
+      ->check(count_within(0, experiment::kMaxSeed))
       ->capture_default_str();
   auto synth_quiet = std::make_shared<bool>(false);
   synth_command->add_flag("--quiet", *synth_quiet, "no progress line");

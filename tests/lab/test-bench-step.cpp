@@ -157,8 +157,8 @@ TEST(ProjectCore50, RefusesCostsAndRunsThatAreNotWhatTheyShouldBe) {
       {"--costs", "no json", "not JSON (byte "},
       {"--costs", R"({"costs": {"describe_per_view": "fast"}})", "costs.describe_per_view must be a non-negative"},
       {"--costs", "[1, 2, 3]", "not the JSON of `ile bench step` (no \"costs\" object)"},
-      {"--against", R"({"config": {"train": {"all_epochs": "many"}}})", "config.train.all_epochs is \"many\""},
-      {"--against", R"({"config": {"memory": {"cap": -5}}})", "config.memory.cap = -5 is outside"},
+      {"--against", R"({"config": {"train": {"all_epochs": "many"}}})", "train.all_epochs: \"many\" is not a number"},
+      {"--against", R"({"config": {"memory": {"cap": -5}}})", "memory.cap: -5 is out of range"},
       {"--against", R"({"config": 5})", "not the results.json of an ile run"},
   };
   int n = 0;
