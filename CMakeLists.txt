@@ -90,7 +90,7 @@ ile_add_stage(eval
   DEPS ile_learner)
 ile_add_stage(io
   SOURCES src/io/atomic_file.cpp src/io/csv.cpp src/io/output.cpp src/io/run_folder.cpp src/io/results.cpp
-          src/io/report.cpp src/io/hdf5_file.cpp src/io/checkpoint.cpp
+          src/io/report.cpp src/io/checkpoint.cpp
           src/io/bundle.cpp src/io/recognizer.cpp
   DEPS ile_eval nlohmann_json::nlohmann_json)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cstdint>
+#include <memory>
 #include <system_error>
 #include <utility>
 
@@ -86,22 +87,6 @@ class PixelAppender {
   std::uint64_t written_ = 0;
 };
 
-// A dataset with a Fletcher-32 checksum (which needs chunks; one chunk here, empty ones included).
-void write_checked(H5::H5File& pack, const std::string& name, const H5::PredType& file_type,
-                   const H5::PredType& memory_type, std::vector<hsize_t> dims, const void* data) {
-  std::vector<hsize_t> chunk = dims;
-  for (hsize_t& c : chunk) c = std::max<hsize_t>(1, c);
-  H5::DSetCreatPropList properties;
-  properties.setChunk(static_cast<int>(chunk.size()), chunk.data());
-  properties.setFletcher32();
-  std::vector<hsize_t> max_dims = dims;
-  max_dims[0] = H5S_UNLIMITED;
-  H5::DataSet dataset =
-      pack.createDataSet(name, file_type, H5::DataSpace(static_cast<int>(dims.size()), dims.data(), max_dims.data()),
-                         properties);
-  if (dims[0] > 0) dataset.write(data, memory_type);
-}
-
 void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file,
                      const Progress& progress) {
   H5::H5File pack(file.string(), H5F_ACC_TRUNC, hdf5::sealed_creation());
@@ -140,67 +125,38 @@ void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file
   pixels.finish();
 
   const hsize_t count = entries.size();
-  write_checked(pack, "paths", H5::PredType::STD_U8LE, H5::PredType::NATIVE_UINT8, {paths.size()}, paths.data());
-  write_checked(pack, "shapes", H5::PredType::STD_I32LE, H5::PredType::NATIVE_INT32, {count, 3}, shapes.data());
-  write_checked(pack, "offsets", H5::PredType::STD_U64LE, H5::PredType::NATIVE_UINT64, {count}, offsets.data());
+  hdf5::write_checked(pack, "paths", {paths.size()}, H5::PredType::NATIVE_UINT8, paths.data(), 1);
+  hdf5::write_checked(pack, "shapes", {count, 3}, H5::PredType::NATIVE_INT32, shapes.data(), 4);
+  hdf5::write_checked(pack, "offsets", {count}, H5::PredType::NATIVE_UINT64, offsets.data(), 8);
 }
 
-std::vector<hsize_t> dimensions(const H5::DataSet& dataset) {
-  const H5::DataSpace space = dataset.getSpace();
-  std::vector<hsize_t> dims(static_cast<std::size_t>(space.getSimpleExtentNdims()));
-  space.getSimpleExtentDims(dims.data());
-  return dims;
-}
-
-std::string read_string_attribute(const H5::H5File& pack, const std::string& name) {
-  if (!pack.attrExists(name)) return {};
-  const H5::Attribute attribute = pack.openAttribute(name);
-  if (attribute.getTypeClass() != H5T_STRING || attribute.getStrType().isVariableStr()) return {};
-  std::string value;
-  attribute.read(attribute.getStrType(), value);
-  return value;
-}
-
-void check_format(const H5::H5File& pack, const fs::path& file) {
-  const std::string not_a_pack = "not an ILE image pack (no format attribute \"" + kFormat + "\")";
-  if (read_string_attribute(pack, "format") != kFormat) throw InputError(file, 0, not_a_pack);
-  if (!pack.attrExists("version") || pack.openAttribute("version").getTypeClass() != H5T_INTEGER) {
-    throw InputError(file, 0, "image pack without an integer version attribute");
+void check_format(const hdf5::Reader& pack) {
+  std::string format;
+  try {
+    if (pack.has_attribute("/", "format")) format = pack.string_attribute("/", "format");
+  } catch (const InputError&) {  // not a fixed-length text
   }
-  int version = 0;
-  pack.openAttribute("version").read(H5::PredType::NATIVE_INT, &version);
+  if (format != kFormat)
+    throw InputError(pack.file(), 0, "not an ILE image pack (no format attribute \"" + kFormat + "\")");
+  if (!pack.has_attribute("/", "version"))
+    throw InputError(pack.file(), 0, "image pack without an integer version attribute");
+  const std::int64_t version = pack.int_attribute("/", "version");
   if (version > kVersion) {
-    throw InputError(file, 0,
+    throw InputError(pack.file(), 0,
                      "image pack version " + std::to_string(version) +
                          " is newer than this build of ILE reads (version " + std::to_string(kVersion) +
                          "); update ILE or pack the images again");
   }
   if (version < kVersion)
-    throw InputError(file, 0, "image pack version " + std::to_string(version) +
-                                  " is older than this build of ILE reads; pack the images again with `ile data pack`");
+    throw InputError(pack.file(), 0, "image pack version " + std::to_string(version) +
+                                         " is older than this build of ILE reads; pack the images again with `ile data pack`");
 }
 
-H5::DataSet open_dataset(const H5::H5File& pack, const fs::path& file, const std::string& name,
-                         const H5::DSetAccPropList& access = H5::DSetAccPropList::DEFAULT) {
-  if (!pack.nameExists(name)) throw InputError(file, 0, "incomplete image pack: no dataset '" + name + "'");
-  return pack.openDataSet(name, access);
-}
-
-// A chunk cache smaller than one chunk makes HDF5 read just the selected bytes of an uncompressed chunk,
-// straight from the file, instead of whole chunks: batches read images in shuffled order anyway.
-H5::DataSet open_pixels(const H5::H5File& pack, const fs::path& file) {
-  H5::DSetAccPropList access;
-  access.setChunkCache(H5D_CHUNK_CACHE_NSLOTS_DEFAULT, 0, H5D_CHUNK_CACHE_W0_DEFAULT);
-  return open_dataset(pack, file, "pixels", access);
-}
-
-std::vector<std::string> read_paths(const H5::DataSet& dataset) {
-  std::string text(dimensions(dataset)[0], '\0');
-  if (!text.empty()) dataset.read(text.data(), H5::PredType::NATIVE_UINT8);
+std::vector<std::string> split_paths(const std::string& text) {
   std::vector<std::string> paths;
   for (std::size_t start = 0; start < text.size();) {
     const std::size_t end = text.find('\n', start);
-    if (end == std::string::npos) break;  // read_paths' caller checks the count
+    if (end == std::string::npos) break;  // the caller checks the count
     paths.push_back(text.substr(start, end - start));
     start = end + 1;
   }
@@ -211,23 +167,11 @@ InputError corrupt(const fs::path& file, const std::string& what) {
   return InputError(file, 0, "corrupt image pack: " + what);
 }
 
-// libhdf5 reads a dataset's stored bytes by its file type: a damaged type or storage size makes it read past its
-// own buffers (found by fuzzing), so both are checked against what ILE wrote before any read.
-void require_stored(const H5::DataSet& dataset, const fs::path& file, const std::string& name,
-                    std::size_t element_bytes) {
-  if (dataset.getDataType().getSize() != element_bytes)
-    throw corrupt(file, "'" + name + "' does not hold " + std::to_string(element_bytes) + "-byte values");
-  hsize_t elements = 1;
-  for (hsize_t extent : dimensions(dataset)) elements *= extent;
-  if (elements * element_bytes > dataset.getStorageSize())
-    throw corrupt(file, "'" + name + "' is longer than the file stores");
-}
-
 }  // namespace
 
 struct ImagePack::Storage {
-  H5::H5File pack;
-  H5::DataSet pixels;
+  std::unique_ptr<hdf5::Reader> reader;
+  H5::DataSet pixels;                // closed before the reader's file
   std::vector<std::int32_t> shapes;  // rows, cols, channels of each image
   std::vector<std::uint64_t> offsets;
 };
@@ -259,50 +203,37 @@ std::size_t write_image_pack(const fs::path& root, const fs::path& out, const Pr
 ImagePack::ImagePack(const fs::path& file) : file_(file) {
   std::error_code error;
   if (!fs::is_regular_file(file, error)) throw InputError(file, 0, "image pack not found");
-  hdf5::verify_seal(file);
-  hdf5::Session session;
+  auto reader = std::make_unique<hdf5::Reader>(file);  // verifies the seal first, without holding the lock
+  const hdf5::Session session;
   auto storage = std::make_unique<Storage>();  // closed on failure while the session still holds the lock
-  try {
-    if (!H5::H5File::isHdf5(file.string())) {
-      throw InputError(file, 0, "not an HDF5 file, so not an image pack");
+  storage->reader = std::move(reader);
+  const hdf5::Reader& pack = *storage->reader;
+  check_format(pack);
+  if (pack.dims("paths").size() != 1) throw corrupt(file, "'paths' is not a text");
+  paths_ = split_paths(pack.text("paths"));
+  const hsize_t count = paths_.size();
+  std::vector<hsize_t> dims;
+  storage->shapes = pack.array<std::int32_t>("shapes", &dims);
+  if (dims != std::vector<hsize_t>{count, 3}) throw corrupt(file, "'shapes' is not N x 3");
+  storage->offsets = pack.array<std::uint64_t>("offsets", &dims);
+  if (dims != std::vector<hsize_t>{count}) throw corrupt(file, "'offsets' is not N long");
+  // A chunk cache smaller than one chunk makes HDF5 read just the selected bytes of an uncompressed chunk,
+  // straight from the file, instead of whole chunks: batches read images in shuffled order anyway.
+  H5::DSetAccPropList access;
+  access.setChunkCache(H5D_CHUNK_CACHE_NSLOTS_DEFAULT, 0, H5D_CHUNK_CACHE_W0_DEFAULT);
+  storage->pixels = pack.open_stored("pixels", 1, access);
+  const hsize_t pixel_bytes = pack.dims("pixels")[0];
+
+  for (std::size_t i = 0; i < paths_.size(); ++i) {
+    if (!index_.emplace(paths_[i], i).second) throw corrupt(file, "path " + paths_[i] + " appears twice");
+    const std::int32_t* shape = &storage->shapes[3 * i];
+    if (shape[0] <= 0 || shape[1] <= 0 || (shape[2] != 1 && shape[2] != 3)) {
+      throw corrupt(file, "image " + paths_[i] + " has an invalid shape");
     }
-    storage->pack.openFile(file.string(), H5F_ACC_RDONLY);
-    check_format(storage->pack, file);
-    const H5::DataSet paths = open_dataset(storage->pack, file, "paths");
-    const H5::DataSet shapes = open_dataset(storage->pack, file, "shapes");
-    const H5::DataSet offsets = open_dataset(storage->pack, file, "offsets");
-    storage->pixels = open_pixels(storage->pack, file);
-
-    if (dimensions(paths).size() != 1) throw corrupt(file, "'paths' is not a text");
-    require_stored(paths, file, "paths", 1);
-    paths_ = read_paths(paths);
-    const hsize_t count = paths_.size();
-    if (dimensions(shapes) != std::vector<hsize_t>{count, 3}) throw corrupt(file, "'shapes' is not N x 3");
-    if (dimensions(offsets) != std::vector<hsize_t>{count}) throw corrupt(file, "'offsets' is not N long");
-    require_stored(shapes, file, "shapes", 4);
-    require_stored(offsets, file, "offsets", 8);
-    const std::vector<hsize_t> pixel_dims = dimensions(storage->pixels);
-    if (pixel_dims.size() != 1) throw corrupt(file, "'pixels' is not a byte list");
-    require_stored(storage->pixels, file, "pixels", 1);
-
-    storage->shapes.resize(count * 3);
-    shapes.read(storage->shapes.data(), H5::PredType::NATIVE_INT32);
-    storage->offsets.resize(count);
-    offsets.read(storage->offsets.data(), H5::PredType::NATIVE_UINT64);
-
-    for (std::size_t i = 0; i < paths_.size(); ++i) {
-      if (!index_.emplace(paths_[i], i).second) throw corrupt(file, "path " + paths_[i] + " appears twice");
-      const std::int32_t* shape = &storage->shapes[3 * i];
-      if (shape[0] <= 0 || shape[1] <= 0 || (shape[2] != 1 && shape[2] != 3)) {
-        throw corrupt(file, "image " + paths_[i] + " has an invalid shape");
-      }
-      const std::uint64_t bytes = std::uint64_t(shape[0]) * std::uint64_t(shape[1]) * std::uint64_t(shape[2]);
-      if (storage->offsets[i] > pixel_dims[0] || bytes > pixel_dims[0] - storage->offsets[i]) {
-        throw corrupt(file, "image " + paths_[i] + " lies beyond the end of 'pixels'");
-      }
+    const std::uint64_t bytes = std::uint64_t(shape[0]) * std::uint64_t(shape[1]) * std::uint64_t(shape[2]);
+    if (storage->offsets[i] > pixel_bytes || bytes > pixel_bytes - storage->offsets[i]) {
+      throw corrupt(file, "image " + paths_[i] + " lies beyond the end of 'pixels'");
     }
-  } catch (const H5::Exception& h5_error) {
-    throw InputError(file, 0, "cannot read image pack: " + hdf5::reason(h5_error));
   }
   storage_ = std::move(storage);
 }

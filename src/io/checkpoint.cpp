@@ -286,7 +286,7 @@ void write_checkpoint(const fs::path& file, const Checkpoint& c) {
     out.text("/record.json", run_record_json(c.record).dump());
     out.text("/labels.json", nlohmann::json(c.label_names).dump());
 
-    write_memory_state(out, "/memory", c.memory);
+    hdf5::write_memory_state(out, "/memory", c.memory);
 
     out.group("/views");
     std::vector<std::uint64_t> ids;
@@ -336,7 +336,7 @@ Checkpoint read_checkpoint(const fs::path& file) {
   if (static_cast<std::size_t>(in.int_attribute("/", "batches_done")) != c.record.steps.size())
     throw std::runtime_error(file.string() + ": the batch count disagrees with the run record");
 
-  c.memory = read_memory_state(in, "/memory");
+  c.memory = hdf5::read_memory_state(in, "/memory");
 
   const std::vector<std::uint64_t> ids = in.array<std::uint64_t>("/views/ids");
   const std::vector<std::int32_t> view_labels = in.array<std::int32_t>("/views/labels");

@@ -301,7 +301,7 @@ TEST_F(ImagePackTest, ADatasetOfAnotherValueSizeIsRefusedBeforeItIsRead) {
         .write(wide.data(), H5::PredType::NATIVE_UINT16);
   }
   hdf5::seal_file(pack_file());
-  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "'paths' does not hold 1-byte values");
+  expect_input_error([&] { ImagePack{pack_file()}; }, pack_file(), "paths has 2-byte elements, not 1");
 }
 
 // Behind the seal, every dataset carries a Fletcher-32 checksum: a flipped pixel in a sealed file fails the read

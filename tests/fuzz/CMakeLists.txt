@@ -108,7 +108,7 @@ ile_fuzz_target(idx SOURCES src/data/fashion_mnist.cpp STAGES data DEPS ${ILE_DA
 ile_fuzz_target(image-pack SOURCES src/data/image_pack.cpp src/data/hdf5.cpp STAGES data DEPS ${ILE_DATA_DEPS})
 ile_fuzz_target(bundle SOURCES src/io/bundle.cpp src/data/sha256.cpp STAGES ${ILE_STAGES} DEPS ${ILE_ALL_DEPS}
                 INCLUDES ${DNNL_INCLUDE_DIR})
-ile_fuzz_target(checkpoint SOURCES src/io/checkpoint.cpp src/io/hdf5_file.cpp src/data/hdf5.cpp STAGES ${ILE_STAGES}
+ile_fuzz_target(checkpoint SOURCES src/io/checkpoint.cpp src/data/hdf5.cpp STAGES ${ILE_STAGES}
                 DEPS ${ILE_ALL_DEPS} INCLUDES ${DNNL_INCLUDE_DIR})
 
 # The config reader. By default it links Debian's libtomlplusplus.so as the ile binary does, so coverage and

@@ -23,7 +23,7 @@ class EncoderDescriptor;
 namespace ile::io {
 
 inline constexpr const char* kCheckpointFormat = "ile-checkpoint";
-// 2: attributes checksummed (hdf5_file.h). 3: the run record holds the continual-learning scores.
+// 2: attributes checksummed (ile/data/hdf5.h). 3: the run record holds the continual-learning scores.
 // 4: sealed (ile/data/hdf5.h): the SHA-256 of the file in its first 512 bytes, verified before HDF5 parses it.
 inline constexpr int kCheckpointVersion = 4;
 
