@@ -39,7 +39,7 @@ nlohmann::json write_variant(const experiment::ExperimentSpec& one, const data::
 void ablate(const CLI::App& command, const AblationOptions& o) {
   const experiment::ExperimentSpec& c = o.experiment.spec;
   configure_threads(c.threads);
-  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, nlohmann::json(c));
+  const std::unique_ptr<dist::World> sharing = join_world(command, c);
   // In data mode only rank 0 writes; in jobs mode the process's world is of one and each rank writes its jobs.
   const bool writes = dist::world().is_root();
   std::vector<experiment::ExperimentSpec> runs = experiment::repetitions(c);

@@ -62,8 +62,10 @@ void add_dist_options(CLI::App& command, experiment::DistSpec& options) {
       ->default_str("data");
 }
 
-std::unique_ptr<dist::World> join_world(const CLI::App& command, const experiment::DistSpec& options,
-                                        const nlohmann::json& config) {
+std::unique_ptr<dist::World> join_world(const CLI::App& command, const experiment::ExperimentSpec& spec) {
+  experiment::validate(spec);  // before the config is recorded or sent to other ranks
+  const experiment::DistSpec& options = spec.dist;
+  const nlohmann::json config = spec;
   const dist::WorldConfig& flags = options.world;
   dist::WorldConfig world = dist::from_environment(flags);
   // A flag given on the command line wins over the environment.

@@ -63,8 +63,6 @@ std::vector<int> parse_data_runs(const std::string& text) {
 void add_experiment_options(CLI::App& run, ExperimentOptions& o, DataAliases aliases) {
   experiment::ExperimentSpec& c = o.spec;
   const bool core50 = aliases == DataAliases::core50;
-  // The rules between keys are checked before anything runs, not only when the first results are written.
-  run.parse_complete_callback([&c] { experiment::validate(c); });
   const auto name = [](const std::string& option, bool alias) {
     return "--data." + option + (alias ? ",--" + option : "");
   };
@@ -531,7 +529,7 @@ nlohmann::json finished_repetition(const experiment::ExperimentSpec& one) {
 nlohmann::json run_experiment(const CLI::App& command, const ExperimentOptions& given) {
   ExperimentOptions o = resolve_resume(command, given);
   const experiment::ExperimentSpec& c = o.spec;
-  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, nlohmann::json(c));
+  const std::unique_ptr<dist::World> sharing = join_world(command, c);
   if (!dist::world().is_root()) o.quiet = true;
   // In data mode only rank 0 writes; in jobs mode each rank writes the repetitions it learns, and rank 0 of the
   // sharing world merges.

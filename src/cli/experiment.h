@@ -26,8 +26,8 @@ struct ExperimentOptions {
 // Benchmark commands also accept their data options by short names (--root for --data.root, ...).
 enum class DataAliases { none, core50, mhri };
 
-// Every key of the spec as a --section.key flag (and config file key), with its help, default and range; once
-// parsed, experiment::validate runs before anything else.
+// Every key of the spec as a --section.key flag (and config file key), with its help, default and range. The
+// rules between keys (experiment::validate) are checked when the command starts, after the config file.
 void add_experiment_options(CLI::App& command, ExperimentOptions& options, DataAliases aliases = DataAliases::none);
 
 // --seeds N, for run, ablate, forgetting and bench mhri.

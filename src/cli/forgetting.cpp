@@ -17,6 +17,7 @@ namespace {
 // retraining on all data (inc+r) at a fraction of the stored bytes.
 void forgetting(const ExperimentOptions& o) {
   const experiment::ExperimentSpec& c = o.spec;
+  experiment::validate(c);
   configure_threads(c.threads);
   std::filesystem::remove(c.output_dir / "forgetting.md");
   struct Probe {

@@ -26,6 +26,11 @@ std::string& last_error() {
   return message;
 }
 
+int& session_depth() {  // guarded by library_mutex
+  static int depth = 0;
+  return depth;
+}
+
 herr_t keep_innermost(unsigned depth, const H5E_error2_t* error, void*) {
   if (depth == 0 && error->desc != nullptr) last_error() = error->desc;  // walking upward: 0 = innermost
   return 0;
@@ -63,13 +68,18 @@ std::pair<std::string, std::uintmax_t> digest_after_seal(std::istream& in) {
 
 }  // namespace
 
+// Only the outermost session of a thread installs the handler and starts afresh: an inner one, such as the
+// destructor of a Writer unwinding from a failure, must not wipe the reason its caller is about to report.
 Session::Session() : lock_(library_mutex()) {
+  if (session_depth()++ > 0) return;
   H5Eget_auto2(H5E_DEFAULT, &saved_handler_, &saved_data_);
   H5Eset_auto2(H5E_DEFAULT, record_error_stack, nullptr);
   last_error().clear();
 }
 
-Session::~Session() { H5Eset_auto2(H5E_DEFAULT, saved_handler_, saved_data_); }
+Session::~Session() {
+  if (--session_depth() == 0) H5Eset_auto2(H5E_DEFAULT, saved_handler_, saved_data_);
+}
 
 std::string reason(const H5::Exception& error) {
   return last_error().empty() ? error.getDetailMsg() : last_error();
@@ -335,8 +345,11 @@ std::string Reader::string_attribute(const std::string& object, const std::strin
 
 std::int64_t Reader::int_attribute(const std::string& object, const std::string& name) const {
   const std::int64_t value = translate_errors(path_, "cannot read attribute " + name, [&] {
+    const H5::Attribute attribute = file_.openGroup(object).openAttribute(name);
+    if (attribute.getTypeClass() != H5T_INTEGER)
+      throw InputError(path_, 0, "attribute " + name + " of " + object + " is not an integer");
     std::int64_t read = 0;
-    file_.openGroup(object).openAttribute(name).read(H5::PredType::NATIVE_INT64, &read);
+    attribute.read(H5::PredType::NATIVE_INT64, &read);
     return read;
   });
   check_attribute(object, name, std::to_string(value));

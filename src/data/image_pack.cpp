@@ -22,8 +22,8 @@ namespace fs = std::filesystem;
 const std::string kFormat = "ile-image-pack";
 // 2: a Fletcher-32 checksum on every dataset, paths as one newline-separated text. 3: sealed (ile/data/hdf5.h).
 constexpr int kVersion = 3;
-// Reads bypass the chunk cache (see open_pixels), so a read costs only its own bytes whatever the chunk
-// size; 256 KiB keeps the chunk index small for 100k+ images while wasting little at the end of the file.
+// Reads bypass the chunk cache (see the ImagePack constructor), so a read costs only its own bytes whatever the
+// chunk size; 64 KiB keeps the chunk index small for 100k+ images while wasting little at the end of the file.
 // A read checks whole chunks: small ones keep reading one image cheap.
 constexpr hsize_t kChunkBytes = 64 * 1024;
 
@@ -219,9 +219,11 @@ ImagePack::ImagePack(const fs::path& file) : file_(file) {
   if (dims != std::vector<hsize_t>{count}) throw corrupt(file, "'offsets' is not N long");
   // A chunk cache smaller than one chunk makes HDF5 read just the selected bytes of an uncompressed chunk,
   // straight from the file, instead of whole chunks: batches read images in shuffled order anyway.
-  H5::DSetAccPropList access;
-  access.setChunkCache(H5D_CHUNK_CACHE_NSLOTS_DEFAULT, 0, H5D_CHUNK_CACHE_W0_DEFAULT);
-  storage->pixels = pack.open_stored("pixels", 1, access);
+  storage->pixels = hdf5::translate_errors(file, "cannot read image pack", [&] {
+    H5::DSetAccPropList access;
+    access.setChunkCache(H5D_CHUNK_CACHE_NSLOTS_DEFAULT, 0, H5D_CHUNK_CACHE_W0_DEFAULT);
+    return pack.open_stored("pixels", 1, access);
+  });
   const hsize_t pixel_bytes = pack.dims("pixels")[0];
 
   for (std::size_t i = 0; i < paths_.size(); ++i) {

@@ -43,6 +43,11 @@ void read(const nlohmann::json& config, const char* section, const char* key, T&
   const nlohmann::json& value = config[section][key];
   const std::string name = std::string(section) + "." + key;
   if constexpr (std::is_same_v<T, bool>) {
+    // 0 and 1: what configs recorded before the typed spec hold (CLI11's text of a boolean)
+    if (value.is_number_integer() && (value == 0 || value == 1)) {
+      field = value == 1;
+      return;
+    }
     if (!value.is_boolean()) throw SpecError(name, value.dump() + " is not true or false");
     field = value.get<bool>();
   } else if constexpr (std::is_arithmetic_v<T>) {
@@ -67,7 +72,10 @@ template <typename T, typename Parse>
 void read_name(const nlohmann::json& config, const char* section, const char* key, T& field, Parse parse) {
   std::string name;
   if (!config.contains(section) || !config[section].is_object() || !config[section].contains(key)) return;
-  read(config, section, key, name);
+  if (const nlohmann::json& value = config[section][key]; value.is_number_integer())
+    name = value.dump();  // an enum's index, as configs before the typed spec recorded dist.mode
+  else
+    read(config, section, key, name);
   try {
     field = parse(name);
   } catch (const std::invalid_argument& e) {
@@ -217,8 +225,9 @@ void from_json(const nlohmann::json& json, ExperimentSpec& s) {
   read(json, "dist", "timeout", s.dist.world.timeout_seconds);
   read(json, "dist", "sync_batchnorm", s.dist.world.sync_batchnorm);
   read_name(json, "dist", "mode", s.dist.mode, [](const std::string& name) {
-    if (name != "data" && name != "jobs") throw std::invalid_argument("'" + name + "' is not data or jobs");
-    return name == "jobs" ? DistSpec::Mode::jobs : DistSpec::Mode::data;
+    if (name == "data" || name == "0") return DistSpec::Mode::data;
+    if (name == "jobs" || name == "1") return DistSpec::Mode::jobs;
+    throw std::invalid_argument("'" + name + "' is not data or jobs");
   });
 }
 

@@ -422,6 +422,17 @@ std::optional<std::pair<fs::path, Checkpoint>> CheckpointFolder::newest_valid(
   return std::nullopt;
 }
 
+namespace {
+
+// Configs recorded before the typed ExperimentSpec held CLI11's text of a boolean, which read back as 0 or 1.
+bool same_value(const nlohmann::json& a, const nlohmann::json& b) {
+  if (a.is_number_integer() && b.is_boolean()) return a == (b.get<bool>() ? 1 : 0);
+  if (a.is_boolean() && b.is_number_integer()) return b == (a.get<bool>() ? 1 : 0);
+  return a == b;
+}
+
+}  // namespace
+
 std::vector<std::string> result_changing_differences(const nlohmann::json& stored, const nlohmann::json& given) {
   std::vector<std::string> differences;
   const auto ignored = [](const std::string& section) { return section == "output" || section == "checkpoint" || section == "dist"; };
@@ -432,7 +443,7 @@ std::vector<std::string> result_changing_differences(const nlohmann::json& store
         const nlohmann::json* a = stored.contains(section) && stored[section].contains(key) ? &stored[section][key] : nullptr;
         const nlohmann::json* b = given.contains(section) && given[section].contains(key) ? &given[section][key] : nullptr;
         if (side == &given && a != nullptr) continue;  // compared on the first pass
-        if (a == nullptr || b == nullptr || *a != *b) {
+        if (a == nullptr || b == nullptr || !same_value(*a, *b)) {
           differences.push_back(section + "." + key + ": " + (a ? a->dump() : "absent") + " -> " + (b ? b->dump() : "absent"));
         }
       }

@@ -37,7 +37,7 @@ namespace fs = std::filesystem;
 void bench_mhri(const CLI::App& command, const ExperimentOptions& o) {
   const experiment::ExperimentSpec& c = o.spec;
   const int threads = configure_threads(c.threads);
-  const std::unique_ptr<dist::World> sharing = join_world(command, c.dist, nlohmann::json(c));
+  const std::unique_ptr<dist::World> sharing = join_world(command, c);
   const bool writes = dist::world().is_root();
   const bool quiet = o.quiet || !writes;
   if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "mhri.md");  // only of a finished protocol

@@ -113,6 +113,22 @@ TEST_F(RunCommand, AnUnknownConfigKeyIsRejected) {
   EXPECT_NE(core50.output.find("unknown key memory.capp for `ile bench core50`"), std::string::npos) << core50.output;
 }
 
+// The rules between keys see the config file's values, not only the flags': CLI11 applies the file after it
+// has parsed the subcommand's flags.
+TEST_F(RunCommand, RulesBetweenKeysSeeTheConfigFile) {
+  std::ofstream(dir / "manifest.toml") << "[data]\nsource = \"manifest\"\n";
+  const Command runs = run_ile("run --config " + (dir / "manifest.toml").string() + " --data.run 0-1 --output.dir " +
+                               (dir / "runs").string());
+  EXPECT_NE(runs.status, 0);
+  EXPECT_NE(runs.output.find("--data.run: several runs are CORe50's, and data.source is manifest"), std::string::npos)
+      << runs.output;
+  std::ofstream(dir / "utf8.toml") << "[data]\nclass_names = \"names\xff.txt\"\n";
+  const Command text = run_ile("run --config " + (dir / "utf8.toml").string() + " --output.dir " +
+                               (dir / "utf8").string());
+  EXPECT_NE(text.status, 0);
+  EXPECT_FALSE(std::filesystem::exists(dir / "utf8")) << text.output;
+}
+
 TEST_F(RunCommand, ASettingThatIsNotUtf8IsRefusedBeforeTheRun) {
   const Command command = run_ile("run --data.source manifest --data.manifest " + (dir / "manifest.csv").string() +
                                   " --descriptor.kind hc_rgb --output.dir \"" + (dir / "out").string() +

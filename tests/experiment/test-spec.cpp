@@ -93,6 +93,21 @@ TEST(ExperimentSpec, ReadsBackWhatItWrote) {
   EXPECT_EQ(read.seed, 4294967295ULL);
 }
 
+TEST(ExperimentSpec, ReadsTheConfigOfRunsBeforeTheTypedSpec) {
+  // What results.json and checkpoints held when CLI11's text was recorded: booleans as 0/1, dist.mode's index.
+  const nlohmann::json legacy = {{"data", {{"full_test_at_end", 0}, {"allow_missing", 1}}},
+                                 {"encoder", {{"channels_last", 1}}},
+                                 {"dist", {{"mode", 1}}},
+                                 {"memory", {{"unknown_distance", 0}}}};
+  ExperimentSpec spec;
+  ile::experiment::from_json(legacy, spec);
+  EXPECT_FALSE(spec.data.full_test_at_end);
+  EXPECT_TRUE(spec.data.core50.allow_missing);
+  EXPECT_TRUE(spec.descriptor.encoder.channels_last);
+  EXPECT_EQ(spec.dist.mode, ile::experiment::DistSpec::Mode::jobs);
+  EXPECT_EQ(spec.memory.unknown_distance, 0.0);
+}
+
 TEST(ExperimentSpec, ReadingRefusesAWrongValueNamingItsKey) {
   struct Case {
     const char* json;
@@ -103,7 +118,8 @@ TEST(ExperimentSpec, ReadingRefusesAWrongValueNamingItsKey) {
                         Case{R"({"train": {"all_epochs": 2.5}})", "train.all_epochs", "2.5 is not a whole number"},
                         Case{R"({"memory": {"cap": -5}})", "memory.cap", "-5 is out of range"},
                         Case{R"({"run": {"seed": 1e300}})", "run.seed", "1e+300 is out of range"},
-                        Case{R"({"data": {"full_test_at_end": 1}})", "data.full_test_at_end", "1 is not true or false"},
+                        Case{R"({"data": {"full_test_at_end": 2}})", "data.full_test_at_end", "2 is not true or false"},
+                        Case{R"({"dist": {"mode": 2}})", "dist.mode", "'2' is not data or jobs"},
                         Case{R"({"learner": {"variant": "inc+x"}})", "learner.variant", "unknown variant 'inc+x'"},
                         Case{R"({"memory": {"policy": "newest"}})", "memory.policy", "newest"},
                         Case{R"({"data": {"run": []}})", "data.run", "is an empty list"},

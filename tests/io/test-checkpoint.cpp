@@ -272,6 +272,12 @@ TEST(CheckpointConfig, OnlyResultChangingDifferencesCount) {
                                 {"checkpoint", {{"every", 2}}}};
   EXPECT_EQ(result_changing_differences(stored, given), (std::vector<std::string>{"memory.k: 5 -> 3"}));
   EXPECT_TRUE(result_changing_differences(stored, stored).empty());
+  // Checkpoints of the previous version recorded booleans as CLI11's text, 0 or 1.
+  const nlohmann::json legacy = {{"train", {{"augment", 0}, {"head_epochs", 5}}}};
+  EXPECT_TRUE(result_changing_differences(legacy, {{"train", {{"augment", false}, {"head_epochs", 5}}}}).empty());
+  EXPECT_EQ(result_changing_differences(legacy, {{"train", {{"augment", true}, {"head_epochs", 5}}}}),
+            (std::vector<std::string>{"train.augment: 0 -> true"}));
+  EXPECT_TRUE(result_changing_differences({{"train", {{"augment", false}, {"head_epochs", 5}}}}, legacy).empty());
 }
 
 }  // namespace

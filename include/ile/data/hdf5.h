@@ -24,7 +24,8 @@ namespace ile::data::hdf5 {
 
 // The HDF5 library as built by Debian is not thread-safe: every call into it, from any stage, holds this
 // session. It also replaces HDF5's printing of its error stack by keeping the innermost message (the cause,
-// e.g. "truncated file: eof = ..."), and restores the caller's handler after. Sessions nest in one thread.
+// e.g. "truncated file: eof = ..."), and restores the caller's handler after. Sessions nest in one thread; the
+// outermost one keeps the message until it ends.
 class Session {
  public:
   Session();

@@ -77,7 +77,8 @@ struct ExperimentSpec {
 // is a number for one run, else the list.
 void to_json(nlohmann::json& json, const ExperimentSpec& spec);
 // The keys present in `json` (a results.json "config"), over the defaults; a value of the wrong type or out of
-// its type's range throws SpecError naming it.
+// its type's range throws SpecError naming it. Configs written before the typed spec read too (booleans as 0 or
+// 1, dist.mode as 0 or 1).
 void from_json(const nlohmann::json& json, ExperimentSpec& spec);
 
 // The rules that hold for every command: each text is valid UTF-8 (results.json records it), CORe50's runs are
