@@ -19,7 +19,7 @@ namespace {
 
 struct AblationOptions {
   ExperimentOptions experiment;
-  std::vector<std::string> variants = {"off", "inc", "inc+d", "inc+r", "inc+d+r"};
+  std::vector<std::string> variants = experiment::ablation_variants();
 };
 
 // Each variant's own results go to output.dir/<variant>/ (with repetitions, below it in repetition_folder), the

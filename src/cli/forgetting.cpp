@@ -13,27 +13,15 @@ namespace ile::cli {
 
 namespace {
 
-// Thesis Fig. 8.4: retraining on the new data only forgets; on the selection (inc+d+r) it keeps up with
-// retraining on all data (inc+r) at a fraction of the stored bytes.
+// Thesis Fig. 8.4, each of experiment::forgetting_probes() on each repetition's stream.
 void forgetting(const ExperimentOptions& o) {
   const experiment::ExperimentSpec& c = o.spec;
   experiment::validate(c);
   configure_threads(c.threads);
   std::filesystem::remove(c.output_dir / "forgetting.md");
-  struct Probe {
-    std::string name;
-    experiment::Variant variant;
-  };
-  const auto retraining_on = [](const std::string& name, learner::RetrainData data) {
-    experiment::Variant variant = experiment::Variant::parse(name);
-    variant.retrains_on = data;
-    return variant;
-  };
-  const std::vector<Probe> probes = {{"new data only", retraining_on("inc+d+r", learner::RetrainData::batch)},
-                                     {"selection (inc+d+r)", experiment::Variant::parse("inc+d+r")},
-                                     {"all data (inc+r)", experiment::Variant::parse("inc+r")}};
+  const std::vector<experiment::ForgettingProbe>& probes = experiment::forgetting_probes();
   std::vector<io::ComparedRun> compared;
-  for (const Probe& probe : probes) compared.push_back({probe.name, {}});
+  for (const experiment::ForgettingProbe& probe : probes) compared.push_back({probe.name, {}});
   const std::string description =
       for_each_repetition(c, [&](const experiment::ExperimentSpec& repetition, const data::Stream& stream) {
         for (std::size_t p = 0; p < probes.size(); ++p) {

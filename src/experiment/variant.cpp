@@ -9,6 +9,22 @@ const std::vector<std::string>& variant_names() {
   return names;
 }
 
+const std::vector<std::string>& ablation_variants() {
+  static const std::vector<std::string> names = {"off", "inc", "inc+d", "inc+r", "inc+d+r"};
+  return names;
+}
+
+const std::vector<ForgettingProbe>& forgetting_probes() {
+  static const std::vector<ForgettingProbe> probes = [] {
+    Variant new_data_only = Variant::parse("inc+d+r");
+    new_data_only.retrains_on = learner::RetrainData::batch;
+    return std::vector<ForgettingProbe>{{"new data only", new_data_only},
+                                        {"selection (inc+d+r)", Variant::parse("inc+d+r")},
+                                        {"all data (inc+r)", Variant::parse("inc+r")}};
+  }();
+  return probes;
+}
+
 Variant Variant::parse(const std::string& name) {
   Variant v;
   if (name == "softmax") {

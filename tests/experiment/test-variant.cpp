@@ -44,4 +44,17 @@ TEST(Variant, AnythingElseIsRefusedListingTheNames) {
   }
 }
 
+// Thesis Fig. 8.4: the three probes differ only in what +r retrains on and whether memory is capped.
+TEST(Variant, TheForgettingProbesRetrainOnTheBatchTheSelectionAndAllData) {
+  const auto& probes = ile::experiment::forgetting_probes();
+  ASSERT_EQ(probes.size(), 3U);
+  EXPECT_EQ(probes[0].variant.name(), "inc+d+r");
+  EXPECT_EQ(probes[0].variant.retrains_on, ile::learner::RetrainData::batch);
+  EXPECT_EQ(probes[1].variant.name(), "inc+d+r");
+  EXPECT_EQ(probes[1].variant.retrains_on, ile::learner::RetrainData::stored_views);
+  EXPECT_EQ(probes[2].variant.name(), "inc+r");
+  EXPECT_EQ(probes[2].variant.retrains_on, ile::learner::RetrainData::stored_views);
+  EXPECT_EQ(ile::experiment::ablation_variants(), (std::vector<std::string>{"off", "inc", "inc+d", "inc+r", "inc+d+r"}));
+}
+
 }  // namespace

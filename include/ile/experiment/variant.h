@@ -31,4 +31,15 @@ struct Variant {
 // off, off+r, inc, inc+d, inc+r, inc+d+r, softmax.
 const std::vector<std::string>& variant_names();
 
+// The ablation of thesis 8.4.1: off, inc, inc+d, inc+r, inc+d+r.
+const std::vector<std::string>& ablation_variants();
+
+// Thesis Fig. 8.4: retraining on the new data only forgets; on the selection (inc+d+r) it keeps up with
+// retraining on all data (inc+r) at a fraction of the stored bytes.
+struct ForgettingProbe {
+  std::string name;  // "new data only", "selection (inc+d+r)", "all data (inc+r)"
+  Variant variant;
+};
+const std::vector<ForgettingProbe>& forgetting_probes();
+
 }  // namespace ile::experiment
