@@ -88,10 +88,7 @@ void add_experiment_options(CLI::App& run, ExperimentOptions& o, DataAliases ali
       ->capture_default_str();
   run.add_option_function<std::string>(
          name("run", core50),
-         [&c](const std::string& text) {
-           c.data.runs = parse_data_runs(text);
-           c.data.core50.run = c.data.runs.front();
-         },
+         [&c](const std::string& text) { c.data.runs = parse_data_runs(text); },
          "core50: run<N> of the scenario; several (0-9, or 0,3,5) are learned one after another into run-<N>/ "
          "and compared in runs.md (each a job of its own with --dist.mode jobs)")
       ->check([](const std::string& text) {

@@ -125,9 +125,9 @@ void write_pack_file(const std::vector<PackEntry>& entries, const fs::path& file
   pixels.finish();
 
   const hsize_t count = entries.size();
-  hdf5::write_checked(pack, "paths", {paths.size()}, H5::PredType::NATIVE_UINT8, paths.data(), 1);
-  hdf5::write_checked(pack, "shapes", {count, 3}, H5::PredType::NATIVE_INT32, shapes.data(), 4);
-  hdf5::write_checked(pack, "offsets", {count}, H5::PredType::NATIVE_UINT64, offsets.data(), 8);
+  hdf5::write_checked(pack, "paths", {paths.size()}, reinterpret_cast<const std::uint8_t*>(paths.data()));
+  hdf5::write_checked(pack, "shapes", {count, 3}, shapes.data());
+  hdf5::write_checked(pack, "offsets", {count}, offsets.data());
 }
 
 void check_format(const hdf5::Reader& pack) {

@@ -47,6 +47,7 @@ data::Stream load_stream(const ExperimentSpec& spec) {
     require_root(d);
     if (d.core50.filelists.empty()) throw SpecError("data.filelists", "is required when data.source = core50");
     data::Core50Config core50 = d.core50;
+    core50.run = d.runs.front();  // a repetition's one run
     core50.pack = open_pack(d);
     std::size_t skipped = 0;
     data::Stream stream = data::core50_stream(core50, &skipped);

@@ -169,7 +169,6 @@ void from_json(const nlohmann::json& json, ExperimentSpec& s) {
     if (json.contains(section) && json[section].is_object() && json[section].contains(key))
       read_value(json[section][key], std::string(section) + "." + key, field);
   });
-  s.data.core50.run = s.data.runs.front();
 }
 
 void validate(const ExperimentSpec& s) {
@@ -200,7 +199,6 @@ std::vector<ExperimentSpec> repetitions(const ExperimentSpec& s) {
     for (std::size_t i = 0; i < s.seeds; ++i) {
       ExperimentSpec& one = runs.emplace_back(s);
       one.data.runs = {data_run};
-      one.data.core50.run = data_run;
       one.seed += i;
       one.train.finetune.seed += i;
       one.data.fashion.seed += i;
@@ -210,7 +208,7 @@ std::vector<ExperimentSpec> repetitions(const ExperimentSpec& s) {
 
 std::string repetition_name(const ExperimentSpec& s, const ExperimentSpec& one) {
   std::string name;
-  if (s.data.runs.size() > 1) name = "run " + std::to_string(one.data.core50.run);
+  if (s.data.runs.size() > 1) name = "run " + std::to_string(one.data.runs.front());
   if (s.seeds > 1) name += (name.empty() ? "seed " : " seed ") + std::to_string(one.seed);
   return name;
 }
@@ -218,7 +216,7 @@ std::string repetition_name(const ExperimentSpec& s, const ExperimentSpec& one) 
 std::filesystem::path repetition_folder(const std::filesystem::path& dir, const ExperimentSpec& s,
                                         const ExperimentSpec& one) {
   std::filesystem::path folder = dir;
-  if (s.data.runs.size() > 1) folder /= "run-" + std::to_string(one.data.core50.run);
+  if (s.data.runs.size() > 1) folder /= "run-" + std::to_string(one.data.runs.front());
   if (s.seeds > 1) folder /= "seed-" + std::to_string(one.seed);
   return folder;
 }

@@ -76,7 +76,6 @@ TEST(ExperimentSpec, ReadsBackWhatItWrote) {
   ExperimentSpec spec;
   spec.data.source = "core50";
   spec.data.runs = {2, 4};
-  spec.data.core50.run = 2;
   spec.descriptor.kind = "mobilenet_v2";
   spec.descriptor.encoder.channels_last = false;
   spec.variant = Variant::parse("inc+d+r");
@@ -89,7 +88,7 @@ TEST(ExperimentSpec, ReadsBackWhatItWrote) {
   ile::experiment::from_json(nlohmann::json(spec), read);
   EXPECT_EQ(nlohmann::json(read), nlohmann::json(spec));
   EXPECT_EQ(read.variant.name(), "inc+d+r");
-  EXPECT_EQ(read.data.core50.run, 2);
+  EXPECT_EQ(read.data.runs, (std::vector<int>{2, 4}));
   EXPECT_EQ(read.seed, 4294967295ULL);
 }
 
@@ -159,11 +158,11 @@ TEST(ExperimentSpec, RepetitionsMoveEverySeedAndHaveTheirOwnFolders) {
   spec.seed = 10;
   const std::vector<ExperimentSpec> runs = ile::experiment::repetitions(spec);
   ASSERT_EQ(runs.size(), 4u);
-  EXPECT_EQ(runs[1].data.core50.run, 3);
+  EXPECT_EQ(runs[1].data.runs, std::vector<int>{3});
   EXPECT_EQ(runs[1].seed, 11u);
   EXPECT_EQ(runs[1].train.finetune.seed, 1u);
   EXPECT_EQ(runs[1].data.fashion.seed, 1u);
-  EXPECT_EQ(runs[2].data.core50.run, 7);
+  EXPECT_EQ(runs[2].data.runs, std::vector<int>{7});
   EXPECT_EQ(runs[2].seed, 10u);
   EXPECT_EQ(nlohmann::json(runs[2])["data"]["run"], 7);
   EXPECT_EQ(ile::experiment::repetition_name(spec, runs[3]), "run 7 seed 11");

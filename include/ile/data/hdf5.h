@@ -81,6 +81,10 @@ const H5::PredType& type_of() {
 // work too. Call inside a Session.
 void write_checked(H5::H5File& file, const std::string& path, std::vector<hsize_t> dims, const H5::PredType& type,
                    const void* data, std::size_t element_size);
+template <typename T>
+void write_checked(H5::H5File& file, const std::string& path, const std::vector<hsize_t>& dims, const T* data) {
+  write_checked(file, path, dims, type_of<T>(), data, sizeof(T));
+}
 
 // A sealed file built in memory (HDF5's core driver), for files written at once (checkpoints, bundles); bytes()
 // is its image, for write_file_atomically. HDF5 has no checksum for attributes, so bytes() also stores every
@@ -95,7 +99,7 @@ class Writer {
   template <typename T>
   void array(const std::string& path, const std::vector<hsize_t>& dims, const T* data) {
     const Session session;  // HDF5's exceptions reach the caller, whose translate_errors names the file
-    write_checked(file_, path, dims, type_of<T>(), data, sizeof(T));
+    write_checked(file_, path, dims, data);
   }
   void text(const std::string& path, std::string_view text);  // as a uint8 dataset, so it is checksummed
   void attribute(const std::string& object, const std::string& name, const std::string& value);

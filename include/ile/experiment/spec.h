@@ -27,11 +27,11 @@ struct DataSpec {
   std::string source = "fashion_mnist";  // fashion_mnist, manifest, core50 or mhri
   std::filesystem::path manifest;        // data.source = manifest
   data::FashionMnistConfig fashion;      // data.dir, classes_per_batch, train_per_class, test_per_class, seed
-  data::Core50Config core50;             // its `root` is also the MHRI root; its `pack` is opened from `pack`
+  data::Core50Config core50;             // its `root` is also the MHRI root; `pack` and `run` are set when loading
   std::filesystem::path pack;            // images from `ile data pack` instead of files
   std::size_t test_subsample = 1;        // intermediate steps score every n-th test sample
   bool full_test_at_end = true;
-  std::vector<int> runs = {0};           // the CORe50 runs to learn, one after another (core50.run is the first)
+  std::vector<int> runs = {0};           // the CORe50 runs to learn, one after another; load_stream loads the first
 };
 
 struct TrainSpec {
