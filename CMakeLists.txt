@@ -95,10 +95,11 @@ ile_add_stage(io
   DEPS ile_eval nlohmann_json::nlohmann_json)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)
 
-# What an experiment is, apart from how the command line asks for it.
+# What an experiment is and how it runs (learns, checkpoints, resumes, writes), apart from how the command line
+# asks for it and shows its progress.
 ile_add_stage(experiment
-  SOURCES src/experiment/variant.cpp src/experiment/spec.cpp src/experiment/pipeline.cpp
-  DEPS ile_eval nlohmann_json::nlohmann_json spdlog::spdlog)
+  SOURCES src/experiment/variant.cpp src/experiment/spec.cpp src/experiment/pipeline.cpp src/experiment/runner.cpp
+  DEPS ile_io spdlog::spdlog)
 target_precompile_headers(ile_experiment REUSE_FROM ile_encoders)
 
 # The command line: every product command, as a library so that the lab can build on it.
@@ -181,6 +182,7 @@ ile_add_test(io results LIBS ile_io)
 ile_add_test(io checkpoint LIBS ile_io TORCH)
 ile_add_test(experiment variant LIBS ile_experiment)
 ile_add_test(experiment spec LIBS ile_experiment TORCH)
+ile_add_test(experiment runner LIBS ile_experiment TORCH)
 ile_add_test(cli run LIBS ile_io)
 ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)

@@ -1,4 +1,5 @@
 #include "distributed.h"
+#include "experiment.h"
 
 #include "ile/io/checkpoint.h"
 #include "runtime.h"
@@ -29,37 +30,8 @@ extern char** environ;
 
 namespace ile::cli {
 
-void add_dist_options(CLI::App& command, experiment::DistSpec& options) {
-  dist::WorldConfig& world = options.world;
-  command.add_option("--dist.world_size", world.world_size,
-                     "ranks that run this experiment together (else $WORLD_SIZE, else 1); `ile launch` sets it")
-      ->check(count_within(1, 65536))
-      ->capture_default_str();
-  command.add_option("--dist.rank", world.rank, "this process's rank, 0 .. world_size - 1 (else $RANK)")
-      ->check(count_within(0, 65535))
-      ->capture_default_str();
-  command.add_option("--dist.master_addr", world.master_addr,
-                     "address of rank 0, which serves the rendezvous store (else $MASTER_ADDR)")
-      ->capture_default_str();
-  command.add_option("--dist.master_port", world.master_port, "port of the rendezvous store (else $MASTER_PORT)")
-      ->check(count_within(1, 65535))
-      ->capture_default_str();
-  command.add_option("--dist.timeout", world.timeout_seconds,
-                     "seconds a rank waits for its peers at the rendezvous or in a collective before failing")
-      ->check(count_within(1, 86400))
-      ->capture_default_str();
-  command.add_option("--dist.sync_batchnorm", world.sync_batchnorm,
-                     "phase 2 normalises with the BatchNorm statistics of the whole minibatch, as one rank would "
-                     "(SyncBatchNorm; costly here, see `ile bench dist`); false: each rank with its slice's")
-      ->capture_default_str();
-  command
-      .add_option("--dist.mode", options.mode,
-                  "data: the ranks run each experiment together; jobs: each rank runs whole jobs alone (run and "
-                  "bench core50: the data.run runs x seeds; ablate: variants x those; bench mhri: folds x seeds), "
-                  "the next one when it is free (same results as one process running them in turn)")
-      ->transform(CLI::CheckedTransformer(std::map<std::string, experiment::DistSpec::Mode>{
-                    {"data", experiment::DistSpec::Mode::data}, {"jobs", experiment::DistSpec::Mode::jobs}}))
-      ->default_str("data");
+void add_dist_options(CLI::App& command, experiment::ExperimentSpec& spec) {
+  add_key_options(command, spec, KeySections::dist);
 }
 
 std::unique_ptr<dist::World> join_world(const CLI::App& command, const experiment::ExperimentSpec& spec) {

@@ -10,7 +10,7 @@ namespace ile::cli {
 
 // --dist.world_size, --dist.rank, --dist.master_addr, --dist.master_port, --dist.timeout, --dist.sync_batchnorm
 // and --dist.mode.
-void add_dist_options(CLI::App& command, experiment::DistSpec& options);
+void add_dist_options(CLI::App& command, experiment::ExperimentSpec& spec);
 
 // Checks `spec` (experiment::validate), then joins the world that its dist section (the --dist.* flags)
 // describes, each unset flag taken from torchrun's environment (WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT)

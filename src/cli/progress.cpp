@@ -168,4 +168,57 @@ void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
              done == 0);
 }
 
+namespace {
+
+// What each step of `learned` will describe, finetune on and test, for the run's ETA.
+std::vector<StepPlan> step_plans(const data::Stream& learned, const experiment::Pipeline& p,
+                                 const experiment::Variant& v, const eval::TestSchedule& schedule,
+                                 std::size_t first_step) {
+  std::vector<std::size_t> views_of_label;
+  std::vector<StepPlan> plans;
+  const std::size_t steps = learned.train_batches.size();
+  const std::size_t subsample = std::max<std::size_t>(1, schedule.subsample);
+  const std::size_t reduced = (learned.test.size() + subsample - 1) / subsample;
+  const std::size_t cap = p.memory.cap;
+  for (std::size_t s = 0; s < steps; ++s) {
+    const data::Batch& batch = learned.train_batches[s];
+    for (const data::Sample& sample : batch) {
+      const auto label = static_cast<std::size_t>(sample.label);
+      if (views_of_label.size() <= label) views_of_label.resize(label + 1, 0);
+      ++views_of_label[label];
+    }
+    StepPlan plan;
+    plan.batch_views = batch.size();
+    if (v.retrains && !v.softmax()) {
+      for (std::size_t views : views_of_label) plan.stored_views += cap > 0 ? std::min(cap, views) : views;
+      plan.train_views = v.retrains_on == learner::RetrainData::batch ? batch.size() : plan.stored_views;
+    }
+    const bool changed = s == first_step || v.retrains;  // the test descriptors are stale
+    const bool last = s + 1 == steps;
+    if (subsample == 1)
+      plan.test_views = changed ? learned.test.size() : 0;
+    else
+      plan.test_views = (changed ? reduced : 0) + (last && schedule.full_at_end ? learned.test.size() : 0);
+    plans.push_back(plan);
+  }
+  return plans;
+}
+
+}  // namespace
+
+void ProgressDisplay::begin(experiment::Pipeline& p, const experiment::ExperimentSpec& spec,
+                            const eval::TestSchedule& schedule, std::size_t first_step) {
+  RunProgress& progress =
+      progress_.emplace(line_, spec.variant.name(), step_plans(*p.stream, p, spec.variant, schedule, first_step),
+                        first_step, p.finetune.head_epochs, p.finetune.all_epochs);
+  p.learner->set_progress({progress.reporter(RunPhase::describe), progress.reporter(RunPhase::reembed)});
+  if (p.updater)
+    p.updater->set_progress({progress.reporter(RunPhase::features), progress.reporter(RunPhase::head),
+                             progress.reporter(RunPhase::finetune)});
+}
+
+data::Progress ProgressDisplay::test_progress() { return progress_->reporter(RunPhase::test); }
+
+void ProgressDisplay::step_done() { progress_->step_done(); }
+
 }  // namespace ile::cli

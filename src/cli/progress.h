@@ -1,5 +1,6 @@
 #pragma once
 #include "ile/data/progress.h"
+#include "ile/experiment/runner.h"
 
 #include <chrono>
 #include <optional>
@@ -84,6 +85,20 @@ class RunProgress {
   std::vector<double> items_;
   std::size_t last_done_ = 0;
   std::chrono::steady_clock::time_point last_time_;
+};
+
+// The RunDisplay of the commands that learn: a RunProgress on a ProgressLine for each run begun.
+class ProgressDisplay : public experiment::RunDisplay {
+ public:
+  explicit ProgressDisplay(bool quiet) : line_(quiet) {}
+  void begin(experiment::Pipeline& pipeline, const experiment::ExperimentSpec& spec,
+             const eval::TestSchedule& schedule, std::size_t first_step) override;
+  data::Progress test_progress() override;
+  void step_done() override;
+
+ private:
+  ProgressLine line_;
+  std::optional<RunProgress> progress_;
 };
 
 }  // namespace ile::cli

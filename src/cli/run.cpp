@@ -13,7 +13,7 @@ void add_run_command(CLI::App& app) {
   add_experiment_options(*command, *config);
   add_resume_option(*command, *config);
   add_seeds_option(*command, config->spec);
-  add_dist_options(*command, config->spec.dist);
+  add_dist_options(*command, config->spec);
   command->fallthrough();
   command->footer(kConfigFooter);
   command->callback([command, config] { run_experiment(*command, *config); });

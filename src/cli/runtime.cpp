@@ -1,5 +1,7 @@
 #include "runtime.h"
 
+#include "ile/experiment/spec_keys.h"
+
 #include <spdlog/spdlog.h>
 #include <toml++/toml.h>
 
@@ -290,11 +292,8 @@ void add_config_option(CLI::App& root) {
   root.allow_config_extras(CLI::config_extras_mode::error);
 }
 
-namespace {
-
 CLI::Validator bounded(double low, double high, bool open_low, bool open_high, bool whole) {
-  const std::string range = std::string(open_low ? "(" : "[") + CLI::detail::to_string(low) + ", " +
-                            CLI::detail::to_string(high) + (open_high ? ")" : "]");
+  const std::string range = experiment::Bounds{low, high, open_low, open_high}.text();
   return CLI::Validator(
       [=](const std::string& text) -> std::string {
         char* end = nullptr;
@@ -308,8 +307,6 @@ CLI::Validator bounded(double low, double high, bool open_low, bool open_high, b
       },
       (whole ? "INT in " : "NUMBER in ") + range);
 }
-
-}  // namespace
 
 CLI::Validator within(double low, double high, const std::string& open_ends) {
   return bounded(low, high, open_ends.find('(') != std::string::npos, open_ends.find(')') != std::string::npos,

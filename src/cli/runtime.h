@@ -45,6 +45,8 @@ double cores_used_by_others(std::chrono::milliseconds window);
 CLI::Validator within(double low, double high, const std::string& open_ends = "");
 // A whole number in [low, high].
 CLI::Validator count_within(double low, double high);
+// A number between `low` and `high`, each end excluded where open; a whole one if `whole`.
+CLI::Validator bounded(double low, double high, bool open_low, bool open_high, bool whole);
 
 // Adds --force to a command that writes --out: replace an existing target that is not what it writes.
 CLI::Option* add_force_flag(CLI::App& command, bool& force);

@@ -1,11 +1,14 @@
 #include "ile/experiment/spec.h"
+#include "ile/experiment/spec_keys.h"
 
 #include "ile/data/utf8.h"
 
 #include <nlohmann/json.hpp>
 
 #include <cmath>
+#include <algorithm>
 #include <limits>
+#include <sstream>
 #include <type_traits>
 #include <utility>
 
@@ -14,82 +17,55 @@ namespace ile::experiment {
 SpecError::SpecError(std::string key, const std::string& reason)
     : std::invalid_argument(key + ": " + reason), key_(std::move(key)), reason_(reason) {}
 
-namespace {
+std::vector<int> parse_data_runs(const std::string& text) {
+  const auto number = [&text](const std::string& part) {
+    std::size_t used = 0;
+    long value = -1;
+    try {
+      value = std::stol(part, &used);
+    } catch (const std::exception&) {
+    }
+    if (part.empty() || used != part.size() || value < 0 || value > kMaxDataRun || part[0] == '+' || part[0] == '-')
+      throw std::invalid_argument("'" + text + "' is not a run, a range A-B or a comma-separated list of them");
+    return static_cast<int>(value);
+  };
+  std::vector<int> runs;
+  std::size_t begin = 0;
+  while (begin <= text.size()) {
+    const std::size_t comma = std::min(text.find(',', begin), text.size());
+    const std::string part = text.substr(begin, comma - begin);
+    const std::size_t dash = part.find('-', 1);
+    const int first = number(part.substr(0, dash));
+    const int last = dash == std::string::npos ? first : number(part.substr(dash + 1));
+    if (last < first) throw std::invalid_argument("'" + part + "': a range runs upwards, as in 0-9");
+    for (int run = first; run <= last; ++run) {
+      if (std::find(runs.begin(), runs.end(), run) != runs.end())
+        throw std::invalid_argument("'" + text + "' gives run " + std::to_string(run) + " twice");
+      runs.push_back(run);
+    }
+    begin = comma + 1;
+  }
+  return runs;
+}
 
 std::string mode_name(DistSpec::Mode mode) { return mode == DistSpec::Mode::jobs ? "jobs" : "data"; }
-
-// Every key of the spec: visit(section, key, field) for each, with Spec an ExperimentSpec or a const one. The
-// one list that to_json, from_json and validate share.
-template <typename Spec, typename Visit>
-void for_each_key(Spec& s, Visit&& visit) {
-  auto& d = s.data;
-  visit("data", "source", d.source);
-  visit("data", "manifest", d.manifest);
-  visit("data", "root", d.core50.root);
-  visit("data", "filelists", d.core50.filelists);
-  visit("data", "scenario", d.core50.scenario);
-  visit("data", "run", d.runs);
-  visit("data", "label_level", d.core50.label_level);
-  visit("data", "allow_missing", d.core50.allow_missing);
-  visit("data", "class_names", d.core50.class_names);
-  visit("data", "pack", d.pack);
-  visit("data", "test_subsample", d.test_subsample);
-  visit("data", "full_test_at_end", d.full_test_at_end);
-  visit("data", "dir", d.fashion.dir);
-  visit("data", "classes_per_batch", d.fashion.classes_per_batch);
-  visit("data", "train_per_class", d.fashion.train_per_class);
-  visit("data", "test_per_class", d.fashion.test_per_class);
-  visit("data", "seed", d.fashion.seed);
-  visit("descriptor", "kind", s.descriptor.kind);
-  visit("descriptor", "size", s.descriptor.size);
-  visit("descriptor", "vocabulary", s.descriptor.vocabulary);
-  auto& e = s.descriptor.encoder;
-  visit("encoder", "weights", e.weights);
-  visit("encoder", "input_size", e.input_size);
-  visit("encoder", "normalize", e.normalize);
-  visit("encoder", "gap512", e.gap512);
-  visit("encoder", "channels_last", e.channels_last);
-  visit("encoder", "optimize_inference", e.optimize_inference);
-  visit("encoder", "batch_size", e.batch_size);
-  visit("learner", "variant", s.variant);
-  auto& f = s.train.finetune;
-  visit("train", "head_epochs", f.head_epochs);
-  visit("train", "head_lr", f.head_lr);
-  visit("train", "all_epochs", f.all_epochs);
-  visit("train", "all_lr", f.all_lr);
-  visit("train", "offline_epochs", s.train.offline_epochs);
-  visit("train", "offline_lr", s.train.offline_lr);
-  visit("train", "batch_size", f.batch_size);
-  visit("train", "momentum", f.momentum);
-  visit("train", "weight_decay", f.weight_decay);
-  visit("train", "seed", f.seed);
-  visit("train", "augment", f.augment);
-  visit("memory", "cap", s.memory.cap);
-  visit("memory", "policy", s.memory.policy);
-  visit("memory", "metric", s.memory.metric);
-  visit("memory", "k", s.memory.k);
-  visit("memory", "n_updates", s.memory.n_updates);
-  visit("memory", "unknown_distance", s.memory.unknown_distance);
-  visit("run", "seed", s.seed);
-  visit("run", "threads", s.threads);
-  visit("checkpoint", "every", s.checkpoint_every);
-  visit("checkpoint", "keep", s.checkpoint_keep);
-  visit("output", "dir", s.output_dir);
-  auto& w = s.dist.world;
-  visit("dist", "world_size", w.world_size);
-  visit("dist", "rank", w.rank);
-  visit("dist", "master_addr", w.master_addr);
-  visit("dist", "master_port", w.master_port);
-  visit("dist", "timeout", w.timeout_seconds);
-  visit("dist", "sync_batchnorm", w.sync_batchnorm);
-  visit("dist", "mode", s.dist.mode);
-}
 
 DistSpec::Mode parse_mode(const std::string& name) {
   if (name == "data" || name == "0") return DistSpec::Mode::data;
   if (name == "jobs" || name == "1") return DistSpec::Mode::jobs;
   throw std::invalid_argument("'" + name + "' is not data or jobs");
 }
+
+std::string core50_scenario_problem(const std::string& scenario) {
+  try {
+    data::core50_scenario(scenario);
+    return {};
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+}
+
+namespace {
 
 // A value as results.json records it: names for the named values, text for paths, one number for one data run.
 template <typename T>
@@ -158,28 +134,53 @@ void read_value(const nlohmann::json& value, const std::string& name, T& field) 
 
 void to_json(nlohmann::json& json, const ExperimentSpec& s) {
   json = nlohmann::json::object();
-  for_each_key(s, [&json](const char* section, const char* key, const auto& field) {
-    json[section][key] = written(field);
-  });
+  for_each_key(s, [&json](const Key& key, const auto& field) { json[key.section][key.name] = written(field); });
 }
 
 void from_json(const nlohmann::json& json, ExperimentSpec& s) {
   if (!json.is_object()) throw SpecError("config", "is not an object of sections");
-  for_each_key(s, [&json](const char* section, const char* key, auto& field) {
-    if (json.contains(section) && json[section].is_object() && json[section].contains(key))
-      read_value(json[section][key], std::string(section) + "." + key, field);
+  for_each_key(s, [&json](const Key& key, auto& field) {
+    if (json.contains(key.section) && json[key.section].is_object() && json[key.section].contains(key.name))
+      read_value(json[key.section][key.name], key.path(), field);
   });
 }
 
 void validate(const ExperimentSpec& s) {
-  for_each_key(s, [](const char* section, const char* key, const auto& field) {
+  for_each_key(s, [](const Key& key, const auto& field) {
     using T = std::decay_t<decltype(field)>;
+    const auto refuse = [&key](const std::string& reason) { throw SpecError(key.path(), reason); };
+    const auto check_number = [&](double value) {
+      if (!key.bounds.contains(value)) {
+        std::ostringstream text;
+        text.precision(15);
+        text << value;
+        refuse("must be in " + key.bounds.text() + ", not " + text.str());
+      }
+    };
     if constexpr (std::is_same_v<T, std::string> || std::is_same_v<T, std::filesystem::path>) {
-      if (!data::is_valid_utf8(written(field).template get<std::string>()))
-        throw SpecError(std::string(section) + "." + key,
-                        "is not valid UTF-8: results.json and checkpoints record it as text");
+      const std::string text = written(field).template get<std::string>();
+      if (!data::is_valid_utf8(text)) refuse("is not valid UTF-8: results.json and checkpoints record it as text");
+      if (!key.choices.empty() && std::find(key.choices.begin(), key.choices.end(), text) == key.choices.end()) {
+        std::string names;
+        for (const std::string& choice : key.choices) names += (names.empty() ? "" : ", ") + choice;
+        refuse("'" + text + "' is not one of " + names);
+      }
+      if (key.check)
+        if (const std::string problem = key.check(text); !problem.empty()) refuse(problem);
+    } else if constexpr (std::is_same_v<T, std::vector<int>>) {
+      if (field.empty()) refuse("gives no run");
+      for (std::size_t i = 0; i < field.size(); ++i) {
+        check_number(field[i]);
+        if (std::find(field.begin(), field.begin() + i, field[i]) != field.begin() + i)
+          refuse("gives run " + std::to_string(field[i]) + " twice");
+      }
+    } else if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>) {
+      check_number(static_cast<double>(field));
     }
   });
+  if (!(s.seeds >= 1 && s.seeds <= kMaxRepetitions))
+    throw SpecError("seeds", "must be in [1, " + std::to_string(static_cast<int>(kMaxRepetitions)) + "], not " +
+                                 std::to_string(s.seeds));
   if (s.data.runs.size() > 1 && s.data.source != "core50")
     throw SpecError("data.run", "several runs are CORe50's, and data.source is " + s.data.source);
   const std::size_t last = s.seeds - 1;

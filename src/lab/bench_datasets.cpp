@@ -2,12 +2,14 @@
 #include "bench_support.h"
 #include "cli/distributed.h"
 #include "cli/experiment.h"
+#include "cli/progress.h"
 #include "cli/runtime.h"
 
 #include "ile/data/image_pack.h"
 #include "ile/data/stream.h"
 #include "ile/dist/jobs.h"
 #include "ile/experiment/pipeline.h"
+#include "ile/experiment/runner.h"
 #include "ile/io/checkpoint.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/report.h"
@@ -39,7 +41,7 @@ void bench_mhri(const CLI::App& command, const ExperimentOptions& o) {
   const int threads = configure_threads(c.threads);
   const std::unique_ptr<dist::World> sharing = join_world(command, c);
   const bool writes = dist::world().is_root();
-  const bool quiet = o.quiet || !writes;
+  cli::ProgressDisplay display(o.quiet || !writes);
   if (writes && sharing->is_root()) std::filesystem::remove(c.output_dir / "mhri.md");  // only of a finished protocol
   spdlog::info("ile bench mhri: {} thread(s), output in {}", threads, c.output_dir.string());
   const std::vector<experiment::ExperimentSpec> seeds = experiment::repetitions(c);
@@ -66,7 +68,7 @@ void bench_mhri(const CLI::App& command, const ExperimentOptions& o) {
     const data::Stream& fold = folds[i][f];
     spdlog::info("fold {}/{}{}: {}", f + 1, folds[i].size(),
                  c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description);
-    const VariantRun run = run_variant(fold, one, quiet);
+    const experiment::VariantRun run = experiment::run_variant(fold, one, display);
     spdlog::info("fold {}/{} (test user {}): final accuracy {:.2f}%", f + 1, folds[i].size(), user,
                  100 * run.record.steps.back().evaluation.accuracy);
     if (!writes) {
@@ -79,7 +81,7 @@ void bench_mhri(const CLI::App& command, const ExperimentOptions& o) {
     const nlohmann::json context = {{"config", written},
                                     {"stream", fold.description},
                                     {"descriptor", run.descriptor},
-                                    {"memory", memory_table(run)},
+                                    {"memory", experiment::memory_table(run)},
                                     {"runtime", runtime_json(threads)}};
     const nlohmann::json results =
         io::write_run_outputs(dir, run.record, context, run.variant + " - " + fold.description);
@@ -183,7 +185,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   add_experiment_options(*core50, *core50_config, DataAliases::core50);
   add_resume_option(*core50, *core50_config);
   add_seeds_option(*core50, core50_config->spec);
-  add_dist_options(*core50, core50_config->spec.dist);
+  add_dist_options(*core50, core50_config->spec);
   core50->fallthrough();
   core50->footer(kConfigFooter);
   core50->callback([core50, core50_config] { run_experiment(*core50, *core50_config); });
@@ -195,7 +197,7 @@ void add_dataset_benchmarks(CLI::App& bench) {
   mhri_config->spec.output_dir = "runs/mhri";
   add_experiment_options(*mhri, *mhri_config, DataAliases::mhri);
   add_seeds_option(*mhri, mhri_config->spec);
-  add_dist_options(*mhri, mhri_config->spec.dist);
+  add_dist_options(*mhri, mhri_config->spec);
   mhri->fallthrough();
   mhri->footer(kConfigFooter);
   mhri->callback([mhri, mhri_config] { bench_mhri(*mhri, *mhri_config); });

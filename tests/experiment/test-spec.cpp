@@ -1,11 +1,14 @@
 #include "ile/experiment/pipeline.h"
 #include "ile/experiment/spec.h"
+#include "ile/experiment/spec_keys.h"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include <cmath>
 #include <functional>
+#include <type_traits>
 #include <string>
 
 namespace {
@@ -148,6 +151,49 @@ TEST(ExperimentSpec, ValidationNamesTheKeyThatBreaksARule) {
   std::string reason;
   EXPECT_EQ(refused_key([&] { ile::experiment::repetitions(seeds); }, &reason), "seeds");
   EXPECT_NE(reason.find("would move train.seed 4294967295 beyond 4294967295"), std::string::npos) << reason;
+}
+
+TEST(ExperimentSpec, ValidationAppliesEachKeysOwnRule) {
+  const auto refused = [](const std::function<void(ExperimentSpec&)>& change, std::string* reason = nullptr) {
+    ExperimentSpec spec;
+    change(spec);
+    return refused_key([&] { ile::experiment::validate(spec); }, reason);
+  };
+  std::string reason;
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.train.finetune.head_lr = 0; }, &reason), "train.head_lr");
+  EXPECT_EQ(reason, "must be in (0, 1000], not 0");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.train.finetune.momentum = 1; }), "train.momentum");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.train.finetune.momentum = 0.99; }), "");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.memory.unknown_distance = std::nan(""); }), "memory.unknown_distance");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.memory.k = 0; }), "memory.k");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.threads = -2; }), "run.threads");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.threads = -1; }), "");  // auto
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.dist.world.master_port = 0; }), "dist.master_port");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.data.source = "imagenet"; }, &reason), "data.source");
+  EXPECT_EQ(reason, "'imagenet' is not one of fashion_mnist, manifest, core50, mhri");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.descriptor.kind = "sift"; }), "descriptor.kind");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.data.core50.scenario = "nicv2_x"; }), "data.scenario");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.data.core50.scenario = "nicv2_196"; }), "");
+  EXPECT_EQ(refused([](ExperimentSpec& s) {
+              s.data.source = "core50";
+              s.data.runs = {3, 3};
+            }, &reason),
+            "data.run");
+  EXPECT_EQ(reason, "gives run 3 twice");
+  EXPECT_EQ(refused([](ExperimentSpec& s) { s.seeds = 0; }), "seeds");
+}
+
+TEST(ExperimentSpec, EveryKeyHasHelpAndEveryNumberARange) {
+  ExperimentSpec spec;
+  std::size_t keys = 0;
+  ile::experiment::for_each_key(spec, [&keys](const ile::experiment::Key& key, const auto& field) {
+    using T = std::decay_t<decltype(field)>;
+    ++keys;
+    EXPECT_GT(std::string(key.help).size(), 10u) << key.path();
+    if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>)
+      EXPECT_TRUE(std::isfinite(key.bounds.low) && std::isfinite(key.bounds.high)) << key.path();
+  });
+  EXPECT_EQ(keys, nlohmann::json(spec).flatten().size());  // one key per value that results.json records
 }
 
 TEST(ExperimentSpec, RepetitionsMoveEverySeedAndHaveTheirOwnFolders) {

@@ -22,6 +22,8 @@ namespace ile::experiment {
 
 // The largest seed: every seed fits 32 bits, so that each generator sees the value given.
 inline constexpr double kMaxSeed = 4294967295.0;
+// --seeds: the most repetitions of one experiment.
+inline constexpr double kMaxRepetitions = 1000;
 
 struct DataSpec {
   std::string source = "fashion_mnist";  // fashion_mnist, manifest, core50 or mhri
@@ -81,8 +83,9 @@ void to_json(nlohmann::json& json, const ExperimentSpec& spec);
 // 1, dist.mode as 0 or 1).
 void from_json(const nlohmann::json& json, ExperimentSpec& spec);
 
-// The rules that hold for every command: each text is valid UTF-8 (results.json records it), CORe50's runs are
-// those of data.source = core50, and --seeds moves no seed beyond kMaxSeed. Throws SpecError.
+// Every rule of the spec, in one place: each key's own (spec_keys.h: its range, its choices, valid UTF-8 for
+// texts, which results.json records), and those between keys: CORe50's runs are those of data.source = core50,
+// seeds is in [1, kMaxRepetitions] and moves no seed beyond kMaxSeed. Throws SpecError naming the key.
 void validate(const ExperimentSpec& spec);
 
 // Each CORe50 run of data.runs times each of `seeds`, runs outer. The i-th seed (from 0) has run.seed, train.seed

@@ -1,0 +1,360 @@
+#include "ile/experiment/runner.h"
+
+#include "ile/data/clock.h"
+#include "ile/dist/jobs.h"
+#include "ile/dist/world.h"
+#include "ile/eval/metrics.h"
+#include "ile/io/atomic_file.h"
+#include "ile/io/checkpoint.h"
+#include "ile/io/report.h"
+#include "ile/io/results.h"
+#include "ile/io/run_folder.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <exception>
+#include <fstream>
+#include <optional>
+
+namespace ile::experiment {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// Linux resets a process's peak RSS when "5" is written to clear_refs, so each variant gets its own peak.
+void reset_peak_rss() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+double peak_rss_mb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;  // in kB
+  return 0;
+}
+
+// Where a run writes its checkpoints and, when resuming, the one it continues from.
+struct Checkpointing {
+  io::CheckpointFolder folder;
+  std::size_t every = 1;
+  nlohmann::json config;  // the spec, stored in each checkpoint
+  std::optional<io::Checkpoint> resume;
+};
+
+VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display,
+                 Checkpointing* checkpointing) {
+  reset_peak_rss();
+  const std::string variant = spec.variant.name();
+  Pipeline p = build_pipeline(spec, stream);
+  learner::Learner& learner = *p.learner;
+  train::TwoPhaseFinetuner* finetuner = p.updater.get();
+  if (p.softmax && checkpointing) {
+    if (checkpointing->resume) throw SpecError("resume", "the softmax baseline has no checkpoints");
+    spdlog::warn("the softmax baseline writes no checkpoints");
+    checkpointing = nullptr;
+  }
+  eval::RunRecord resumed;
+  if (checkpointing && checkpointing->resume) {
+    io::restore_checkpoint(*checkpointing->resume, learner, finetuner);
+    resumed = checkpointing->resume->record;
+  }
+
+  const data::Stream& learned = *p.stream;
+  const eval::TestSchedule schedule = test_schedule(spec);
+  spdlog::info("{}: {}, descriptor {}", variant, learned.description, p.descriptor->summary());
+  const std::size_t steps = learned.train_batches.size();
+  display.begin(p, spec, schedule, resumed.steps.size());
+  VariantRun run{variant, {}, p.descriptor->summary(), 0, 0};
+  run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
+    display.step_done();
+    std::string training = fmt::format("describe {:.2f} s, insert {:.2f} s", s.train.describe, s.train.insert);
+    if (finetuner) {
+      const train::FinetuneTimings& t = finetuner->last_timings();
+      training += fmt::format(", finetune {:.1f} s (features {:.1f}, head {:.1f}, all layers {:.1f}), re-embed {:.1f} s",
+                              s.train.update, t.features, t.head, t.all, s.train.reembed);
+    }
+    const std::string tested =
+        s.test_subsample > 1 ? fmt::format(" (every {}th test sample)", s.test_subsample) : std::string();
+    spdlog::info("{} step {}/{}: {} samples, {} labels seen, accuracy {:.2f}%{}, {} clusters, {:.1f} MB stored ({}, test {:.2f} s)",
+                 variant, s.step, steps, s.seen_samples, s.seen_labels, 100 * s.evaluation.accuracy, tested,
+                 s.clusters, s.stored_bytes / 1e6, training,
+                 s.evaluation.describe_seconds + s.evaluation.predict_seconds);
+    if (s.subsampled)
+      spdlog::info("{} step {}/{}: on every {}th test sample {:.2f}%", variant, s.step, steps, schedule.subsample,
+                   100 * s.subsampled->accuracy);
+    if (checkpointing && checkpointing->every > 0 &&
+        (s.step % checkpointing->every == 0 || static_cast<std::size_t>(s.step) == steps)) {
+      const auto start = std::chrono::steady_clock::now();
+      const fs::path file = checkpointing->folder.save(
+          io::capture_checkpoint(learner, finetuner, checkpointing->config, variant, learned.label_names, so_far));
+      spdlog::info("checkpoint {} ({:.1f} MB, {:.2f} s)", file.string(), fs::file_size(file) / 1e6,
+                   seconds_since(start));
+    }
+  }, schedule, std::move(resumed), display.test_progress());
+  run.network_mb = network_mb(p);
+  run.peak_rss_mb = peak_rss_mb();
+  return run;
+}
+
+// Logs "repetition i/N: run 3 seed 5 (run.seed ..., train.seed ..., data.seed ...)" when there are several.
+void log_repetition(const ExperimentSpec& spec, std::size_t i, std::size_t count, const ExperimentSpec& one) {
+  if (count > 1)
+    spdlog::info("repetition {}/{}: {} (run.seed {}, train.seed {}, data.seed {})", i + 1, count,
+                 repetition_name(spec, one), one.seed, one.train.finetune.seed, one.data.fashion.seed);
+}
+
+std::string differences_list(const std::vector<std::string>& differences) {
+  std::string list;
+  for (const std::string& difference : differences) list += "\n  " + difference;
+  return list;
+}
+
+// What run_one checks of its locked output_dir before it learns: a `checkpoints` path it can write, and that a
+// fresh run replaces an earlier one only with overwrite. `resume_folder` is what --resume takes to continue this
+// run (output_dir, or the parent folder of the repetitions).
+void require_usable(const io::RunFolder& folder, const RunRequest& r, const fs::path& resume_folder) {
+  const ExperimentSpec& c = r.spec;
+  if (const fs::path checkpoints = c.output_dir / "checkpoints";
+      c.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
+    throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
+                             "move it away or give --checkpoint.every 0");
+  if (r.resume || r.overwrite) return;
+  if (const std::vector<fs::path> earlier = folder.earlier_run_files(); !earlier.empty())
+    throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
+                             earlier.front().lexically_relative(c.output_dir).string() +
+                             (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
+                             "): give --resume " + resume_folder.string() +
+                             " to continue it, --overwrite to replace it, or another output.dir");
+}
+
+nlohmann::json run_one(const RunRequest& r, const fs::path& resume_folder, RunDisplay& display) {
+  const ExperimentSpec& c = r.spec;
+  // Everything that can be checked before the run is, so that a bad input fails before anything is written.
+  const data::Stream stream = load_stream(c);
+  // Of several ranks only rank 0 writes (and locks output_dir); the others read a checkpoint to resume.
+  const bool writes = dist::world().is_root();
+  std::optional<io::RunFolder> folder;
+  if (writes) {
+    folder.emplace(c.output_dir);
+    require_usable(*folder, r, resume_folder);
+  }
+  Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
+                              writes ? c.checkpoint_every : 0, nlohmann::json(c), std::nullopt};
+  if (r.resume) {
+    auto found = checkpointing.folder.newest_valid([](const fs::path& file, const std::string& why) {
+      spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
+    });
+    if (!found) throw std::runtime_error("no valid checkpoint in " + checkpointing.folder.dir().string());
+    const std::vector<std::string> differences =
+        io::result_changing_differences(found->second.config, checkpointing.config);
+    if (!differences.empty())
+      throw std::runtime_error("refusing to resume from " + found->first.string() +
+                               ": the config differs in what changes results (checkpoint -> now):" +
+                               differences_list(differences));
+    spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
+    checkpointing.resume = std::move(found->second);
+    // A failed resumed run must leave no results.json behind: the one there may be of an earlier end.
+    if (writes) fs::remove(c.output_dir / "results.json");
+  } else if (writes && r.overwrite && !folder->earlier_run_files().empty()) {
+    spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder->remove_earlier_run(),
+                 c.output_dir.string());
+  }
+  const VariantRun run = learn(stream, c, display, &checkpointing);
+  if (!writes) return {};
+  const nlohmann::json context = {{"config", checkpointing.config},
+                                  {"stream", stream.description},
+                                  {"descriptor", run.descriptor},
+                                  {"memory", memory_table(run)},
+                                  {"runtime", r.runtime}};
+  nlohmann::json results =
+      io::write_run_outputs(c.output_dir, run.record, context, run.variant + " - " + stream.description);
+  const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
+  const auto percent = [](const std::optional<double>& v) -> std::string {
+    return v ? fmt::format("{:.2f}%", 100 * *v) : "–";
+  };
+  spdlog::info("final accuracy {:.2f}% (average over experiences {}, forgetting {}, BWT {}) after {} steps in "
+               "{:.1f} s; wrote {}",
+               run.record.steps.empty() ? 0.0 : 100 * run.record.steps.back().evaluation.accuracy,
+               percent(figures.average_accuracy), percent(figures.forgetting), percent(figures.bwt),
+               run.record.steps.size(), run.record.seconds, (c.output_dir / "results.json").string());
+  return results;
+}
+
+// A repetition's results.json from an earlier run, refused (naming it) unless it ran what `one` would run.
+nlohmann::json finished_repetition(const ExperimentSpec& one) {
+  const fs::path file = one.output_dir / "results.json";
+  nlohmann::json results = io::read_json_file(file);
+  try {
+    io::run_summary(results);
+    const std::vector<std::string> differences =
+        io::result_changing_differences(results.at("config"), nlohmann::json(one));
+    if (!differences.empty())
+      throw std::runtime_error("it ran another config than this command gives (then -> now):" +
+                               differences_list(differences));
+  } catch (const std::exception& e) {
+    throw std::runtime_error(file.string() + ": " + e.what());
+  }
+  return results;
+}
+
+}  // namespace
+
+VariantRun run_variant(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display) {
+  return learn(stream, spec, display, nullptr);
+}
+
+nlohmann::json memory_table(const VariantRun& run) {
+  const double stored = run.record.steps.empty() ? 0.0 : run.record.steps.back().stored_bytes / 1e6;
+  return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
+}
+
+nlohmann::json run_experiment(const RunRequest& request, dist::World& sharing, RunDisplay& display) {
+  const ExperimentSpec& c = request.spec;
+  // In data mode only rank 0 writes; in jobs mode each rank writes the repetitions it learns, and rank 0 of the
+  // sharing world merges.
+  const bool merges = dist::world().is_root() && sharing.is_root();
+  std::vector<RunRequest> runs;
+  for (const ExperimentSpec& spec : repetitions(c)) runs.push_back({spec, false, false, request.runtime});
+  std::vector<nlohmann::json> finished(runs.size());
+  std::vector<std::string> names;
+  if (runs.size() == 1) {
+    runs[0] = request;  // learns in output_dir itself, and resuming needs its checkpoint
+    names.push_back("the run");
+  }
+  // Of several, every repetition's folder is checked, and a finished one read back, before the first learns. The
+  // ranks that share the jobs wait for rank 0's checks, so that none locks a folder that rank 0 is checking, and
+  // a refusal on rank 0 stops every rank.
+  std::exception_ptr failed;
+  std::string refusal;
+  try {
+    for (std::size_t i = 0; runs.size() > 1 && i < runs.size(); ++i) {
+      RunRequest& one = runs[i];
+      names.push_back(repetition_name(c, one.spec));
+      one.spec.output_dir = repetition_folder(c.output_dir, c, one.spec);
+      one.overwrite = request.overwrite;
+      if (request.resume) {  // a finished one is read back, one with a checkpoint continues, others start
+        if (fs::exists(one.spec.output_dir / "results.json")) {
+          finished[i] = finished_repetition(one.spec);
+          continue;
+        }
+        if (!io::CheckpointFolder(one.spec.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
+          one.resume = true;
+        else
+          one.overwrite = true;  // interrupted before its first checkpoint: leftovers of that start are replaced
+      }
+      if (merges) require_usable(io::RunFolder(one.spec.output_dir), one, c.output_dir);
+    }
+  } catch (const std::exception& e) {
+    failed = std::current_exception();
+    refusal = e.what();
+  }
+  const std::vector<std::string> refusals = sharing.all_gather_text("runs/checked", refusal);
+  if (failed) std::rethrow_exception(failed);
+  if (!refusals.front().empty()) throw std::runtime_error("rank 0 refused the run: " + refusals.front());
+  dist::JobQueue queue(sharing, "runs", names);
+  while (const std::optional<std::size_t> job = queue.take()) {
+    nlohmann::json results = finished[*job];
+    if (!results.is_null()) {
+      spdlog::info("repetition {}/{}: {}: finished earlier, reading {}", *job + 1, runs.size(), names[*job],
+                   (runs[*job].spec.output_dir / "results.json").string());
+    } else {
+      log_repetition(c, *job, runs.size(), runs[*job].spec);  // in jobs mode `ile launch` prefixes the rank
+      results = run_one(runs[*job], c.output_dir, display);
+    }
+    queue.finish(*job, results.dump());
+  }
+  if (!merges) return {};
+  const std::vector<std::string> texts = queue.results();
+  const nlohmann::json last = nlohmann::json::parse(texts.back());
+  if (runs.size() == 1) return last;
+  const std::string variant = c.variant.name();
+  io::ComparedRun compared{variant, {}};
+  for (const std::string& text : texts) compared.seeds.push_back(io::run_summary(nlohmann::json::parse(text)));
+  const bool data_runs = c.data.runs.size() > 1;
+  const std::string stem = data_runs ? "runs" : "seeds";
+  std::string over = data_runs ? std::to_string(c.data.runs.size()) + " runs" : "";
+  if (c.seeds > 1) over += (data_runs ? " x " : "") + std::to_string(c.seeds) + " seeds";
+  const std::string title = variant + " over " + over + " - " + last.value("stream", "");
+  io::write_comparison(c.output_dir, stem, {compared}, title, stem + ".png", "");
+  spdlog::info("wrote {}", (c.output_dir / (stem + ".md")).string());
+  return last;
+}
+
+void run_ablation(const ExperimentSpec& c, const std::vector<std::string>& variants, const dist::World& sharing,
+                  RunDisplay& display) {
+  // The jobs are (repetition, variant) in the order one process runs them; in jobs mode each rank runs the ones
+  // it takes and writes their folders, and rank 0 writes the comparison from every job's results.json. In data
+  // mode only rank 0 writes; in jobs mode the process's world is of one and each rank writes its jobs.
+  const bool writes = dist::world().is_root();
+  std::vector<ExperimentSpec> runs = repetitions(c);
+  std::vector<std::string> jobs;
+  for (const ExperimentSpec& run : runs)
+    for (const std::string& variant : variants)
+      jobs.push_back(runs.size() == 1 ? variant : variant + " " + repetition_name(c, run));
+  if (writes && sharing.is_root()) fs::remove(c.output_dir / "ablation.md");
+  dist::JobQueue queue(sharing, "ablate", jobs);
+  std::optional<std::size_t> loaded;  // the repetition whose stream is in `stream`
+  std::optional<data::Stream> stream;
+  while (const std::optional<std::size_t> job = queue.take()) {
+    const std::size_t i = *job / variants.size(), v = *job % variants.size();
+    ExperimentSpec& one = runs[i];
+    if (loaded != i) {
+      log_repetition(c, i, runs.size(), one);
+      stream = load_stream(one);
+      loaded = i;
+    }
+    if (sharing.size() > 1) spdlog::info("job {}/{}: {}", *job + 1, jobs.size(), jobs[*job]);
+    one.variant = Variant::parse(variants[v]);
+    const VariantRun run = run_variant(*stream, one, display);
+    nlohmann::json results;
+    if (writes) {
+      ExperimentSpec written = one;
+      written.output_dir = repetition_folder(c.output_dir / variants[v], c, one);
+      const nlohmann::json context = {{"config", written},
+                                      {"stream", stream->description},
+                                      {"descriptor", run.descriptor},
+                                      {"memory", memory_table(run)}};
+      results = io::write_run_outputs(written.output_dir, run.record, context,
+                                      run.variant + " - " + stream->description);
+    }
+    queue.finish(*job, results.dump());
+  }
+  if (!writes || !sharing.is_root()) return;
+  std::vector<io::ComparedRun> compared;
+  for (const std::string& variant : variants) compared.push_back({variant, {}});
+  const std::vector<std::string> texts = queue.results();
+  std::string description;
+  for (std::size_t job = 0; job < texts.size(); ++job) {
+    const nlohmann::json results = nlohmann::json::parse(texts[job]);
+    compared[job % variants.size()].seeds.push_back(io::run_summary(results));
+    description = results.value("stream", "");
+  }
+  io::write_comparison(c.output_dir, "ablation", compared, "ablation: " + description, "accuracy.png", "time.png");
+  spdlog::info("wrote {}", (c.output_dir / "ablation.md").string());
+}
+
+void run_forgetting(const ExperimentSpec& c, RunDisplay& display) {
+  fs::remove(c.output_dir / "forgetting.md");
+  const std::vector<ForgettingProbe>& probes = forgetting_probes();
+  std::vector<io::ComparedRun> compared;
+  for (const ForgettingProbe& probe : probes) compared.push_back({probe.name, {}});
+  const std::vector<ExperimentSpec> runs = repetitions(c);
+  std::string description;
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    log_repetition(c, i, runs.size(), runs[i]);
+    const data::Stream stream = load_stream(runs[i]);
+    description = stream.description;
+    for (std::size_t p = 0; p < probes.size(); ++p) {
+      ExperimentSpec one = runs[i];
+      one.variant = probes[p].variant;
+      const VariantRun run = run_variant(stream, one, display);
+      compared[p].seeds.push_back(io::run_summary(io::results_json(run.record, {{"memory", memory_table(run)}})));
+    }
+  }
+  io::write_comparison(c.output_dir, "forgetting", compared, "catastrophic forgetting: " + description,
+                       "forgetting.png", "");
+  spdlog::info("wrote {}", (c.output_dir / "forgetting.md").string());
+}
+
+}  // namespace ile::experiment
