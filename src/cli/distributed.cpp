@@ -18,7 +18,6 @@
 #include <filesystem>
 #include <csignal>
 #include <cstring>
-#include <map>
 #include <memory>
 #include <optional>
 #include <stdexcept>

@@ -10,7 +10,6 @@
 
 #include <spdlog/spdlog.h>
 
-#include <algorithm>
 #include <memory>
 #include <type_traits>
 
@@ -20,13 +19,25 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// A flag that sets a named value (a variant, a policy, ...) through its parser, offering its names.
+// A flag that sets a named value (a variant, a policy, ...) through its parser, which also judges the text (and
+// takes what configs before the typed spec recorded, such as dist.mode 0 or 1); --help offers the names.
 template <typename T, typename Parse>
 void add_named_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field, Parse parse,
                       const std::string& shown) {
+  std::string offered;
+  for (const std::string& choice : key.choices) offered += (offered.empty() ? "{" : ",") + choice;
   command.add_option_function<std::string>(names, [&field, parse](const std::string& text) { field = parse(text); },
                                            key.help)
-      ->check(CLI::IsMember(key.choices))
+      ->check(CLI::Validator(
+          [parse](const std::string& text) {
+            try {
+              parse(text);
+              return std::string();
+            } catch (const std::invalid_argument& e) {
+              return std::string(e.what());
+            }
+          },
+          offered + "}"))
       ->default_str(shown);
 }
 
@@ -81,7 +92,7 @@ void add_key_options(CLI::App& command, experiment::ExperimentSpec& spec, KeySec
          (aliases == DataAliases::core50 && (name == "filelists" || name == "scenario" || name == "run"))))
       names += ",--" + name;
     if constexpr (std::is_same_v<std::decay_t<decltype(field)>, int>) {
-      if (&field == &spec.threads) {  // "auto" too
+      if (&field == &spec.threads) {  // "auto" too, with the help of every command's --threads
         add_threads_option(command, field, names);
         return;
       }
@@ -145,19 +156,21 @@ ExperimentOptions resolve_resume(const CLI::App& command, const ExperimentOption
 
 nlohmann::json run_experiment(const CLI::App& command, const ExperimentOptions& given) {
   const ExperimentOptions o = resolve_resume(command, given);
-  const experiment::ExperimentSpec& c = o.spec;
-  const std::unique_ptr<dist::World> sharing = join_world(command, c);
-  const int threads = configure_threads(c.threads);
+  const std::unique_ptr<dist::World> sharing = join_world(command, o.spec);
   std::string name = command.get_name();  // "run", or "bench core50"
   for (const CLI::App* parent = command.get_parent(); parent != nullptr && parent->get_parent() != nullptr;
        parent = parent->get_parent())
     name = parent->get_name() + " " + name;
-  spdlog::info("ile {}: {} thread(s){}{}, output in {}", name, threads,
-               threads_follow_load() ? " (auto: following the load)" : "",
-               dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
-               c.output_dir.string());
+  const auto prepare = [name](const experiment::ExperimentSpec& one) {
+    const int threads = configure_threads(one.threads);
+    spdlog::info("ile {}: {} thread(s){}{}, output in {}", name, threads,
+                 threads_follow_load() ? " (auto: following the load)" : "",
+                 dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
+                 one.output_dir.string());
+    return runtime_json(threads);
+  };
   ProgressDisplay display(o.quiet || !dist::world().is_root());
-  return experiment::run_experiment({c, !o.resume.empty(), o.overwrite, runtime_json(threads)}, *sharing, display);
+  return experiment::run_experiment({o.spec, !o.resume.empty(), o.overwrite, prepare}, *sharing, display);
 }
 
 }  // namespace ile::cli

@@ -208,8 +208,10 @@ std::vector<StepPlan> step_plans(const data::Stream& learned, const experiment::
 
 void ProgressDisplay::begin(experiment::Pipeline& p, const experiment::ExperimentSpec& spec,
                             const eval::TestSchedule& schedule, std::size_t first_step) {
+  progress_.reset();  // before the line it is on
+  ProgressLine& line = line_.emplace(quiet_);
   RunProgress& progress =
-      progress_.emplace(line_, spec.variant.name(), step_plans(*p.stream, p, spec.variant, schedule, first_step),
+      progress_.emplace(line, spec.variant.name(), step_plans(*p.stream, p, spec.variant, schedule, first_step),
                         first_step, p.finetune.head_epochs, p.finetune.all_epochs);
   p.learner->set_progress({progress.reporter(RunPhase::describe), progress.reporter(RunPhase::reembed)});
   if (p.updater)

@@ -87,18 +87,19 @@ class RunProgress {
   std::chrono::steady_clock::time_point last_time_;
 };
 
-// The RunDisplay of the commands that learn: a RunProgress on a ProgressLine for each run begun.
+// The RunDisplay of the commands that learn: a RunProgress on a ProgressLine of its own for each run begun.
 class ProgressDisplay : public experiment::RunDisplay {
  public:
-  explicit ProgressDisplay(bool quiet) : line_(quiet) {}
+  explicit ProgressDisplay(bool quiet) : quiet_(quiet) {}
   void begin(experiment::Pipeline& pipeline, const experiment::ExperimentSpec& spec,
              const eval::TestSchedule& schedule, std::size_t first_step) override;
   data::Progress test_progress() override;
   void step_done() override;
 
  private:
-  ProgressLine line_;
-  std::optional<RunProgress> progress_;
+  bool quiet_;
+  std::optional<ProgressLine> line_;
+  std::optional<RunProgress> progress_;  // on line_
 };
 
 }  // namespace ile::cli

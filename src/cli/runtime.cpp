@@ -182,9 +182,7 @@ void adapt_threads() {
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name) {
   const CLI::Validator counts = count_within(0, 1024);
   return command
-      .add_option(name, threads,
-                  "compute threads for LibTorch, OpenMP and BLAS (0 = $OMP_NUM_THREADS if set, else all cores; "
-                  "auto = the cores other processes leave idle, followed during the run)")
+      .add_option(name, threads, experiment::kThreadsHelp)
       ->capture_default_str()
       ->transform(CLI::Validator(
           [counts](std::string& value) {

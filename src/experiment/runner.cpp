@@ -160,13 +160,14 @@ nlohmann::json run_one(const RunRequest& r, const fs::path& resume_folder, RunDi
     spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder->remove_earlier_run(),
                  c.output_dir.string());
   }
+  const nlohmann::json runtime = r.prepare ? r.prepare(c) : nlohmann::json::object();
   const VariantRun run = learn(stream, c, display, &checkpointing);
   if (!writes) return {};
   const nlohmann::json context = {{"config", checkpointing.config},
                                   {"stream", stream.description},
                                   {"descriptor", run.descriptor},
                                   {"memory", memory_table(run)},
-                                  {"runtime", r.runtime}};
+                                  {"runtime", runtime}};
   nlohmann::json results =
       io::write_run_outputs(c.output_dir, run.record, context, run.variant + " - " + stream.description);
   const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
@@ -215,16 +216,16 @@ nlohmann::json run_experiment(const RunRequest& request, dist::World& sharing, R
   // sharing world merges.
   const bool merges = dist::world().is_root() && sharing.is_root();
   std::vector<RunRequest> runs;
-  for (const ExperimentSpec& spec : repetitions(c)) runs.push_back({spec, false, false, request.runtime});
+  for (const ExperimentSpec& spec : repetitions(c)) runs.push_back({spec, false, false, request.prepare});
   std::vector<nlohmann::json> finished(runs.size());
   std::vector<std::string> names;
   if (runs.size() == 1) {
     runs[0] = request;  // learns in output_dir itself, and resuming needs its checkpoint
     names.push_back("the run");
   }
-  // Of several, every repetition's folder is checked, and a finished one read back, before the first learns. The
-  // ranks that share the jobs wait for rank 0's checks, so that none locks a folder that rank 0 is checking, and
-  // a refusal on rank 0 stops every rank.
+  // Of several, every repetition's folder is checked, and a finished one read back, before the first learns. In
+  // jobs mode the ranks wait for rank 0's checks, so that none locks a folder that rank 0 is checking, and a
+  // refusal on rank 0 stops them all (in data mode `sharing` is of one: only rank 0 checks, and writes).
   std::exception_ptr failed;
   std::string refusal;
   try {
@@ -249,9 +250,9 @@ nlohmann::json run_experiment(const RunRequest& request, dist::World& sharing, R
     failed = std::current_exception();
     refusal = e.what();
   }
-  const std::vector<std::string> refusals = sharing.all_gather_text("runs/checked", refusal);
+  const std::vector<std::string> checked = sharing.all_gather_text("runs/checked", failed ? "refused: " + refusal : "ok");
   if (failed) std::rethrow_exception(failed);
-  if (!refusals.front().empty()) throw std::runtime_error("rank 0 refused the run: " + refusals.front());
+  if (checked.front() != "ok") throw std::runtime_error("rank 0 " + checked.front());
   dist::JobQueue queue(sharing, "runs", names);
   while (const std::optional<std::size_t> job = queue.take()) {
     nlohmann::json results = finished[*job];

@@ -41,8 +41,14 @@ TEST(Runner, WritesTheRunThatRunVariantLearns) {
   ile::TempDir dir("ile-test-runner");
   const ExperimentSpec spec = small_run(dir.path() / "run");
   ile::experiment::NoDisplay display;
+  std::vector<fs::path> prepared;  // each repetition's output_dir, as it starts
+  const auto prepare = [&prepared](const ExperimentSpec& one) {
+    prepared.push_back(one.output_dir);
+    return nlohmann::json{{"threads", 1}};
+  };
   const nlohmann::json results =
-      ile::experiment::run_experiment({spec, false, false, {{"threads", 1}}}, ile::dist::world(), display);
+      ile::experiment::run_experiment({spec, false, false, prepare}, ile::dist::world(), display);
+  EXPECT_EQ(prepared, std::vector<fs::path>{spec.output_dir});
   EXPECT_EQ(results, ile::io::read_json_file(spec.output_dir / "results.json"));
   EXPECT_TRUE(fs::exists(spec.output_dir / "steps.csv"));
   EXPECT_EQ(results.at("runtime").at("threads"), 1);
@@ -85,14 +91,23 @@ TEST(Runner, RepetitionsGoToTheirFoldersAndAreCompared) {
   ExperimentSpec spec = small_run(dir.path() / "seeds");
   spec.seeds = 2;
   ile::experiment::NoDisplay display;
-  const nlohmann::json last = ile::experiment::run_experiment({spec, false, false, {}}, ile::dist::world(), display);
+  std::vector<fs::path> prepared;
+  const auto prepare = [&prepared](const ExperimentSpec& one) {
+    prepared.push_back(one.output_dir);
+    return nlohmann::json::object();
+  };
+  const nlohmann::json last =
+      ile::experiment::run_experiment({spec, false, false, prepare}, ile::dist::world(), display);
+  EXPECT_EQ(prepared, (std::vector<fs::path>{spec.output_dir / "seed-0", spec.output_dir / "seed-1"}));
   EXPECT_EQ(last.at("config").at("run").at("seed"), 1);
   EXPECT_EQ(last, ile::io::read_json_file(spec.output_dir / "seed-1" / "results.json"));
   EXPECT_TRUE(fs::exists(spec.output_dir / "seed-0" / "results.json"));
   EXPECT_TRUE(fs::exists(spec.output_dir / "seeds.md"));
   // Resuming a finished set reads both back.
-  const nlohmann::json again = ile::experiment::run_experiment({spec, true, false, {}}, ile::dist::world(), display);
+  const nlohmann::json again =
+      ile::experiment::run_experiment({spec, true, false, prepare}, ile::dist::world(), display);
   EXPECT_EQ(again, last);
+  EXPECT_EQ(prepared.size(), 2u);  // nothing learned again
 }
 
 TEST(Runner, TheAblationWritesEachVariantAndTheComparison) {

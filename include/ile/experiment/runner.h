@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cstddef>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -31,6 +32,7 @@ class RunDisplay {
   virtual data::Progress test_progress() = 0;
   // After a step's last phase, before the step is logged.
   virtual void step_done() = 0;
+  // Runs are begun one at a time; a run's pipeline, and the callbacks it was given, end with the run.
 };
 
 // Shows nothing: for tests, and for ranks that do not print.
@@ -63,7 +65,10 @@ struct RunRequest {
   bool resume = false;
   // Start afresh in an output_dir that holds an earlier run, removing that run's files; else that is refused.
   bool overwrite = false;
-  nlohmann::json runtime;  // the process settings that results.json records
+  // Called as each repetition starts to learn, once its folder is checked: sets the process up for it (the
+  // command line sets the threads and logs where the run writes) and returns the process settings that its
+  // results.json records as "runtime".
+  std::function<nlohmann::json(const ExperimentSpec& one)> prepare;
 };
 
 // Learns spec.variant on data.source's stream and writes results.json, steps.csv and accuracy.png (and

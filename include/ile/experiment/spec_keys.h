@@ -42,6 +42,11 @@ struct Key {
 // The largest data.run.
 inline constexpr double kMaxDataRun = 1e6;
 
+// run.threads, and every command's --threads.
+inline constexpr const char* kThreadsHelp =
+    "compute threads for LibTorch, OpenMP and BLAS (0 = $OMP_NUM_THREADS if set, else all cores; auto = the cores "
+    "other processes leave idle, followed during the run)";
+
 // data.run as text: "3", "0-9" or "0,3,5-7", distinct runs in the order given; throws std::invalid_argument.
 std::vector<int> parse_data_runs(const std::string& text);
 DistSpec::Mode parse_mode(const std::string& name);  // "data" or "jobs"
@@ -153,12 +158,7 @@ void for_each_key(Spec& s, Visit&& visit) {
             {0, 1e30}},
         s.memory.unknown_distance);
   visit(Key{"run", "seed", "seed of the random memory policy and of a CNN's random init", seed}, s.seed);
-  // -1 is `auto` (cli::kAutoThreads)
-  visit(Key{"run", "threads",
-            "compute threads for LibTorch, OpenMP and BLAS (0 = $OMP_NUM_THREADS if set, else all cores; "
-            "auto = the cores other processes leave idle, followed during the run)",
-            {-1, 1024}},
-        s.threads);
+  visit(Key{"run", "threads", kThreadsHelp, {-1, 1024}}, s.threads);  // -1 is `auto` (cli::kAutoThreads)
   visit(Key{"checkpoint", "every",
             "ile run / bench core50: write a checkpoint after every n batches and after the last (0 = never)",
             {0, 1e9}},
