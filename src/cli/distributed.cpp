@@ -1,8 +1,9 @@
 #include "distributed.h"
 #include "experiment.h"
 
-#include "ile/io/checkpoint.h"
 #include "runtime.h"
+
+#include "ile/experiment/runner.h"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
@@ -34,47 +35,19 @@ void add_dist_options(CLI::App& command, experiment::ExperimentSpec& spec) {
 }
 
 std::unique_ptr<dist::World> join_world(const CLI::App& command, const experiment::ExperimentSpec& spec) {
-  experiment::validate(spec);  // before the config is recorded or sent to other ranks
-  const experiment::DistSpec& options = spec.dist;
-  const nlohmann::json config = spec;
-  const dist::WorldConfig& flags = options.world;
+  const dist::WorldConfig& flags = spec.dist.world;
   dist::WorldConfig world = dist::from_environment(flags);
   // A flag given on the command line wins over the environment.
   if (command.get_option("--dist.world_size")->count() > 0) world.world_size = flags.world_size;
   if (command.get_option("--dist.rank")->count() > 0) world.rank = flags.rank;
   if (command.get_option("--dist.master_addr")->count() > 0) world.master_addr = flags.master_addr;
   if (command.get_option("--dist.master_port")->count() > 0) world.master_port = flags.master_port;
-  if (world.rank >= world.world_size)
-    throw CLI::ValidationError("--dist.rank", "rank " + std::to_string(world.rank) + " is not in a world of " +
-                                                  std::to_string(world.world_size));
-  const bool jobs = options.mode == experiment::DistSpec::Mode::jobs;
-  if (world.world_size == 1) return dist::connect(world);
-  spdlog::info("rank {} of {}: joining the world at {}:{} (timeout {} s){}", world.rank, world.world_size,
-               world.master_addr, world.master_port, world.timeout_seconds, jobs ? " to share jobs" : "");
-  // In data mode the world becomes the process's; in jobs mode each job runs in a world of one.
-  std::unique_ptr<dist::World> shared = dist::connect(jobs ? world : dist::WorldConfig{});
-  if (!jobs) dist::join(world);
-  dist::World& joined = jobs ? *shared : dist::world();
-  // dist.mode cannot change results, but ranks that share the work in different ways would wait for each other.
-  const std::string mode = jobs ? "jobs" : "data";
-  const std::vector<std::string> modes = joined.all_gather_text("mode", mode);
-  const std::vector<std::string> configs = joined.all_gather_text("config", config.dump());
-  std::string refused;
-  for (int r = 1; r < world.world_size; ++r) {
-    std::vector<std::string> differences =
-        io::result_changing_differences(nlohmann::json::parse(configs[0]), nlohmann::json::parse(configs[r]));
-    if (modes[r] != modes[0]) differences.push_back("dist.mode: " + modes[0] + " -> " + modes[r]);
-    if (differences.empty()) continue;
-    refused += "\n  rank " + std::to_string(r) + ":";
-    for (const std::string& difference : differences) refused += "\n    " + difference;
-  }
-  if (!refused.empty())
-    throw std::runtime_error("dist: ranks must run the same config; these differ from rank 0's (rank 0 -> rank r):" +
-                             refused);
+  std::unique_ptr<dist::World> sharing = experiment::join_world(spec, world);
+  if (world.world_size == 1) return sharing;
   // Of one experiment run together, rank 0 tells the story; jobs are each rank's own.
-  if (world.rank > 0 && !jobs) spdlog::set_level(spdlog::level::warn);
+  if (!dist::world().is_root()) spdlog::set_level(spdlog::level::warn);
   spdlog::info("rank 0 of {}: all ranks joined with the same config", world.world_size);
-  return shared;
+  return sharing;
 }
 
 namespace {

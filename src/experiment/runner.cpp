@@ -4,6 +4,7 @@
 #include "ile/dist/jobs.h"
 #include "ile/dist/world.h"
 #include "ile/eval/metrics.h"
+#include "ile/experiment/spec_keys.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/checkpoint.h"
 #include "ile/io/report.h"
@@ -200,6 +201,37 @@ nlohmann::json finished_repetition(const ExperimentSpec& one) {
 }
 
 }  // namespace
+
+std::unique_ptr<dist::World> join_world(const ExperimentSpec& spec, const dist::WorldConfig& world) {
+  validate(spec);  // before the config is recorded or sent to other ranks
+  if (world.rank >= world.world_size)
+    throw SpecError("dist.rank", "rank " + std::to_string(world.rank) + " is not in a world of " +
+                                     std::to_string(world.world_size));
+  const bool jobs = spec.dist.mode == DistSpec::Mode::jobs;
+  if (world.world_size == 1) return dist::connect(world);
+  spdlog::info("rank {} of {}: joining the world at {}:{} (timeout {} s){}", world.rank, world.world_size,
+               world.master_addr, world.master_port, world.timeout_seconds, jobs ? " to share jobs" : "");
+  // In data mode the world becomes the process's; in jobs mode each job runs in a world of one.
+  std::unique_ptr<dist::World> shared = dist::connect(jobs ? world : dist::WorldConfig{});
+  if (!jobs) dist::join(world);
+  dist::World& joined = jobs ? *shared : dist::world();
+  // dist.mode cannot change results, but ranks that share the work in different ways would wait for each other.
+  const std::vector<std::string> modes = joined.all_gather_text("mode", mode_name(spec.dist.mode));
+  const std::vector<std::string> configs = joined.all_gather_text("config", nlohmann::json(spec).dump());
+  std::string refused;
+  for (int r = 1; r < world.world_size; ++r) {
+    std::vector<std::string> differences =
+        io::result_changing_differences(nlohmann::json::parse(configs[0]), nlohmann::json::parse(configs[r]));
+    if (modes[r] != modes[0]) differences.push_back("dist.mode: " + modes[0] + " -> " + modes[r]);
+    if (differences.empty()) continue;
+    refused += "\n  rank " + std::to_string(r) + ":";
+    for (const std::string& difference : differences) refused += "\n    " + difference;
+  }
+  if (!refused.empty())
+    throw std::runtime_error("dist: ranks must run the same config; these differ from rank 0's (rank 0 -> rank r):" +
+                             refused);
+  return shared;
+}
 
 VariantRun run_variant(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display) {
   return learn(stream, spec, display, nullptr);

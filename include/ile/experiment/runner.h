@@ -8,11 +8,13 @@
 
 #include <cstddef>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace ile::dist {
 class World;
+struct WorldConfig;
 }
 
 // Running what an ExperimentSpec describes: one variant on one stream, a run with its repetitions, checkpoints
@@ -50,6 +52,14 @@ struct VariantRun {
   double network_mb = 0;   // parameters of a CNN descriptor (thesis Table 8.4), 0 for static ones
   double peak_rss_mb = 0;  // of this variant's run
 };
+
+// Checks `spec` (validate), then joins `world` (spec.dist.world as torchrun's environment and the command line
+// resolve it) in spec.dist.mode, and compares every rank's spec with rank 0's: a rank that would compute something
+// else is refused on every rank, naming the rank and the differing keys. Returns the world that the jobs are
+// shared in (a dist::JobQueue's): in jobs mode the joined one, the process's dist::world() staying a world of
+// one; in data mode a world of one (every rank runs every job), the joined world becoming the process's. A world
+// of one joins nothing.
+std::unique_ptr<dist::World> join_world(const ExperimentSpec& spec, const dist::WorldConfig& world);
 
 // Learns `stream` as spec.variant through build_pipeline, logging one line per step. Writes nothing.
 VariantRun run_variant(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display);
