@@ -101,9 +101,12 @@ Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream) 
   p.memory.n_updates = spec.memory.n_updates;
   if (spec.memory.unknown_distance > 0) p.memory.unknown_distance = static_cast<float>(spec.memory.unknown_distance);
   p.memory.seed = spec.seed;
-  if (v.softmax()) p.softmax = std::make_unique<train::SoftmaxRegression>(spec.train.finetune);
-  p.learner = std::make_unique<learner::Learner>(*p.descriptor, p.memory, p.updater.get(), v.retrains_on,
-                                                 p.softmax.get());
+  if (v.softmax()) {
+    p.softmax = std::make_unique<train::SoftmaxRegression>(spec.train.finetune);
+    p.learner = std::make_unique<learner::Learner>(*p.descriptor, *p.softmax);
+  } else {
+    p.learner = std::make_unique<learner::Learner>(*p.descriptor, p.memory, p.updater.get(), v.retrains_on);
+  }
   return p;
 }
 

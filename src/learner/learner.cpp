@@ -67,12 +67,15 @@ descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_
 }
 
 Learner::Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-                 train::EncoderUpdater* updater, RetrainData retrain_data, train::SoftmaxRegression* softmax)
+                 train::EncoderUpdater* updater, RetrainData retrain_data)
     : descriptor_(descriptor),
       memory_(memory_config),
+      classifier_(memory_),
       updater_(updater),
-      retrain_data_(retrain_data),
-      softmax_(softmax) {}
+      retrain_data_(retrain_data) {}
+
+Learner::Learner(descriptors::Descriptor& descriptor, memory::Classifier& classifier)
+    : descriptor_(descriptor), memory_(memory::MemoryConfig{}), classifier_(classifier) {}
 
 StepTimings Learner::learn(const data::Batch& batch) {
   StepTimings timings;
@@ -87,38 +90,32 @@ StepTimings Learner::learn(const data::Batch& batch) {
   timings.describe = seconds_since(start);
 
   start = std::chrono::steady_clock::now();
-  if (softmax_ != nullptr) {
-    std::vector<int> labels;
-    for (const data::Sample& sample : batch) labels.push_back(sample.label);
-    softmax_->learn(described, labels);
-    timings.update = seconds_since(start);
-    return timings;
-  }
   if (!batch.empty())
     require_memory_width(memory_, described,
                          "the training views of this batch (the first: " + origin_of(batch[0]) + ")");
+  std::vector<int> labels;
+  std::vector<std::uint64_t> view_ids;
   for (std::size_t i = 0; i < batch.size(); ++i) {
-    const std::uint64_t view = views_.add(images[i], batch[i].label);
-    for (std::uint64_t dropped : memory_.insert(described.row(static_cast<Eigen::Index>(i)), batch[i].label, view))
-      views_.erase(dropped);
+    labels.push_back(batch[i].label);
+    view_ids.push_back(views_.add(images[i], batch[i].label));
   }
+  for (const std::uint64_t dropped : classifier_.add(described, labels, view_ids)) views_.erase(dropped);
   timings.insert = seconds_since(start);
 
   if (updater_ != nullptr) {
     start = std::chrono::steady_clock::now();
-    std::vector<cv::Mat> training_views;
-    std::vector<int> labels;
-    if (retrain_data_ == RetrainData::batch) {
-      training_views = images;
-      for (const data::Sample& sample : batch) labels.push_back(sample.label);
-    } else {
+    std::vector<cv::Mat> training_views = images;
+    std::vector<int> training_labels = labels;
+    if (retrain_data_ == RetrainData::stored_views) {
+      training_views.clear();
+      training_labels.clear();
       for (const memory::Cluster& cluster : memory_.clusters()) {
         const ViewStore::View& view = views_.at(cluster.view_id);
         training_views.push_back(view.image);
-        labels.push_back(view.label);
+        training_labels.push_back(view.label);
       }
     }
-    const bool changed = updater_->update(training_views, labels);
+    const bool changed = updater_->update(training_views, training_labels);
     timings.update = seconds_since(start);
     if (changed) {
       start = std::chrono::steady_clock::now();
@@ -137,7 +134,7 @@ void Learner::reembed() {
 }
 
 std::vector<memory::Prediction> Learner::predict(const descriptors::Matrix& descriptors) const {
-  return softmax_ != nullptr ? softmax_->predict(descriptors) : memory_.predict(descriptors);
+  return classifier_.predict(descriptors);
 }
 
 std::size_t Learner::stored_bytes() const {

@@ -64,6 +64,19 @@ Eigen::Map<const Matrix> ClusterMemory::centroids() const {
   return {storage_.data(), static_cast<Eigen::Index>(clusters_.size()), storage_.cols()};
 }
 
+std::vector<std::uint64_t> ClusterMemory::add(const MatrixRef& descriptors, const std::vector<int>& labels,
+                                              const std::vector<std::uint64_t>& view_ids) {
+  if (labels.size() != static_cast<std::size_t>(descriptors.rows()) || view_ids.size() != labels.size())
+    throw std::invalid_argument("memory add: " + std::to_string(descriptors.rows()) + " rows, " +
+                                std::to_string(labels.size()) + " labels and " + std::to_string(view_ids.size()) +
+                                " views");
+  std::vector<std::uint64_t> dropped;
+  for (std::size_t i = 0; i < labels.size(); ++i)
+    for (const std::uint64_t view : insert(descriptors.row(static_cast<Eigen::Index>(i)), labels[i], view_ids[i]))
+      dropped.push_back(view);
+  return dropped;
+}
+
 std::vector<std::uint64_t> ClusterMemory::insert(const Eigen::Ref<const Eigen::RowVectorXf>& descriptor,
                                                  int label, std::uint64_t view_id) {
   if (clusters_.empty() && storage_.rows() == 0) storage_.resize(64, descriptor.size());

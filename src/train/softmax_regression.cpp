@@ -9,11 +9,10 @@ namespace ile::train {
 
 namespace {
 
-at::Tensor to_tensor(const descriptors::Matrix& descriptors) {
+at::Tensor to_tensor(const memory::MatrixRef& rows) {
+  const descriptors::Matrix dense = rows;  // a Ref's rows may be strided
   // from_blob does not copy: clone so the tensor outlives nothing it borrows.
-  return torch::from_blob(const_cast<float*>(descriptors.data()), {descriptors.rows(), descriptors.cols()},
-                          torch::kFloat32)
-      .clone();
+  return torch::from_blob(const_cast<float*>(dense.data()), {dense.rows(), dense.cols()}, torch::kFloat32).clone();
 }
 
 }  // namespace
@@ -22,8 +21,9 @@ SoftmaxRegression::SoftmaxRegression(FinetuneConfig config) : config_(config) {
   if (config_.batch_size < 1) throw std::invalid_argument("train.batch_size must be positive");
 }
 
-void SoftmaxRegression::learn(const descriptors::Matrix& descriptors, const std::vector<int>& labels) {
-  if (labels.empty()) return;
+std::vector<std::uint64_t> SoftmaxRegression::add(const memory::MatrixRef& descriptors, const std::vector<int>& labels,
+                                                  const std::vector<std::uint64_t>& view_ids) {
+  if (labels.empty()) return view_ids;
   const int64_t classes = *std::max_element(labels.begin(), labels.end()) + 1;
   if (!classifier_ || classifier_->weight.size(0) < classes) {
     torch::nn::Linear grown(descriptors.cols(), classes);
@@ -50,9 +50,10 @@ void SoftmaxRegression::learn(const descriptors::Matrix& descriptors, const std:
       optimizer.step();
     }
   }
+  return view_ids;
 }
 
-std::vector<memory::Prediction> SoftmaxRegression::predict(const descriptors::Matrix& descriptors) const {
+std::vector<memory::Prediction> SoftmaxRegression::predict(const memory::MatrixRef& descriptors) const {
   std::vector<memory::Prediction> predictions(static_cast<std::size_t>(descriptors.rows()),
                                               {memory::Prediction::kUnknown, 0.0f, 0.0f});
   if (!classifier_) return predictions;

@@ -172,3 +172,37 @@ TEST(RunStream, ScoresEveryExperienceAndTheLastConfusionFromTheSamePredictions) 
   EXPECT_EQ(record.steps[0].evaluation.scores.per_label[1].total, 1u);
   EXPECT_EQ(record.steps[0].evaluation.scores.per_label[1].correct, 0u);
 }
+
+namespace {
+
+// A classifier that remembers what it was given and keeps the views of label 1 only.
+class LabelOneClassifier : public memory::Classifier {
+ public:
+  std::vector<std::uint64_t> add(const memory::MatrixRef& descriptors, const std::vector<int>& labels,
+                                 const std::vector<std::uint64_t>& view_ids) override {
+    rows += static_cast<std::size_t>(descriptors.rows());
+    std::vector<std::uint64_t> dropped;
+    for (std::size_t i = 0; i < labels.size(); ++i)
+      if (labels[i] != 1) dropped.push_back(view_ids[i]);
+    return dropped;
+  }
+  std::vector<memory::Prediction> predict(const memory::MatrixRef& queries) const override {
+    return std::vector<memory::Prediction>(static_cast<std::size_t>(queries.rows()), {1, 1.0f, 0.0f});
+  }
+  std::size_t rows = 0;
+};
+
+}  // namespace
+
+TEST(Learner, DrivesAnyClassifierAndKeepsOnlyTheViewsItRefersTo) {
+  MeanDescriptor descriptor;
+  LabelOneClassifier classifier;
+  learner::Learner learner(descriptor, classifier);
+  learner.learn({sample(10, 0), sample(20, 1), sample(30, 1)});
+  EXPECT_EQ(classifier.rows, 3u);
+  EXPECT_EQ(learner.views().size(), 2u);  // the two of label 1
+  EXPECT_EQ(learner.memory().size(), 0u);  // the cluster memory is not the classifier
+  const std::vector<memory::Prediction> predictions = learner.predict(descriptors::Matrix::Zero(4, 1));
+  ASSERT_EQ(predictions.size(), 4u);
+  EXPECT_EQ(predictions[0].label, 1);
+}

@@ -297,3 +297,18 @@ TEST(ClusterMemory, InvariantsHoldAfterEveryInsertForEveryPolicy) {
     }
   }
 }
+
+TEST(ClusterMemory, AddingABatchIsInsertingEachRowInTurn) {
+  ClusterMemory one_by_one(config(2, Policy::closest)), batched(config(2, Policy::closest));
+  ile::memory::Matrix rows(5, 1);
+  rows << 0, 1, 5, 2, 9;
+  const std::vector<int> labels = {0, 0, 0, 1, 0};
+  const std::vector<std::uint64_t> views = {10, 11, 12, 13, 14};
+  std::vector<std::uint64_t> dropped;
+  for (int i = 0; i < 5; ++i)
+    for (std::uint64_t view : one_by_one.insert(rows.row(i), labels[i], views[i])) dropped.push_back(view);
+  ile::memory::Classifier& classifier = batched;
+  EXPECT_EQ(classifier.add(rows, labels, views), dropped);
+  EXPECT_EQ(batched.state().centroids, one_by_one.state().centroids);
+  EXPECT_THROW(classifier.add(rows, {0, 1}, views), std::invalid_argument);
+}

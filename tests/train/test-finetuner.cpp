@@ -1,6 +1,7 @@
 #include "ile/encoders/preprocess.h"
 #include "ile/eval/evaluator.h"
 #include "ile/train/finetuner.h"
+#include "ile/train/softmax_regression.h"
 #include "numeric.h"
 
 #include <gtest/gtest.h>
@@ -198,4 +199,23 @@ TEST_F(Finetuner, TheLearnerReembedsEveryCentroidAfterAnUpdate) {
         << "centroid " << i;
     EXPECT_GT((centroid - before.row(view)).cwiseAbs().maxCoeff(), 1e-6) << "centroid " << i << " was not re-embedded";
   }
+}
+
+TEST(SoftmaxRegression, AsAClassifierItLearnsEachBatchAndKeepsNoViews) {
+  train::FinetuneConfig config;
+  config.head_epochs = 100;
+  config.head_lr = 0.1;
+  config.batch_size = 4;
+  train::SoftmaxRegression softmax(config);
+  memory::Classifier& classifier = softmax;
+  descriptors::Matrix rows(4, 2);
+  rows << 1, 0, 0.9f, 0.1f, 0, 1, 0.1f, 0.9f;
+  const std::vector<std::uint64_t> views = {7, 8, 9, 10};
+  EXPECT_EQ(classifier.add(rows, {0, 0, 1, 1}, views), views);  // every view is free again
+  EXPECT_EQ(softmax.parameter_count(), 2 * 2 + 2);
+  const std::vector<memory::Prediction> predicted = classifier.predict(rows);
+  ASSERT_EQ(predicted.size(), 4u);
+  EXPECT_EQ(predicted[0].label, 0);
+  EXPECT_EQ(predicted[3].label, 1);
+  EXPECT_GT(predicted[3].confidence, 0.5f);
 }

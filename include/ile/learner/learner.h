@@ -5,7 +5,6 @@
 #include "ile/learner/view_store.h"
 #include "ile/memory/cluster_memory.h"
 #include "ile/train/encoder_updater.h"
-#include "ile/train/softmax_regression.h"
 
 #include <functional>
 #include <string>
@@ -48,14 +47,18 @@ struct LearnProgress {
   data::Progress reembed;   // the stored views, after an encoder update
 };
 
-// Thesis Alg. 1 driven by batches: describe, insert (the memory policy selects what to keep), keep the views
-// the memory references, and optionally update the encoder on them. With a softmax baseline the learner
-// trains that classifier on each batch's descriptors instead and keeps nothing.
+// Thesis Alg. 1 driven by batches: describe, add to the classifier (the memory policy selects what to keep),
+// keep the views it refers to, and optionally update the encoder on them.
 class Learner {
  public:
+  // ILE: the cluster memory of `memory_config` classifies; `updater`, if any, retrains on `retrain_data`.
   Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views,
-          train::SoftmaxRegression* softmax = nullptr);
+          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views);
+  // A baseline: `classifier` (e.g. train::SoftmaxRegression, which keeps no views) learns each batch's
+  // descriptors and classifies; the cluster memory stays empty.
+  Learner(descriptors::Descriptor& descriptor, memory::Classifier& classifier);
+  Learner(const Learner&) = delete;  // classifier_ may refer to memory_
+  Learner& operator=(const Learner&) = delete;
 
   StepTimings learn(const data::Batch& batch);
   void set_progress(LearnProgress progress) { progress_ = std::move(progress); }
@@ -76,9 +79,9 @@ class Learner {
   descriptors::Descriptor& descriptor_;
   memory::ClusterMemory memory_;
   ViewStore views_;
-  train::EncoderUpdater* updater_;
-  RetrainData retrain_data_;
-  train::SoftmaxRegression* softmax_;
+  memory::Classifier& classifier_;  // memory_, or a baseline's
+  train::EncoderUpdater* updater_ = nullptr;
+  RetrainData retrain_data_ = RetrainData::stored_views;
   LearnProgress progress_;
 };
 

@@ -1,4 +1,5 @@
 #pragma once
+#include "ile/memory/classifier.h"
 #include "ile/memory/metric.h"
 
 #include <cstdint>
@@ -38,14 +39,6 @@ struct Cluster {
   std::uint64_t order;    // insertion counter, unique and increasing
 };
 
-struct Prediction {
-  static constexpr int kUnknown = -1;
-  int label;          // kUnknown when the nearest centroid is beyond unknown_distance (or memory is empty)
-  float confidence;   // votes for the label / k
-  float distance;     // to the nearest centroid
-  bool unknown() const { return label == kUnknown; }
-};
-
 // Everything a memory needs to continue exactly where it was: written into checkpoints and bundles.
 struct MemoryState {
   Matrix centroids;  // row i belongs to clusters[i]
@@ -57,9 +50,13 @@ struct MemoryState {
 
 // The class models of the thesis: every label owns a set of clusters (centroid, score, view), at most `cap`
 // of them; queries are classified by the mode of their k nearest centroids. Depends on Eigen only.
-class ClusterMemory {
+class ClusterMemory : public Classifier {
  public:
   explicit ClusterMemory(MemoryConfig config);
+
+  // insert() of each row in turn; the dropped views of all of them.
+  std::vector<std::uint64_t> add(const MatrixRef& descriptors, const std::vector<int>& labels,
+                                 const std::vector<std::uint64_t>& view_ids) override;
 
   // Adds a cluster with centroid `descriptor`; when its label then holds cap + 1 clusters the policy shrinks
   // it back. Returns the view ids of dropped clusters (possibly the new one's), so the caller frees them.
@@ -68,7 +65,7 @@ class ClusterMemory {
 
   // k nearest centroids over all labels; label = their mode, a tie between labels goes to the tied label that
   // owns the nearest of the k. Queries are rows.
-  std::vector<Prediction> predict(const MatrixRef& queries) const;
+  std::vector<Prediction> predict(const MatrixRef& queries) const override;
 
   // Replaces every centroid, e.g. after the encoder changed and stored views were re-embedded; row i belongs
   // to cluster i. The dimension may change.
