@@ -19,13 +19,12 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// A flag that sets a named value (a variant, a policy, ...) through its parser, which also judges the text (and
-// takes what configs before the typed spec recorded, such as dist.mode 0 or 1); --help offers the names.
+// A flag whose text `parse` turns into `field`'s value (a variant, a policy, data.run's list, ...). The parser
+// also judges the text, so it takes what configs before the typed spec recorded (dist.mode 0 or 1); `shown` is
+// the default and `offered` what --help says it accepts.
 template <typename T, typename Parse>
-void add_named_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field, Parse parse,
-                      const std::string& shown) {
-  std::string offered;
-  for (const std::string& choice : key.choices) offered += (offered.empty() ? "{" : ",") + choice;
+void add_parsed_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field,
+                       Parse parse, const std::string& shown, const std::string& offered) {
   command.add_option_function<std::string>(names, [&field, parse](const std::string& text) { field = parse(text); },
                                            key.help)
       ->check(CLI::Validator(
@@ -37,8 +36,17 @@ void add_named_option(CLI::App& command, const std::string& names, const experim
               return std::string(e.what());
             }
           },
-          offered + "}"))
+          offered))
       ->default_str(shown);
+}
+
+// A named value's flag: --help offers the key's choices.
+template <typename T, typename Parse>
+void add_named_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field, Parse parse,
+                      const std::string& shown) {
+  std::string offered;
+  for (const std::string& choice : key.choices) offered += (offered.empty() ? "{" : ",") + choice;
+  add_parsed_option(command, names, key, field, parse, shown, offered + "}");
 }
 
 // `key` as the flag `names` bound to `field`. The key's rule checks the flag's text, so that a bad value is
@@ -56,20 +64,7 @@ void add_key_option(CLI::App& command, const std::string& names, const experimen
   } else if constexpr (std::is_same_v<T, std::vector<int>>) {  // data.run
     std::string shown;
     for (const int run : field) shown += (shown.empty() ? "" : ",") + std::to_string(run);
-    command
-        .add_option_function<std::string>(
-            names, [&field](const std::string& text) { field = experiment::parse_data_runs(text); }, key.help)
-        ->check(CLI::Validator(
-            [](const std::string& text) {
-              try {
-                experiment::parse_data_runs(text);
-                return std::string();
-              } catch (const std::invalid_argument& e) {
-                return std::string(e.what());
-              }
-            },
-            "RUNS"))
-        ->default_str(shown);
+    add_parsed_option(command, names, key, field, experiment::parse_data_runs, shown, "RUNS");
   } else {
     CLI::Option* option = command.add_option(names, field, key.help)->capture_default_str();
     if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>)

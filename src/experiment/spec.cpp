@@ -8,7 +8,6 @@
 #include <cmath>
 #include <algorithm>
 #include <limits>
-#include <sstream>
 #include <type_traits>
 #include <utility>
 
@@ -150,12 +149,7 @@ void validate(const ExperimentSpec& s) {
     using T = std::decay_t<decltype(field)>;
     const auto refuse = [&key](const std::string& reason) { throw SpecError(key.path(), reason); };
     const auto check_number = [&](double value) {
-      if (!key.bounds.contains(value)) {
-        std::ostringstream text;
-        text.precision(15);
-        text << value;
-        refuse("must be in " + key.bounds.text() + ", not " + text.str());
-      }
+      if (!key.bounds.contains(value)) refuse("must be in " + key.bounds.text() + ", not " + Bounds::number(value));
     };
     if constexpr (std::is_same_v<T, std::string> || std::is_same_v<T, std::filesystem::path>) {
       const std::string text = written(field).template get<std::string>();

@@ -21,9 +21,12 @@ struct Bounds {
     return value >= low && value <= high && !(open_low && value == low) && !(open_high && value == high);
   }
   std::string text() const {  // "[0, 1000]" or "(0, 1000]"
+    return (open_low ? "(" : "[") + number(low) + ", " + number(high) + (open_high ? ")" : "]");
+  }
+  static std::string number(double value) {  // in full: 4294967295, not 4.29497e+09
     std::ostringstream out;
     out.precision(15);
-    out << (open_low ? "(" : "[") << low << ", " << high << (open_high ? ")" : "]");
+    out << value;
     return out.str();
   }
 };
