@@ -38,9 +38,11 @@ find_package(GTest REQUIRED)
 find_path(DNNL_INCLUDE_DIR dnnl.hpp REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)
 
-# One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow
-# data -> vision -> encoders -> descriptors -> memory -> train -> learner -> eval -> io -> experiment -> cli -> lab. dist
-# (LibTorch's c10d only) is below train and learner, which shard their work over its ranks.
+# One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow of
+# ILE_STAGES, and tests/layering.sh checks that no source includes a header of a stage above its own (nor a
+# product one the lab's). dist (LibTorch's c10d only) is below train and learner, which shard their work over its
+# ranks; runtime (process settings, thread policy) below experiment, which applies a run's threads.
+set(ILE_STAGES data vision encoders dist descriptors memory train learner eval io runtime experiment cli lab)
 function(ile_add_stage name)
   cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
   add_library(ile_${name} STATIC ${STAGE_SOURCES})
@@ -96,18 +98,24 @@ ile_add_stage(io
   DEPS ile_eval nlohmann_json::nlohmann_json spdlog::spdlog)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)
 
+ile_add_stage(runtime
+  SOURCES src/runtime/runtime.cpp
+  DEPS ${TORCH_LIBRARIES} opencv_core spdlog::spdlog)
+
 # What an experiment is and how it runs (learns, checkpoints, resumes, writes), apart from how the command line
 # asks for it and shows its progress.
 ile_add_stage(experiment
-  SOURCES src/experiment/variant.cpp src/experiment/spec.cpp src/experiment/pipeline.cpp src/experiment/runner.cpp
-  DEPS ile_io spdlog::spdlog)
+  SOURCES src/experiment/variant.cpp src/experiment/spec.cpp src/experiment/pipeline.cpp
+          src/experiment/cost_model.cpp src/experiment/runner.cpp
+  DEPS ile_io ile_runtime spdlog::spdlog)
 target_precompile_headers(ile_experiment REUSE_FROM ile_encoders)
 
 # The command line: every product command, as a library so that the lab can build on it.
 ile_add_stage(cli
-  SOURCES src/cli/runtime.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp src/cli/forgetting.cpp
+  SOURCES src/cli/options.cpp src/cli/experiment.cpp src/cli/run.cpp src/cli/ablate.cpp src/cli/forgetting.cpp
           src/cli/info.cpp src/cli/vocab.cpp src/cli/weights.cpp src/cli/embed.cpp src/cli/data.cpp
-          src/cli/export.cpp src/cli/report.cpp src/cli/progress.cpp src/cli/distributed.cpp
+          src/cli/export.cpp src/cli/report.cpp src/cli/progress.cpp src/cli/distributed.cpp src/cli/launch.cpp
+          src/cli/protocols.cpp
   DEPS ile_io ile_experiment spdlog::spdlog CLI11::CLI11 tomlplusplus::tomlplusplus)
 target_precompile_headers(ile_cli PRIVATE <torch/torch.h>)
 
@@ -121,7 +129,9 @@ ile_add_stage(lab
 target_include_directories(ile_lab PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_precompile_headers(ile_lab REUSE_FROM ile_cli)
 
-add_executable(ile src/cli/main.cpp)
+# The `ile` executable: the product's commands and, under `ile bench` and `ile data`, the lab's.
+add_executable(ile src/main.cpp)
+target_include_directories(ile PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_compile_options(ile PRIVATE -Wall -Wextra)
 target_link_libraries(ile PRIVATE ile_cli ile_lab)
 
@@ -181,6 +191,7 @@ ile_add_test(learner learner LIBS ile_eval AVX2_PASS)
 ile_add_test(eval metrics LIBS ile_eval)
 ile_add_test(io results LIBS ile_io)
 ile_add_test(io checkpoint LIBS ile_io TORCH)
+ile_add_test(runtime threads LIBS ile_runtime SERIAL)
 ile_add_test(experiment variant LIBS ile_experiment)
 ile_add_test(experiment spec LIBS ile_experiment TORCH)
 ile_add_test(experiment runner LIBS ile_experiment TORCH)
@@ -189,9 +200,11 @@ ile_add_test(cli resume LIBS ile_io)
 ile_add_test(cli bundle LIBS ile_io)
 ile_add_test(cli outputs LIBS ile_io)
 ile_add_test(cli dist LIBS ile_io SERIAL TORCH)
+ile_add_test(cli readme-keys LIBS ile_io)
 ile_add_test(lab synth-core50 LIBS ile_lab)
 ile_add_test(lab benchmarks LIBS ile_io)
 ile_add_test(lab bench-step LIBS ile_io)
+ile_add_test(lab bench-dist LIBS ile_io ile_encoders SERIAL TORCH)
 add_dependencies(test-run ile)
 add_dependencies(test-benchmarks ile)
 add_dependencies(test-resume ile)
@@ -199,6 +212,12 @@ add_dependencies(test-bundle ile)
 add_dependencies(test-bench-step ile)
 add_dependencies(test-outputs ile)
 add_dependencies(test-dist ile)
+add_dependencies(test-readme-keys ile)
+add_dependencies(test-bench-dist ile)
+# The stage order, enforced: no include of a stage above (tests/layering.py), and the check itself refuses a
+# made-up tree's violations.
+add_test(NAME layering COMMAND ${ILE_PYTHON} ${PROJECT_SOURCE_DIR}/tests/layering.py ${PROJECT_SOURCE_DIR})
+add_test(NAME layering-self-test COMMAND ${ILE_PYTHON} ${PROJECT_SOURCE_DIR}/tests/layering.py --self-test)
 # The libFuzzer targets of tests/fuzz (clang, ASan, UBSan; built by scripts/fuzz.sh into build/fuzz): replay
 # every seed corpus, then fuzz each parser for 10 s from a fixed seed, so that a run repeats (README). Alone, as the clang build and the fuzzers use both cores.
 add_test(NAME fuzz-parsers COMMAND ${PROJECT_SOURCE_DIR}/scripts/fuzz.sh 10)

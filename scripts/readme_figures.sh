@@ -37,3 +37,4 @@ cp "$out/default/accuracy_matrix.png" scripts/figures/default-accuracy_matrix.pn
 cp "$out/ablation/accuracy.png" scripts/figures/ablation-accuracy.png
 cp "$out/ablation/time.png" scripts/figures/ablation-time.png
 cp "$out/forgetting/forgetting.png" scripts/figures/forgetting.png
+scripts/readme_keys.sh "$ile"

@@ -15,5 +15,10 @@ void add_export_commands(CLI::App& app);
 void add_vocab_command(CLI::App& app);
 void add_weights_command(CLI::App& app);
 void add_embed_command(CLI::App& app);
+void add_launch_command(CLI::App& app);
+// `bench core50` and `bench mhri`: the thesis's CORe50 and MHRI protocols (experiment::run_plan and
+// leave_one_out_plan), which the lab's `ile bench` lists among its measurements.
+void add_core50_command(CLI::App& bench);
+void add_mhri_command(CLI::App& bench);
 
 }  // namespace ile::cli

@@ -1,6 +1,6 @@
 #include "commands.h"
 #include "progress.h"
-#include "runtime.h"
+#include "options.h"
 
 #include "ile/data/core50.h"
 #include "ile/data/image_pack.h"

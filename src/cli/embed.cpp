@@ -1,5 +1,5 @@
 #include "commands.h"
-#include "runtime.h"
+#include "options.h"
 
 #include "ile/data/manifest.h"
 #include "ile/descriptors/encoder_descriptor.h"
@@ -51,7 +51,7 @@ bool is_embedding_csv(const std::filesystem::path& file) {
 }
 
 void embed(const EmbedOptions& o) {
-  configure_threads(o.threads);
+  runtime::configure_threads(o.threads);
   io::StagedOutput out(o.out, {"an embedding CSV", false, is_embedding_csv, {}}, o.force);
   data::Batch samples;
   if (!o.manifest.empty()) {
@@ -76,7 +76,7 @@ void embed(const EmbedOptions& o) {
   for (std::size_t start = 0; start < samples.size(); start += kChunk) {
     const std::size_t count = std::min(kChunk, samples.size() - start);
     const descriptors::Matrix rows = learner::describe_all(
-        descriptor, count, [&](std::size_t i) { return data::load_image(samples[start + i]); });
+        dist::alone(), descriptor, count, [&](std::size_t i) { return data::load_image(samples[start + i]); });
     if (start == 0) {
       std::vector<std::string> header{"path"};
       for (Eigen::Index j = 0; j < rows.cols(); ++j) header.push_back("e" + std::to_string(j));

@@ -2,10 +2,8 @@
 
 #include "distributed.h"
 #include "progress.h"
-#include "runtime.h"
+#include "options.h"
 
-#include "ile/encoders/cpu_isa.h"
-#include "ile/experiment/runner.h"
 #include "ile/experiment/spec_keys.h"
 
 #include <spdlog/spdlog.h>
@@ -40,27 +38,21 @@ void add_parsed_option(CLI::App& command, const std::string& names, const experi
       ->default_str(shown);
 }
 
-// A named value's flag: --help offers the key's choices.
-template <typename T, typename Parse>
-void add_named_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field, Parse parse,
-                      const std::string& shown) {
+// A named value's flag: --help offers its choices.
+template <typename T>
+void add_named_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field) {
+  using Named = experiment::NamedValue<T>;
   std::string offered;
-  for (const std::string& choice : key.choices) offered += (offered.empty() ? "{" : ",") + choice;
-  add_parsed_option(command, names, key, field, parse, shown, offered + "}");
+  for (const std::string& choice : Named::choices()) offered += (offered.empty() ? "{" : ",") + choice;
+  add_parsed_option(command, names, key, field, Named::parse, Named::name(field), offered + "}");
 }
 
 // `key` as the flag `names` bound to `field`. The key's rule checks the flag's text, so that a bad value is
 // refused naming the flag before anything runs, and its range or choices show in --help.
 template <typename T>
 void add_key_option(CLI::App& command, const std::string& names, const experiment::Key& key, T& field) {
-  if constexpr (std::is_same_v<T, experiment::Variant>) {
-    add_named_option(command, names, key, field, experiment::Variant::parse, field.name());
-  } else if constexpr (std::is_same_v<T, memory::Policy>) {
-    add_named_option(command, names, key, field, memory::parse_policy, memory::policy_name(field));
-  } else if constexpr (std::is_same_v<T, memory::Metric>) {
-    add_named_option(command, names, key, field, memory::parse_metric, memory::metric_name(field));
-  } else if constexpr (std::is_same_v<T, experiment::DistSpec::Mode>) {
-    add_named_option(command, names, key, field, experiment::parse_mode, experiment::mode_name(field));
+  if constexpr (experiment::NamedValue<T>::named) {
+    add_named_option(command, names, key, field);
   } else if constexpr (std::is_same_v<T, std::vector<int>>) {  // data.run
     std::string shown;
     for (const int run : field) shown += (shown.empty() ? "" : ",") + std::to_string(run);
@@ -96,20 +88,13 @@ void add_key_options(CLI::App& command, experiment::ExperimentSpec& spec, KeySec
   });
 }
 
+namespace {
+
 void add_experiment_options(CLI::App& command, ExperimentOptions& o, DataAliases aliases) {
   add_key_options(command, o.spec, KeySections::experiment, aliases);
   command.add_flag("--quiet", o.quiet,
                    "no progress line (on a terminal one line with views/s and the ETAs of the phase, the step and "
                    "the run; elsewhere a log line every 30 s)");
-}
-
-nlohmann::json runtime_json(int threads) {
-  return {{"threads", threads},
-          {"threads_follow_load", threads_follow_load()},
-          {"ranks", dist::world().size()},
-          {"allocator", allocator_summary()},
-          {"denormals", flush_denormals() ? "flushed to zero" : "kept"},
-          {"onednn_isa", encoders::onednn_cpu_isa()}};
 }
 
 void add_resume_option(CLI::App& command, ExperimentOptions& o, const std::string& what, const std::string& how) {
@@ -125,10 +110,22 @@ void add_resume_option(CLI::App& command, ExperimentOptions& o, const std::strin
 void add_seeds_option(CLI::App& command, experiment::ExperimentSpec& spec) {
   command
       .add_option("--seeds", spec.seeds,
-                  "runs per variant: the i-th (from 0) moves run.seed, train.seed and data.seed by i, writes "
-                  "into seed-<run.seed>/ and the reports give the mean and std over the runs")
+                  "runs per variant: the i-th (from 0) moves " + experiment::seed_key_names() +
+                      " by i, writes into seed-<run.seed>/ and the reports give the mean and std over the runs")
       ->check(count_within(1, experiment::kMaxRepetitions))
       ->capture_default_str();
+}
+
+}  // namespace
+
+void add_protocol_options(CLI::App& command, ExperimentOptions& o, const std::string& what, const std::string& how,
+                          DataAliases aliases) {
+  add_experiment_options(command, o, aliases);
+  add_resume_option(command, o, what, how);
+  add_seeds_option(command, o.spec);
+  add_dist_options(command, o.spec);
+  command.fallthrough();
+  command.footer(kConfigFooter);
 }
 
 ExperimentOptions resolve_resume(const CLI::App& command, const ExperimentOptions& given) {
@@ -145,23 +142,19 @@ ExperimentOptions resolve_resume(const CLI::App& command, const ExperimentOption
   return o;
 }
 
-nlohmann::json run_experiment(const CLI::App& command, const ExperimentOptions& given) {
+void run_protocol(const CLI::App& command, const ExperimentOptions& given, const PlanOf& plan_of) {
   const ExperimentOptions o = resolve_resume(command, given);
-  const std::unique_ptr<dist::World> sharing = join_world(command, o.spec);
-  std::string name = command.get_name();  // "run", or "bench core50"
-  for (const CLI::App* parent = command.get_parent(); parent != nullptr && parent->get_parent() != nullptr;
-       parent = parent->get_parent())
-    name = parent->get_name() + " " + name;
-  const auto prepare = [name](const experiment::ExperimentSpec& one) {
-    const int threads = configure_threads(one.threads);
-    spdlog::info("ile {}: {} thread(s){}{}, output in {}", name, threads,
-                 threads_follow_load() ? " (auto: following the load)" : "",
-                 dist::world().size() > 1 ? fmt::format(" on each of {} ranks", dist::world().size()) : "",
-                 one.output_dir.string());
-    return runtime_json(threads);
-  };
-  ProgressDisplay display(o.quiet || !dist::world().is_root());
-  return experiment::run_experiment({o.spec, !o.resume.empty(), o.overwrite, prepare}, *sharing, display);
+  const experiment::JoinedWorlds joined = join_world(command, o.spec);
+  const experiment::Worlds worlds = joined.worlds();
+  ProgressDisplay display(o.quiet || !worlds.writes());
+  try {
+    experiment::run_jobs(plan_of(o.spec), {!o.resume.empty(), o.overwrite}, worlds, display);
+  } catch (const experiment::EarlierRun& e) {
+    throw std::runtime_error("output.dir " + e.dir().string() + " holds an earlier " + e.protocol() + " (" +
+                             e.files() + "): give --resume " + e.dir().string() +
+                             " to continue it (its finished runs are read back), --overwrite to replace it, or "
+                             "another output.dir");
+  }
 }
 
 }  // namespace ile::cli

@@ -1,5 +1,5 @@
 #include "commands.h"
-#include "runtime.h"
+#include "options.h"
 
 #include "ile/data/label.h"
 #include "ile/data/stream.h"
@@ -60,7 +60,7 @@ void add_export_commands(CLI::App& app) {
   classify->add_option("images", *images, "image files")->required();
   add_threads_option(*classify, *threads);
   classify->callback([bundle, images, threads] {
-    configure_threads(*threads);
+    runtime::configure_threads(*threads);
     Recognizer recognizer = Recognizer::open(*bundle);
     std::printf("%s", io::csv_record({"path", "label", "confidence", "distance"}).c_str());
     std::size_t failed = 0;
@@ -91,7 +91,7 @@ void add_export_commands(CLI::App& app) {
     } catch (const std::invalid_argument& e) {
       throw CLI::ValidationError("--label", e.what());
     }
-    configure_threads(*threads);
+    runtime::configure_threads(*threads);
     Recognizer recognizer = Recognizer::open(*bundle);
     for (const std::string& path : *images)
       with_image(path, [&](const cv::Mat& image) { recognizer.teach(image, *label); });

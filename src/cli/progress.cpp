@@ -1,5 +1,5 @@
 #include "progress.h"
-#include "runtime.h"
+#include "options.h"
 
 #include <spdlog/spdlog.h>
 
@@ -67,14 +67,10 @@ void ItemProgress::operator()(std::size_t done, std::size_t total) {
                          format_duration(rate > 0 ? std::optional(double(total - done) / rate) : std::nullopt)));
 }
 
-RunProgress::RunProgress(ProgressLine& line, std::string name, std::vector<StepPlan> plan, std::size_t first_step,
-                         int head_epochs, int all_epochs)
+RunProgress::RunProgress(ProgressLine& line, experiment::RunOutline outline)
     : line_(line),
-      name_(std::move(name)),
-      plan_(std::move(plan)),
-      step_(first_step),
-      head_epochs_(head_epochs),
-      all_epochs_(all_epochs),
+      outline_(std::move(outline)),
+      step_(outline_.first_step),
       seconds_(kPhases, 0.0),
       items_(kPhases, 0.0),
       last_time_(std::chrono::steady_clock::now()) {}
@@ -99,14 +95,14 @@ std::optional<double> RunProgress::cost(RunPhase phase) const {
 }
 
 std::size_t RunProgress::items(std::size_t step, RunPhase phase) const {
-  const StepPlan& s = plan_[step];
+  const experiment::StepWork& s = outline_.steps[step];
   switch (phase) {
     case RunPhase::describe: return s.batch_views;
     case RunPhase::features: return s.train_views;
-    case RunPhase::head: return s.train_views * static_cast<std::size_t>(head_epochs_);
-    case RunPhase::finetune: return s.train_views * static_cast<std::size_t>(all_epochs_);
-    case RunPhase::reembed: return s.stored_views;
-    case RunPhase::test: return s.test_views;
+    case RunPhase::head: return s.train_views * static_cast<std::size_t>(outline_.head_epochs);
+    case RunPhase::finetune: return s.train_views * static_cast<std::size_t>(outline_.all_epochs);
+    case RunPhase::reembed: return s.reembedded_views;
+    case RunPhase::test: return s.described_test_views;
   }
   return 0;
 }
@@ -125,7 +121,6 @@ std::optional<double> RunProgress::predicted(std::size_t step, std::optional<Run
 }
 
 void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
-  adapt_threads();  // between minibatches and chunks, where changing the thread count is safe
   const auto now = std::chrono::steady_clock::now();
   if (done > last_done_) {  // a start (done = 0) only sets the clock
     seconds_[index(phase)] += std::chrono::duration<double>(now - last_time_).count();
@@ -133,7 +128,7 @@ void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
   }
   last_done_ = done;
   last_time_ = now;
-  if (step_ >= plan_.size()) return;
+  if (step_ >= outline_.steps.size()) return;
 
   const std::optional<double> unit = cost(phase);
   const std::optional<double> phase_left =
@@ -141,7 +136,7 @@ void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
   std::optional<double> step_left;
   if (const std::optional<double> rest = predicted(step_, phase); phase_left && rest) step_left = *phase_left + *rest;
   std::optional<double> run_left = step_left;
-  for (std::size_t s = step_ + 1; s < plan_.size() && run_left; ++s) {
+  for (std::size_t s = step_ + 1; s < outline_.steps.size() && run_left; ++s) {
     const std::optional<double> step_seconds = predicted(s, std::nullopt);
     run_left = step_seconds ? std::optional(*run_left + *step_seconds) : std::nullopt;
   }
@@ -152,74 +147,29 @@ void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
     case RunPhase::features: what = "phase 1 features"; break;
     case RunPhase::head: what = "phase 1 head"; break;
     case RunPhase::finetune: {
-      const std::size_t per_epoch = all_epochs_ > 0 ? total / static_cast<std::size_t>(all_epochs_) : total;
-      const std::size_t epoch = per_epoch > 0 ? std::min<std::size_t>(done / per_epoch + 1, all_epochs_) : 1;
-      what = fmt::format("phase 2 epoch {}/{}", epoch, all_epochs_);
+      const std::size_t per_epoch = outline_.all_epochs > 0 ? total / static_cast<std::size_t>(outline_.all_epochs) : total;
+      const std::size_t epoch = per_epoch > 0 ? std::min<std::size_t>(done / per_epoch + 1, outline_.all_epochs) : 1;
+      what = fmt::format("phase 2 epoch {}/{}", epoch, outline_.all_epochs);
       break;
     }
     case RunPhase::reembed: what = "re-embed"; break;
     case RunPhase::test: what = "test describe"; break;
   }
-  if (done == 0) spdlog::debug("{} step {}/{} {}: starts, {} views", name_, step_ + 1, plan_.size(), what, total);
+  if (done == 0) spdlog::debug("{} step {}/{} {}: starts, {} views", outline_.name, step_ + 1, outline_.steps.size(), what, total);
   const std::string rate = unit && *unit > 0 ? fmt::format("{:.0f} views/s", 1.0 / *unit) : "– views/s";
-  line_.show(fmt::format("{} step {}/{} {}: {}/{}, {}; ETA phase {}, step {}, run {}", name_, step_ + 1, plan_.size(),
+  line_.show(fmt::format("{} step {}/{} {}: {}/{}, {}; ETA phase {}, step {}, run {}", outline_.name, step_ + 1, outline_.steps.size(),
                          what, done, total, rate, format_duration(phase_left), format_duration(step_left),
                          format_duration(run_left)),
              done == 0);
 }
 
-namespace {
-
-// What each step of `learned` will describe, finetune on and test, for the run's ETA.
-std::vector<StepPlan> step_plans(const data::Stream& learned, const experiment::Pipeline& p,
-                                 const experiment::Variant& v, const eval::TestSchedule& schedule,
-                                 std::size_t first_step) {
-  std::vector<std::size_t> views_of_label;
-  std::vector<StepPlan> plans;
-  const std::size_t steps = learned.train_batches.size();
-  const std::size_t subsample = std::max<std::size_t>(1, schedule.subsample);
-  const std::size_t reduced = (learned.test.size() + subsample - 1) / subsample;
-  const std::size_t cap = p.memory.cap;
-  for (std::size_t s = 0; s < steps; ++s) {
-    const data::Batch& batch = learned.train_batches[s];
-    for (const data::Sample& sample : batch) {
-      const auto label = static_cast<std::size_t>(sample.label);
-      if (views_of_label.size() <= label) views_of_label.resize(label + 1, 0);
-      ++views_of_label[label];
-    }
-    StepPlan plan;
-    plan.batch_views = batch.size();
-    if (v.retrains && !v.softmax()) {
-      for (std::size_t views : views_of_label) plan.stored_views += cap > 0 ? std::min(cap, views) : views;
-      plan.train_views = v.retrains_on == learner::RetrainData::batch ? batch.size() : plan.stored_views;
-    }
-    const bool changed = s == first_step || v.retrains;  // the test descriptors are stale
-    const bool last = s + 1 == steps;
-    if (subsample == 1)
-      plan.test_views = changed ? learned.test.size() : 0;
-    else
-      plan.test_views = (changed ? reduced : 0) + (last && schedule.full_at_end ? learned.test.size() : 0);
-    plans.push_back(plan);
-  }
-  return plans;
-}
-
-}  // namespace
-
-void ProgressDisplay::begin(experiment::Pipeline& p, const experiment::ExperimentSpec& spec,
-                            const eval::TestSchedule& schedule, std::size_t first_step) {
+experiment::PhaseProgress ProgressDisplay::begin(const experiment::RunOutline& outline) {
   progress_.reset();  // before the line it is on
-  ProgressLine& line = line_.emplace(quiet_);
-  RunProgress& progress =
-      progress_.emplace(line, spec.variant.name(), step_plans(*p.stream, p, spec.variant, schedule, first_step),
-                        first_step, p.finetune.head_epochs, p.finetune.all_epochs);
-  p.learner->set_progress({progress.reporter(RunPhase::describe), progress.reporter(RunPhase::reembed)});
-  if (p.updater)
-    p.updater->set_progress({progress.reporter(RunPhase::features), progress.reporter(RunPhase::head),
-                             progress.reporter(RunPhase::finetune)});
+  RunProgress& progress = progress_.emplace(line_.emplace(quiet_), outline);
+  return {progress.reporter(RunPhase::describe), progress.reporter(RunPhase::features),
+          progress.reporter(RunPhase::head),     progress.reporter(RunPhase::finetune),
+          progress.reporter(RunPhase::reembed),  progress.reporter(RunPhase::test)};
 }
-
-data::Progress ProgressDisplay::test_progress() { return progress_->reporter(RunPhase::test); }
 
 void ProgressDisplay::step_done() { progress_->step_done(); }
 

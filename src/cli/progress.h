@@ -45,22 +45,13 @@ class ItemProgress {
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
 };
 
-// What one step of a run will do, for the run's ETA: the model of `ile bench project-core50` (seconds per view
-// of each phase times the views the phase sees), fed by the costs this run measures as it goes.
-struct StepPlan {
-  std::size_t batch_views = 0;  // described at the start of the step
-  std::size_t train_views = 0;   // finetuned on (times the epochs), for +r variants
-  std::size_t stored_views = 0;  // re-embedded after the finetune, for +r variants
-  std::size_t test_views = 0;   // described after the step (0 while the test descriptors stay valid)
-};
-
 enum class RunPhase { describe, features, head, finetune, reembed, test };
 
+// A run's ETAs: the cost model's work of each step (experiment::StepWork, as `ile bench project-core50` uses
+// it) times the seconds per item of each phase that this run measures as it goes.
 class RunProgress {
  public:
-  // `first_step` (from 0) is where the run starts (a resumed run starts later).
-  RunProgress(ProgressLine& line, std::string name, std::vector<StepPlan> plan, std::size_t first_step,
-              int head_epochs, int all_epochs);
+  RunProgress(ProgressLine& line, experiment::RunOutline outline);
   // The callback that the loop of `phase` calls.
   data::Progress reporter(RunPhase phase);
   // After a step's last phase: wipes the line before the step is logged; the next phase is the next step's.
@@ -76,11 +67,8 @@ class RunProgress {
   std::optional<double> predicted(std::size_t step, std::optional<RunPhase> after) const;
 
   ProgressLine& line_;
-  std::string name_;
-  std::vector<StepPlan> plan_;
+  experiment::RunOutline outline_;
   std::size_t step_;
-  int head_epochs_;
-  int all_epochs_;
   std::vector<double> seconds_;  // per phase: measured seconds and the items they covered
   std::vector<double> items_;
   std::size_t last_done_ = 0;
@@ -91,9 +79,7 @@ class RunProgress {
 class ProgressDisplay : public experiment::RunDisplay {
  public:
   explicit ProgressDisplay(bool quiet) : quiet_(quiet) {}
-  void begin(experiment::Pipeline& pipeline, const experiment::ExperimentSpec& spec,
-             const eval::TestSchedule& schedule, std::size_t first_step) override;
-  data::Progress test_progress() override;
+  experiment::PhaseProgress begin(const experiment::RunOutline& outline) override;
   void step_done() override;
 
  private:

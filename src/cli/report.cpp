@@ -1,6 +1,7 @@
 #include "commands.h"
-#include "runtime.h"
+#include "options.h"
 
+#include "ile/experiment/spec.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/output.h"
 #include "ile/io/report.h"
@@ -76,7 +77,10 @@ void report(const ReportOptions& o) {
         throw std::runtime_error(file.string() + ": results.json has no config object");
       runs.emplace_back(file.parent_path().lexically_normal().string(), std::move(results));
     }
-  const std::vector<io::ComparedRun> rows = io::group_by_config(runs);
+  const std::vector<io::ComparedRun> rows =
+      io::group_by_config(runs, [](const nlohmann::json& first, const nlohmann::json& other) {
+        return experiment::config_differences(first, other, experiment::Compared::beyond_seeds).empty();
+      });
   const std::string title =
       "report: " + std::to_string(runs.size()) + " run(s) in " + std::to_string(rows.size()) + " row(s)";
   io::write_comparison(out.path(), "report", rows, title, "report.png", "");

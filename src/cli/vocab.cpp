@@ -1,5 +1,5 @@
 #include "commands.h"
-#include "runtime.h"
+#include "options.h"
 
 #include "ile/data/stream.h"
 #include "ile/descriptors/bow_orb.h"

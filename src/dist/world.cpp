@@ -363,11 +363,6 @@ struct DifferentiableSum : torch::autograd::Function<DifferentiableSum> {
   }
 };
 
-std::unique_ptr<World>& current() {
-  static std::unique_ptr<World> world = std::make_unique<SoloWorld>();
-  return world;
-}
-
 }  // namespace
 
 std::string error_text(const std::exception& e) {
@@ -406,7 +401,10 @@ std::pair<int64_t, int64_t> shard(int64_t count, int rank, int size) {
   return {begin, begin + base + (rank < extra ? 1 : 0)};
 }
 
-World& world() { return *current(); }
+World& alone() {
+  static SoloWorld world;  // stateless: every collective is the identity
+  return world;
+}
 
 std::unique_ptr<World> connect(const WorldConfig& config) {
   if (config.world_size < 1 || config.rank < 0 || config.rank >= config.world_size)
@@ -415,8 +413,6 @@ std::unique_ptr<World> connect(const WorldConfig& config) {
   if (config.world_size == 1) return std::make_unique<SoloWorld>();
   return std::make_unique<GlooWorld>(config);
 }
-
-void join(const WorldConfig& config) { current() = connect(config); }
 
 at::Tensor differentiable_sum(World& world, const at::Tensor& local, const std::string& what) {
   return DifferentiableSum::apply(local, &world, what);

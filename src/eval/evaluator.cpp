@@ -32,7 +32,7 @@ Evaluation Evaluator::evaluate(learner::Learner& learner, std::size_t experience
   evaluation.total = test_.size();
   if (descriptors_version_ != learner.descriptor().version() || descriptors_.rows() == 0) {
     const auto start = std::chrono::steady_clock::now();
-    descriptors_ = learner::describe_all(learner.descriptor(), test_.size(),
+    descriptors_ = learner::describe_all(learner.world(), learner.descriptor(), test_.size(),
                                          [&](std::size_t i) { return data::load_image(test_[i]); }, progress_);
     descriptors_version_ = learner.descriptor().version();
     evaluation.describe_seconds = seconds_since(start);

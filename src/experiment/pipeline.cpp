@@ -60,7 +60,7 @@ data::Stream load_stream(const ExperimentSpec& spec) {
     return stream;
   }
   if (d.source == "mhri")
-    throw SpecError("data.source", "mhri is the leave-one-user-out protocol: run it with `ile bench mhri`");
+    throw SpecError("data.source", "mhri is a leave-one-user-out protocol of folds (leave_one_out_plan), not one stream");
   return data::fashion_mnist_stream(d.fashion);
 }
 
@@ -78,7 +78,7 @@ eval::TestSchedule test_schedule(const ExperimentSpec& spec) {
   return {spec.data.test_subsample, spec.data.full_test_at_end};
 }
 
-Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream) {
+Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream, dist::World& world) {
   const Variant& v = spec.variant;
   Pipeline p;
   if (v.offline()) p.rebatched = all_at_once(stream);
@@ -97,7 +97,7 @@ Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream) 
     p.finetune.all_epochs = spec.train.offline_epochs;
     p.finetune.all_lr = spec.train.offline_lr;
   }
-  if (v.retrains) p.updater = std::make_unique<train::TwoPhaseFinetuner>(*encoder, p.finetune);
+  if (v.retrains) p.updater = std::make_unique<train::TwoPhaseFinetuner>(*encoder, p.finetune, world);
 
   p.memory.cap = v.capped_memory ? spec.memory.cap : 0;
   p.memory.policy = spec.memory.policy;
@@ -108,9 +108,9 @@ Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream) 
   p.memory.seed = spec.seed;
   if (v.softmax()) {
     p.softmax = std::make_unique<train::SoftmaxRegression>(spec.train.finetune);
-    p.learner = std::make_unique<learner::Learner>(*p.descriptor, *p.softmax);
+    p.learner = std::make_unique<learner::Learner>(*p.descriptor, *p.softmax, world);
   } else {
-    p.learner = std::make_unique<learner::Learner>(*p.descriptor, p.memory, p.updater.get(), v.retrains_on);
+    p.learner = std::make_unique<learner::Learner>(*p.descriptor, p.memory, p.updater.get(), v.retrains_on, world);
   }
   return p;
 }

@@ -3,6 +3,7 @@
 #include "ile/data/clock.h"
 #include "ile/dist/jobs.h"
 #include "ile/dist/world.h"
+#include "ile/encoders/cpu_isa.h"
 #include "ile/eval/metrics.h"
 #include "ile/experiment/spec_keys.h"
 #include "ile/io/atomic_file.h"
@@ -10,6 +11,7 @@
 #include "ile/io/report.h"
 #include "ile/io/results.h"
 #include "ile/io/run_folder.h"
+#include "ile/runtime/threads.h"
 
 #include <spdlog/spdlog.h>
 
@@ -22,6 +24,16 @@
 namespace ile::experiment {
 
 namespace fs = std::filesystem;
+
+bool Worlds::writes() const { return data.is_root(); }
+bool Worlds::merges() const { return data.is_root() && jobs.is_root(); }
+
+Worlds alone() { return {dist::alone(), dist::alone()}; }
+
+EarlierRun::EarlierRun(fs::path dir, std::string protocol, std::string files)
+    : std::runtime_error("output.dir " + dir.string() + " holds an earlier " + protocol + " (" + files +
+                         "): resume it, overwrite it, or choose another output.dir"),
+      dir_(std::move(dir)), protocol_(std::move(protocol)), files_(std::move(files)) {}
 
 namespace {
 
@@ -36,6 +48,20 @@ double peak_rss_mb() {
   return 0;
 }
 
+nlohmann::json memory_table(const VariantRun& run) {
+  const double stored = run.record.steps.empty() ? 0.0 : run.record.steps.back().stored_bytes / 1e6;
+  return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
+}
+
+nlohmann::json runtime_table(int threads, int ranks) {
+  return {{"threads", threads},
+          {"threads_follow_load", runtime::threads_follow_load()},
+          {"ranks", ranks},
+          {"allocator", runtime::allocator_summary()},
+          {"denormals", runtime::flush_denormals() ? "flushed to zero" : "kept"},
+          {"onednn_isa", encoders::onednn_cpu_isa()}};
+}
+
 // Where a run writes its checkpoints and, when resuming, the one it continues from.
 struct Checkpointing {
   io::CheckpointFolder folder;
@@ -44,13 +70,22 @@ struct Checkpointing {
   std::optional<io::Checkpoint> resume;
 };
 
+// A display's callback that lets `auto` threads follow the load first: between chunks and minibatches, where
+// changing the thread count is safe.
+data::Progress following_load(data::Progress shown) {
+  return [shown = std::move(shown)](std::size_t done, std::size_t total) {
+    runtime::adapt_threads();
+    if (shown) shown(done, total);
+  };
+}
+
 // `ready`, when given, runs once the pipeline is built and its memory estimate passed, before anything is
 // learned: what a run replaces is removed only then.
-VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display,
+VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display, dist::World& world,
                  Checkpointing* checkpointing, const std::function<void()>& ready = {}) {
   reset_peak_rss();
   const std::string variant = spec.variant.name();
-  Pipeline p = build_pipeline(spec, stream);
+  Pipeline p = build_pipeline(spec, stream, world);
   learner::Learner& learner = *p.learner;
   train::TwoPhaseFinetuner* finetuner = p.updater.get();
   if (p.softmax && checkpointing) {
@@ -71,7 +106,12 @@ VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisp
   spdlog::info("{}: {}, descriptor {}, memory {}", variant, learned.description, p.descriptor->summary(),
                estimate.summary());
   const std::size_t steps = learned.train_batches.size();
-  display.begin(p, spec, schedule, resumed.steps.size());
+  const std::size_t first_step = resumed.steps.size();
+  const PhaseProgress shown = display.begin(
+      {variant, step_work(p, spec, first_step), first_step, p.finetune.head_epochs, p.finetune.all_epochs});
+  learner.set_progress({following_load(shown.describe), following_load(shown.reembed)});
+  if (finetuner)
+    finetuner->set_progress({following_load(shown.features), following_load(shown.head), following_load(shown.finetune)});
   VariantRun run{variant, {}, p.descriptor->summary(), 0, 0};
   run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
     display.step_done();
@@ -98,17 +138,10 @@ VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisp
       spdlog::info("checkpoint {} ({:.1f} MB, {:.2f} s)", file.string(), fs::file_size(file) / 1e6,
                    seconds_since(start));
     }
-  }, schedule, std::move(resumed), display.test_progress());
+  }, schedule, std::move(resumed), following_load(shown.test));
   run.network_mb = network_mb(p);
   run.peak_rss_mb = peak_rss_mb();
   return run;
-}
-
-// Logs "repetition i/N: run 3 seed 5 (run.seed ..., train.seed ..., data.seed ...)" when there are several.
-void log_repetition(const ExperimentSpec& spec, std::size_t i, std::size_t count, const ExperimentSpec& one) {
-  if (count > 1)
-    spdlog::info("repetition {}/{}: {} (run.seed {}, train.seed {}, data.seed {})", i + 1, count,
-                 repetition_name(spec, one), one.seed, one.train.finetune.seed, one.data.fashion.seed);
 }
 
 std::string differences_list(const std::vector<std::string>& differences) {
@@ -117,89 +150,14 @@ std::string differences_list(const std::vector<std::string>& differences) {
   return list;
 }
 
-// What run_one checks of its locked output_dir before it learns: a `checkpoints` path it can write, and that a
-// fresh run replaces an earlier one only with overwrite. `resume_folder` is what --resume takes to continue this
-// run (output_dir, or the parent folder of the repetitions).
-void require_usable(const io::RunFolder& folder, const RunRequest& r, const fs::path& resume_folder) {
-  const ExperimentSpec& c = r.spec;
-  if (const fs::path checkpoints = c.output_dir / "checkpoints";
-      c.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
-    throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
-                             "move it away or give --checkpoint.every 0");
-  if (r.resume || r.overwrite) return;
-  if (const std::vector<fs::path> earlier = folder.earlier_run_files(); !earlier.empty())
-    throw std::runtime_error("output.dir " + c.output_dir.string() + " holds an earlier run (" +
-                             earlier.front().lexically_relative(c.output_dir).string() +
-                             (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
-                             "): give --resume " + resume_folder.string() +
-                             " to continue it, --overwrite to replace it, or another output.dir");
-}
-
-nlohmann::json run_one(const RunRequest& r, const fs::path& resume_folder, RunDisplay& display) {
-  const ExperimentSpec& c = r.spec;
-  // Everything that can be checked before the run is, so that a bad input fails before anything is written.
-  const data::Stream stream = load_stream(c);
-  // Of several ranks only rank 0 writes (and locks output_dir); the others read a checkpoint to resume.
-  const bool writes = dist::world().is_root();
-  std::optional<io::RunFolder> folder;
-  if (writes) {
-    folder.emplace(c.output_dir);
-    require_usable(*folder, r, resume_folder);
-  }
-  Checkpointing checkpointing{io::CheckpointFolder(c.output_dir / "checkpoints", c.checkpoint_keep),
-                              writes ? c.checkpoint_every : 0, nlohmann::json(c), std::nullopt};
-  if (r.resume) {
-    auto found = checkpointing.folder.newest_valid([](const fs::path& file, const std::string& why) {
-      spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
-    });
-    if (!found) throw std::runtime_error("no valid checkpoint in " + checkpointing.folder.dir().string());
-    const std::vector<std::string> differences =
-        io::result_changing_differences(found->second.config, checkpointing.config);
-    if (!differences.empty())
-      throw std::runtime_error("refusing to resume from " + found->first.string() +
-                               ": the config differs in what changes results (checkpoint -> now):" +
-                               differences_list(differences));
-    spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
-    checkpointing.resume = std::move(found->second);
-  }
-  const auto replace_earlier = [&] {
-    if (!writes) return;
-    // A failed resumed run must leave no results.json behind: the one there may be of an earlier end.
-    if (r.resume) fs::remove(c.output_dir / "results.json");
-    else if (r.overwrite && !folder->earlier_run_files().empty())
-      spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", folder->remove_earlier_run(),
-                   c.output_dir.string());
-  };
-  const nlohmann::json runtime = r.prepare ? r.prepare(c) : nlohmann::json::object();
-  const VariantRun run = learn(stream, c, display, &checkpointing, replace_earlier);
-  if (!writes) return {};
-  const nlohmann::json context = {{"config", checkpointing.config},
-                                  {"stream", stream.description},
-                                  {"descriptor", run.descriptor},
-                                  {"memory", memory_table(run)},
-                                  {"runtime", runtime}};
-  nlohmann::json results =
-      io::write_run_outputs(c.output_dir, run.record, context, run.variant + " - " + stream.description);
-  const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
-  const auto percent = [](const std::optional<double>& v) -> std::string {
-    return v ? fmt::format("{:.2f}%", 100 * *v) : "–";
-  };
-  spdlog::info("final accuracy {:.2f}% (average over experiences {}, forgetting {}, BWT {}) after {} steps in "
-               "{:.1f} s; wrote {}",
-               run.record.steps.empty() ? 0.0 : 100 * run.record.steps.back().evaluation.accuracy,
-               percent(figures.average_accuracy), percent(figures.forgetting), percent(figures.bwt),
-               run.record.steps.size(), run.record.seconds, (c.output_dir / "results.json").string());
-  return results;
-}
-
-// A repetition's results.json from an earlier run, refused (naming it) unless it ran what `one` would run.
-nlohmann::json finished_repetition(const ExperimentSpec& one) {
-  const fs::path file = one.output_dir / "results.json";
+// A job's results.json from an earlier run, refused (naming it) unless it ran what `spec` would run.
+nlohmann::json finished_job(const ExperimentSpec& spec) {
+  const fs::path file = spec.output_dir / "results.json";
   nlohmann::json results = io::read_json_file(file);
   try {
     io::run_summary(results);
     const std::vector<std::string> differences =
-        io::result_changing_differences(results.at("config"), nlohmann::json(one));
+        config_differences(results.at("config"), nlohmann::json(spec), Compared::results);
     if (!differences.empty())
       throw std::runtime_error("it ran another config than this command gives (then -> now):" +
                                differences_list(differences));
@@ -209,29 +167,202 @@ nlohmann::json finished_repetition(const ExperimentSpec& one) {
   return results;
 }
 
+// How a job of a plan starts, as rank 0 found its folder.
+enum class Start { fresh, finished, from_checkpoint };
+NLOHMANN_JSON_SERIALIZE_ENUM(Start, {{Start::fresh, "fresh"},
+                                     {Start::finished, "finished"},
+                                     {Start::from_checkpoint, "from_checkpoint"}})
+
+// "results.json and 3 more"
+std::string count_text(const std::vector<fs::path>& files, const fs::path& dir) {
+  return files.front().lexically_relative(dir).string() +
+         (files.size() > 1 ? " and " + std::to_string(files.size() - 1) + " more" : "");
+}
+
+// Rank 0's checks of a plan's folders before any job learns, so that a bad state fails before anything is
+// written: the earlier protocol there is refused unless resumed or overwritten, a resumed job's results or
+// checkpoints are found, a `checkpoints` path is writable. Returns how each job starts.
+std::vector<Start> check_folders(const Plan& plan, const RunOptions& o) {
+  std::vector<Start> starts(plan.jobs.size(), Start::fresh);
+  std::vector<fs::path> earlier;
+  for (const std::string& report : plan.reports)
+    if (fs::exists(plan.dir / report)) earlier.push_back(plan.dir / report);
+  for (std::size_t j = 0; j < plan.jobs.size(); ++j) {
+    const ExperimentSpec& spec = plan.jobs[j].spec;
+    const fs::path checkpoints = spec.output_dir / "checkpoints";
+    if (plan.checkpoints && spec.checkpoint_every > 0 && fs::exists(checkpoints) && !fs::is_directory(checkpoints))
+      throw std::runtime_error(checkpoints.string() + ": is not a folder, so no checkpoint can be written there; "
+                               "move it away or turn checkpoints off (checkpoint.every = 0)");
+    if (o.resume && fs::exists(spec.output_dir / "results.json")) {
+      finished_job(spec);  // refused here if it ran something else
+      starts[j] = Start::finished;
+    } else if (o.resume && plan.checkpoints &&
+               !io::CheckpointFolder(checkpoints, spec.checkpoint_keep).all().empty()) {
+      starts[j] = Start::from_checkpoint;
+    } else if (o.resume && plan.jobs.size() == 1 && plan.checkpoints) {
+      throw std::runtime_error("no valid checkpoint in " + checkpoints.string());
+    }
+    if (starts[j] == Start::fresh)
+      for (const fs::path& file : io::run_files_in(spec.output_dir)) earlier.push_back(file);
+  }
+  if (!o.resume && !o.overwrite && !earlier.empty())
+    throw EarlierRun(plan.dir, plan.jobs.size() == 1 ? "run" : plan.name, count_text(earlier, plan.dir));
+  return starts;
+}
+
+// Rank 0's verdict (each job's Start, or its refusal) reaches every rank through both worlds (one is a world of
+// one), so that all skip the same jobs and a refusal stops them all.
+std::vector<Start> agree_on_starts(const Plan& plan, const RunOptions& o, Worlds worlds) {
+  std::string verdict;
+  std::exception_ptr refusal;  // rethrown as it is on rank 0 (an EarlierRun stays one)
+  try {
+    if (worlds.merges()) verdict = nlohmann::json(check_folders(plan, o)).dump();
+  } catch (const std::exception& e) {
+    refusal = std::current_exception();
+    verdict = std::string("refused: ") + e.what();
+  }
+  for (dist::World* world : {&worlds.jobs, &worlds.data})
+    verdict = world->all_gather_text(plan.name + "/checked", verdict).front();
+  if (refusal) std::rethrow_exception(refusal);
+  if (verdict.rfind("refused: ", 0) == 0) throw std::runtime_error("rank 0 " + verdict);
+  return nlohmann::json::parse(verdict).get<std::vector<Start>>();
+}
+
+// Learns one job and writes its files (on the rank that writes); returns its results.json document there.
+nlohmann::json run_job(const Plan& plan, const Job& job, Start start, const data::Stream& stream,
+                       const RunOptions& o, Worlds worlds, RunDisplay& display) {
+  const ExperimentSpec& spec = job.spec;
+  const bool writes = worlds.writes();
+  const int threads = runtime::configure_threads(spec.threads);
+  spdlog::info("{} thread(s){}{}, output in {}", threads,
+               runtime::threads_follow_load() ? " (auto: following the load)" : "",
+               worlds.data.size() > 1 ? fmt::format(" on each of {} ranks", worlds.data.size()) : "",
+               spec.output_dir.string());
+  // Rank 0 holds the plan's folder; a job's own folder is held while it learns.
+  std::optional<io::RunFolder> folder;
+  if (writes && !(worlds.merges() && spec.output_dir == plan.dir)) folder.emplace(spec.output_dir);
+  std::optional<Checkpointing> checkpointing;
+  if (plan.checkpoints) {
+    checkpointing.emplace(Checkpointing{io::CheckpointFolder(spec.output_dir / "checkpoints", spec.checkpoint_keep),
+                                        writes ? spec.checkpoint_every : 0, nlohmann::json(spec), std::nullopt});
+    if (start == Start::from_checkpoint) {
+      auto found = checkpointing->folder.newest_valid([](const fs::path& file, const std::string& why) {
+        spdlog::warn("skipping checkpoint {}: {}", file.string(), why);
+      });
+      if (!found) throw std::runtime_error("no valid checkpoint in " + checkpointing->folder.dir().string());
+      const std::vector<std::string> differences =
+          config_differences(found->second.config, checkpointing->config, Compared::results);
+      if (!differences.empty())
+        throw std::runtime_error("refusing to resume from " + found->first.string() +
+                                 ": the config differs in what changes results (checkpoint -> now):" +
+                                 differences_list(differences));
+      spdlog::info("resuming from {} after {} batches", found->first.string(), found->second.record.steps.size());
+      checkpointing->resume = std::move(found->second);
+    }
+  }
+  const auto replace_earlier = [&] {
+    if (!writes) return;
+    // A failed resumed job must leave no results.json behind: the one there may be of an earlier end.
+    if (start == Start::from_checkpoint) {
+      fs::remove(spec.output_dir / "results.json");
+      return;
+    }
+    const std::vector<fs::path> files = io::run_files_in(spec.output_dir);
+    for (const fs::path& file : files) fs::remove(file);
+    if (!files.empty())
+      spdlog::warn("{}: removed {} file(s) of an earlier run in {}", o.overwrite ? "--overwrite" : "resume",
+                   files.size(), spec.output_dir.string());
+  };
+  const VariantRun run =
+      learn(stream, spec, display, worlds.data, checkpointing ? &*checkpointing : nullptr, replace_earlier);
+  if (!writes) return {};
+  const nlohmann::json context = {{"config", nlohmann::json(spec)},
+                                  {"stream", stream.description},
+                                  {"descriptor", run.descriptor},
+                                  {"memory", memory_table(run)},
+                                  {"runtime", runtime_table(threads, worlds.data.size())}};
+  nlohmann::json results =
+      io::write_run_outputs(spec.output_dir, run.record, context, run.variant + " - " + stream.description);
+  const eval::ContinualSummary figures = eval::summarize(eval::accuracy_matrix(run.record));
+  const auto percent = [](const std::optional<double>& v) -> std::string {
+    return v ? fmt::format("{:.2f}%", 100 * *v) : "–";
+  };
+  spdlog::info("final accuracy {:.2f}% (average over experiences {}, forgetting {}, BWT {}) after {} steps in "
+               "{:.1f} s; wrote {}",
+               run.record.steps.empty() ? 0.0 : 100 * run.record.steps.back().evaluation.accuracy,
+               percent(figures.average_accuracy), percent(figures.forgetting), percent(figures.bwt),
+               run.record.steps.size(), run.record.seconds, (spec.output_dir / "results.json").string());
+  return results;
+}
+
 }  // namespace
 
-std::unique_ptr<dist::World> join_world(const ExperimentSpec& spec, const dist::WorldConfig& world) {
+std::vector<nlohmann::json> run_jobs(const Plan& plan, const RunOptions& o, Worlds worlds, RunDisplay& display) {
+  // Rank 0 holds the plan's folder from its checks to its reports.
+  std::optional<io::RunFolder> folder;
+  if (worlds.merges()) folder.emplace(plan.dir);
+  const std::vector<Start> starts = agree_on_starts(plan, o, worlds);
+  if (worlds.merges() && (o.resume || o.overwrite)) {
+    std::size_t removed = 0;  // derived from the jobs: it would mix earlier and new ones
+    for (const std::string& report : plan.reports) removed += fs::remove(plan.dir / report) ? 1 : 0;
+    if (removed > 0)
+      spdlog::warn("removed {} report file(s) of the earlier {} in {}; each run's files go as it starts", removed,
+                   plan.name, plan.dir.string());
+  }
+
+  std::vector<std::string> names;
+  for (const Job& job : plan.jobs) names.push_back(job.name);
+  dist::JobQueue queue(worlds.jobs, plan.name, names);
+  std::optional<std::string> loaded;  // the name of the stream in `stream`
+  std::optional<data::Stream> stream;
+  while (const std::optional<std::size_t> index = queue.take()) {
+    const Job& job = plan.jobs[*index];
+    nlohmann::json results;
+    if (starts[*index] == Start::finished) {
+      spdlog::info("job {}/{}: {}: finished earlier, reading {}", *index + 1, plan.jobs.size(), job.name,
+                   (job.spec.output_dir / "results.json").string());
+      if (worlds.writes()) results = finished_job(job.spec);
+    } else {
+      if (loaded != job.stream) {
+        if (!job.started.empty()) spdlog::info("{}", job.started);  // in jobs mode `ile launch` prefixes the rank
+        stream.reset();
+        stream = job.load();
+        loaded = job.stream;
+      }
+      if (plan.jobs.size() > 1) spdlog::info("job {}/{}: {}", *index + 1, plan.jobs.size(), job.name);
+      results = run_job(plan, job, starts[*index], *stream, o, worlds, display);
+    }
+    queue.finish(*index, results.dump());
+  }
+  if (!worlds.merges()) return {};
+  std::vector<nlohmann::json> all;
+  for (const std::string& text : queue.results()) all.push_back(nlohmann::json::parse(text));
+  if (plan.reduce) plan.reduce(all);
+  return all;
+}
+
+VariantRun run_variant(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display,
+                       dist::World& world) {
+  return learn(stream, spec, display, world, nullptr);
+}
+
+JoinedWorlds join_world(const ExperimentSpec& spec, const dist::WorldConfig& world) {
   validate(spec);  // before the config is recorded or sent to other ranks
-  if (world.rank >= world.world_size)
+  if (world.world_size < 1 || world.rank < 0 || world.rank >= world.world_size)
     throw SpecError("dist.rank", "rank " + std::to_string(world.rank) + " is not in a world of " +
                                      std::to_string(world.world_size));
   const bool jobs = spec.dist.mode == DistSpec::Mode::jobs;
-  if (world.world_size == 1) return dist::connect(world);
+  if (world.world_size == 1) return {dist::connect(world), dist::connect(world)};
   spdlog::info("rank {} of {}: joining the world at {}:{} (timeout {} s){}", world.rank, world.world_size,
                world.master_addr, world.master_port, world.timeout_seconds, jobs ? " to share jobs" : "");
-  // In data mode the world becomes the process's; in jobs mode each job runs in a world of one.
-  std::unique_ptr<dist::World> shared = dist::connect(jobs ? world : dist::WorldConfig{});
-  if (!jobs) dist::join(world);
-  dist::World& joined = jobs ? *shared : dist::world();
-  // dist.mode cannot change results, but ranks that share the work in different ways would wait for each other.
-  const std::vector<std::string> modes = joined.all_gather_text("mode", mode_name(spec.dist.mode));
-  const std::vector<std::string> configs = joined.all_gather_text("config", nlohmann::json(spec).dump());
+  JoinedWorlds joined{jobs ? dist::connect(dist::WorldConfig{}) : dist::connect(world),
+                      jobs ? dist::connect(world) : dist::connect(dist::WorldConfig{})};
+  dist::World& ranks = jobs ? *joined.jobs : *joined.data;
+  const std::vector<std::string> configs = ranks.all_gather_text("config", nlohmann::json(spec).dump());
   std::string refused;
   for (int r = 1; r < world.world_size; ++r) {
-    std::vector<std::string> differences =
-        io::result_changing_differences(nlohmann::json::parse(configs[0]), nlohmann::json::parse(configs[r]));
-    if (modes[r] != modes[0]) differences.push_back("dist.mode: " + modes[0] + " -> " + modes[r]);
+    const std::vector<std::string> differences = config_differences(
+        nlohmann::json::parse(configs[0]), nlohmann::json::parse(configs[r]), Compared::between_ranks);
     if (differences.empty()) continue;
     refused += "\n  rank " + std::to_string(r) + ":";
     for (const std::string& difference : differences) refused += "\n    " + difference;
@@ -239,222 +370,29 @@ std::unique_ptr<dist::World> join_world(const ExperimentSpec& spec, const dist::
   if (!refused.empty())
     throw std::runtime_error("dist: ranks must run the same config; these differ from rank 0's (rank 0 -> rank r):" +
                              refused);
-  return shared;
+  return joined;
 }
 
-VariantRun run_variant(const data::Stream& stream, const ExperimentSpec& spec, RunDisplay& display) {
-  return learn(stream, spec, display, nullptr);
-}
+namespace {
 
-nlohmann::json memory_table(const VariantRun& run) {
-  const double stored = run.record.steps.empty() ? 0.0 : run.record.steps.back().stored_bytes / 1e6;
-  return {{"stored_mb", stored}, {"network_mb", run.network_mb}, {"peak_rss_mb", run.peak_rss_mb}};
-}
-
-nlohmann::json run_experiment(const RunRequest& request, dist::World& sharing, RunDisplay& display) {
-  const ExperimentSpec& c = request.spec;
-  // In data mode only rank 0 writes; in jobs mode each rank writes the repetitions it learns, and rank 0 of the
-  // sharing world merges.
-  const bool merges = dist::world().is_root() && sharing.is_root();
-  std::vector<RunRequest> runs;
-  for (const ExperimentSpec& spec : repetitions(c)) runs.push_back({spec, false, false, request.prepare});
-  std::vector<nlohmann::json> finished(runs.size());
-  std::vector<std::string> names;
-  if (runs.size() == 1) {
-    runs[0] = request;  // learns in output_dir itself, and resuming needs its checkpoint
-    names.push_back("the run");
-  }
-  // Of several, every repetition's folder is checked, and a finished one read back, before the first learns. In
-  // jobs mode the ranks wait for rank 0's checks, so that none locks a folder that rank 0 is checking, and a
-  // refusal on rank 0 stops them all (in data mode `sharing` is of one: only rank 0 checks, and writes).
-  std::exception_ptr failed;
-  std::string refusal;
-  try {
-    for (std::size_t i = 0; runs.size() > 1 && i < runs.size(); ++i) {
-      RunRequest& one = runs[i];
-      names.push_back(repetition_name(c, one.spec));
-      one.spec.output_dir = repetition_folder(c.output_dir, c, one.spec);
-      one.overwrite = request.overwrite;
-      if (request.resume) {  // a finished one is read back, one with a checkpoint continues, others start
-        if (fs::exists(one.spec.output_dir / "results.json")) {
-          finished[i] = finished_repetition(one.spec);
-          continue;
-        }
-        if (!io::CheckpointFolder(one.spec.output_dir / "checkpoints", c.checkpoint_keep).all().empty())
-          one.resume = true;
-        else
-          one.overwrite = true;  // interrupted before its first checkpoint: leftovers of that start are replaced
-      }
-      if (merges) require_usable(io::RunFolder(one.spec.output_dir), one, c.output_dir);
-    }
-  } catch (const std::exception& e) {
-    failed = std::current_exception();
-    refusal = e.what();
-  }
-  const std::vector<std::string> checked = sharing.all_gather_text("runs/checked", failed ? "refused: " + refusal : "ok");
-  if (failed) std::rethrow_exception(failed);
-  if (checked.front() != "ok") throw std::runtime_error("rank 0 " + checked.front());
-  dist::JobQueue queue(sharing, "runs", names);
-  while (const std::optional<std::size_t> job = queue.take()) {
-    nlohmann::json results = finished[*job];
-    if (!results.is_null()) {
-      spdlog::info("repetition {}/{}: {}: finished earlier, reading {}", *job + 1, runs.size(), names[*job],
-                   (runs[*job].spec.output_dir / "results.json").string());
-    } else {
-      log_repetition(c, *job, runs.size(), runs[*job].spec);  // in jobs mode `ile launch` prefixes the rank
-      results = run_one(runs[*job], c.output_dir, display);
-    }
-    queue.finish(*job, results.dump());
-  }
-  if (!merges) return {};
-  const std::vector<std::string> texts = queue.results();
-  const nlohmann::json last = nlohmann::json::parse(texts.back());
-  if (runs.size() == 1) return last;
-  const std::string variant = c.variant.name();
-  io::ComparedRun compared{variant, {}};
-  for (const std::string& text : texts) compared.seeds.push_back(io::run_summary(nlohmann::json::parse(text)));
+// The title of a comparison over repetitions: "over 2 runs x 3 seeds".
+std::string repetitions_text(const ExperimentSpec& c) {
   const bool data_runs = c.data.runs.size() > 1;
-  const std::string stem = data_runs ? "runs" : "seeds";
   std::string over = data_runs ? std::to_string(c.data.runs.size()) + " runs" : "";
   if (c.seeds > 1) over += (data_runs ? " x " : "") + std::to_string(c.seeds) + " seeds";
-  const std::string title = variant + " over " + over + " - " + last.value("stream", "");
-  io::write_comparison(c.output_dir, stem, {compared}, title, stem + ".png", "");
-  spdlog::info("wrote {}", (c.output_dir / (stem + ".md")).string());
-  return last;
+  return over;
 }
 
-namespace {
-
-// One row of a comparison learned on one repetition's stream, into its own folder.
-struct ComparedJob {
-  std::string name;     // for logs and the job queue
-  std::size_t repetition;
-  std::size_t row;      // of the comparison
-  ExperimentSpec spec;  // the repetition's, with the row's variant and folder
-};
-
-struct Comparison {
-  std::string stem;  // "ablation": ablation.md, .csv
-  std::string title;
-  std::vector<std::string> rows;
-  std::string accuracy_png, time_png;
-};
-
-// The comparison's files of an earlier protocol in `dir`.
-std::vector<fs::path> comparison_files(const fs::path& dir, const Comparison& comparison) {
-  std::vector<fs::path> files;
-  for (const std::string& name : {comparison.stem + ".md", comparison.stem + ".csv", comparison.accuracy_png,
-                                  comparison.time_png})
-    if (!name.empty() && fs::exists(dir / name)) files.push_back(dir / name);
-  return files;
+// "repetition 2/4: run 3 seed 5 (data.seed 5, train.seed 5, run.seed 5)", empty for a single repetition.
+std::string repetition_started(const ExperimentSpec& c, std::size_t i, std::size_t count, const ExperimentSpec& one) {
+  if (count <= 1) return {};
+  return fmt::format("repetition {}/{}: {} ({})", i + 1, count, repetition_name(c, one), seed_summary(one));
 }
 
-// Runs `jobs` as jobs of `sharing` and writes the comparison of their results. Rank 0 locks output_dir for the
-// whole protocol and checks it first, as run_experiment does: an earlier protocol there is refused unless
-// request.resume (finished jobs are read back, naming any config difference) or request.overwrite (its files
-// are removed). Every rank follows rank 0's verdict, so that all skip the same jobs.
-void run_compared(const RunRequest& request, const std::vector<ComparedJob>& jobs, const Comparison& comparison,
-                  dist::World& sharing, RunDisplay& display) {
-  const ExperimentSpec& c = request.spec;
-  const bool writes = dist::world().is_root();
-  const bool merges = writes && sharing.is_root();
-  std::optional<io::RunFolder> folder;
-  std::string verdict;
-  try {
-    if (merges) {
-      folder.emplace(c.output_dir);
-      nlohmann::json finished = nlohmann::json::array();
-      for (const ComparedJob& job : jobs)
-        finished.push_back(request.resume && fs::exists(job.spec.output_dir / "results.json")
-                               ? finished_repetition(job.spec)
-                               : nlohmann::json());
-      const std::vector<fs::path> compared = comparison_files(c.output_dir, comparison);
-      std::vector<fs::path> earlier = compared;
-      for (const ComparedJob& job : jobs)
-        for (const fs::path& file : io::run_files_in(job.spec.output_dir)) earlier.push_back(file);
-      if (!request.resume && !earlier.empty()) {
-        if (!request.overwrite)
-          throw std::runtime_error(
-              "output.dir " + c.output_dir.string() + " holds an earlier " + comparison.stem + " (" +
-              earlier.front().lexically_relative(c.output_dir).string() +
-              (earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : "") +
-              "): give --resume " + c.output_dir.string() +
-              " to continue it (its finished runs are read back), --overwrite to replace it, or another output.dir");
-        // The comparison goes now (it is derived from the runs, and would mix old and new ones); each run's files
-        // only as it starts to learn, once its memory estimate passed.
-        for (const fs::path& file : compared) fs::remove(file);
-        spdlog::warn("--overwrite: removed the earlier {}'s {} comparison file(s) in {}; each run's files go as it "
-                     "starts",
-                     comparison.stem, compared.size(), c.output_dir.string());
-      }
-      verdict = finished.dump();
-    }
-  } catch (const std::exception& e) {
-    verdict = std::string("refused: ") + e.what();
-  }
-  // Rank 0's verdict, through whichever world has several ranks (the other is a world of one).
-  for (dist::World* world : {&sharing, &dist::world()}) verdict = world->all_gather_text(comparison.stem + "/checked", verdict).front();
-  if (verdict.rfind("refused: ", 0) == 0)
-    throw std::runtime_error(merges ? verdict.substr(9) : "rank 0 " + verdict);
-  const nlohmann::json finished = nlohmann::json::parse(verdict);
-
-  std::vector<std::string> names;
-  for (const ComparedJob& job : jobs) names.push_back(job.name);
-  dist::JobQueue queue(sharing, comparison.stem, names);
-  std::optional<std::size_t> loaded;  // the repetition whose stream is in `stream`
-  std::optional<data::Stream> stream;
-  const std::size_t repetitions = jobs.empty() ? 0 : jobs.back().repetition + 1;
-  while (const std::optional<std::size_t> index = queue.take()) {
-    const ComparedJob& job = jobs[*index];
-    nlohmann::json results = finished.at(*index);
-    if (!results.is_null()) {
-      spdlog::info("job {}/{}: {}: finished earlier, reading {}", *index + 1, jobs.size(), job.name,
-                   (job.spec.output_dir / "results.json").string());
-    } else {
-      if (loaded != job.repetition) {
-        log_repetition(c, job.repetition, repetitions, job.spec);
-        stream = load_stream(job.spec);
-        loaded = job.repetition;
-      }
-      if (sharing.size() > 1) spdlog::info("job {}/{}: {}", *index + 1, jobs.size(), job.name);
-      const auto replace_earlier = [&] {
-        if (!writes || !request.overwrite) return;
-        const std::vector<fs::path> files = io::run_files_in(job.spec.output_dir);
-        for (const fs::path& file : files) fs::remove(file);
-        if (!files.empty())
-          spdlog::warn("--overwrite: removed {} file(s) of an earlier run in {}", files.size(),
-                       job.spec.output_dir.string());
-      };
-      const VariantRun run = learn(*stream, job.spec, display, nullptr, replace_earlier);
-      if (writes) {
-        const nlohmann::json context = {{"config", job.spec},
-                                        {"stream", stream->description},
-                                        {"descriptor", run.descriptor},
-                                        {"memory", memory_table(run)}};
-        results = io::write_run_outputs(job.spec.output_dir, run.record, context,
-                                        run.variant + " - " + stream->description);
-      }
-    }
-    queue.finish(*index, results.dump());
-  }
-  if (!merges) return;
-  std::vector<io::ComparedRun> compared;
-  for (const std::string& row : comparison.rows) compared.push_back({row, {}});
-  const std::vector<std::string> texts = queue.results();
-  std::string description;
-  for (std::size_t index = 0; index < texts.size(); ++index) {
-    const nlohmann::json results = nlohmann::json::parse(texts[index]);
-    compared[jobs[index].row].seeds.push_back(io::run_summary(results));
-    description = results.value("stream", "");
-  }
-  io::write_comparison(c.output_dir, comparison.stem, compared, comparison.title + description,
-                       comparison.accuracy_png, comparison.time_png);
-  spdlog::info("wrote {}", (c.output_dir / (comparison.stem + ".md")).string());
+Job repetition_job(const ExperimentSpec& c, std::size_t i, std::size_t count, const ExperimentSpec& one) {
+  return {repetition_name(c, one), one, "repetition " + std::to_string(i),
+          [one] { return load_stream(one); }, repetition_started(c, i, count, one)};
 }
-
-}  // namespace
-
-namespace {
 
 // A row of a comparison: its name, its runs' folder below output_dir, and what they learn.
 struct ComparedRow {
@@ -462,43 +400,130 @@ struct ComparedRow {
   Variant variant;
 };
 
-// The jobs of a comparison: each of `rows` on each repetition of `c`, in the order one process runs them; in jobs
-// mode each rank runs the ones it takes and writes their folders.
-std::vector<ComparedJob> compared_jobs(const ExperimentSpec& c, const std::vector<ComparedRow>& rows) {
+// Each of `rows` on each repetition of `c`, in the order one process runs them, compared in
+// output_dir/<stem>.md and .csv with the charts `accuracy_png` and `time_png` (if not empty).
+Plan compared_plan(const ExperimentSpec& c, const std::vector<ComparedRow>& rows, const std::string& stem,
+                   const std::string& title, const std::string& accuracy_png, const std::string& time_png) {
+  Plan plan{stem, c.output_dir, {}, false, {stem + ".md", stem + ".csv", accuracy_png}, {}};
+  if (!time_png.empty()) plan.reports.push_back(time_png);
   const std::vector<ExperimentSpec> runs = repetitions(c);
-  std::vector<ComparedJob> jobs;
   for (std::size_t i = 0; i < runs.size(); ++i)
-    for (std::size_t r = 0; r < rows.size(); ++r) {
-      ComparedJob job{runs.size() == 1 ? rows[r].name : rows[r].name + " " + repetition_name(c, runs[i]), i, r,
-                      runs[i]};
-      job.spec.variant = rows[r].variant;
-      job.spec.output_dir = repetition_folder(c.output_dir / rows[r].folder, c, runs[i]);
-      jobs.push_back(std::move(job));
+    for (const ComparedRow& row : rows) {
+      Job job = repetition_job(c, i, runs.size(), runs[i]);
+      job.name = runs.size() == 1 ? row.name : row.name + " " + repetition_name(c, runs[i]);
+      job.spec.variant = row.variant;
+      job.spec.output_dir = repetition_folder(c.output_dir / row.folder, c, runs[i]);
+      plan.jobs.push_back(std::move(job));
     }
-  return jobs;
-}
-
-std::vector<std::string> row_names(const std::vector<ComparedRow>& rows) {
-  std::vector<std::string> names;
-  for (const ComparedRow& row : rows) names.push_back(row.name);
-  return names;
+  plan.reduce = [dir = c.output_dir, rows, stem, title, accuracy_png, time_png](const std::vector<nlohmann::json>& results) {
+    std::vector<io::ComparedRun> compared;
+    for (const ComparedRow& row : rows) compared.push_back({row.name, {}});
+    std::string description;
+    for (std::size_t index = 0; index < results.size(); ++index) {
+      compared[index % rows.size()].seeds.push_back(io::run_summary(results[index]));
+      description = results[index].value("stream", "");
+    }
+    io::write_comparison(dir, stem, compared, title + description, accuracy_png, time_png);
+    spdlog::info("wrote {}", (dir / (stem + ".md")).string());
+  };
+  return plan;
 }
 
 }  // namespace
 
-void run_ablation(const RunRequest& request, const std::vector<std::string>& variants, dist::World& sharing,
-                  RunDisplay& display) {
-  std::vector<ComparedRow> rows;  // each variant under its own name, in its own folder
-  for (const std::string& variant : variants) rows.push_back({variant, variant, Variant::parse(variant)});
-  run_compared(request, compared_jobs(request.spec, rows),
-               {"ablation", "ablation: ", row_names(rows), "accuracy.png", "time.png"}, sharing, display);
+Plan run_plan(const ExperimentSpec& c) {
+  const std::vector<ExperimentSpec> runs = repetitions(c);
+  const std::string stem = c.data.runs.size() > 1 ? "runs" : "seeds";
+  Plan plan{"runs", c.output_dir, {}, true, {}, {}};
+  for (std::size_t i = 0; i < runs.size(); ++i) {
+    Job job = repetition_job(c, i, runs.size(), runs[i]);
+    job.spec.output_dir = repetition_folder(c.output_dir, c, runs[i]);  // output_dir itself for one
+    if (runs.size() == 1) job.name = "the run";
+    plan.jobs.push_back(std::move(job));
+  }
+  if (runs.size() == 1) return plan;
+  plan.reports = {stem + ".md", stem + ".csv", stem + ".png"};
+  plan.reduce = [dir = c.output_dir, stem, variant = c.variant.name(), over = repetitions_text(c)](
+                    const std::vector<nlohmann::json>& results) {
+    io::ComparedRun compared{variant, {}};
+    for (const nlohmann::json& one : results) compared.seeds.push_back(io::run_summary(one));
+    const std::string title = variant + " over " + over + " - " + results.back().value("stream", "");
+    io::write_comparison(dir, stem, {compared}, title, stem + ".png", "");
+    spdlog::info("wrote {}", (dir / (stem + ".md")).string());
+  };
+  return plan;
 }
 
-void run_forgetting(const RunRequest& request, dist::World& sharing, RunDisplay& display) {
+Plan ablation_plan(const ExperimentSpec& c, const std::vector<std::string>& variants) {
+  std::vector<ComparedRow> rows;  // each variant under its own name, in its own folder
+  for (const std::string& variant : variants) rows.push_back({variant, variant, Variant::parse(variant)});
+  return compared_plan(c, rows, "ablation", "ablation: ", "accuracy.png", "time.png");
+}
+
+Plan forgetting_plan(const ExperimentSpec& c) {
   std::vector<ComparedRow> rows;
   for (const ForgettingProbe& probe : forgetting_probes()) rows.push_back({probe.name, probe.folder, probe.variant});
-  run_compared(request, compared_jobs(request.spec, rows),
-               {"forgetting", "catastrophic forgetting: ", row_names(rows), "forgetting.png", ""}, sharing, display);
+  return compared_plan(c, rows, "forgetting", "catastrophic forgetting: ", "forgetting.png", "");
+}
+
+Plan leave_one_out_plan(const ExperimentSpec& c) {
+  Plan plan{"mhri", c.output_dir, {}, false, {"mhri.json", "mhri.md", "mhri.csv", "mhri.png"}, {}};
+  const std::vector<ExperimentSpec> seeds = repetitions(c);
+  std::vector<std::string> users;
+  for (std::size_t i = 0; i < seeds.size(); ++i) {
+    // Images are read when learned: a fold holds paths.
+    const auto folds = std::make_shared<const std::vector<data::Stream>>(load_folds(seeds[i]));
+    for (std::size_t f = 0; f < folds->size(); ++f) {
+      const data::Stream& fold = (*folds)[f];
+      const std::string user = fold.group_names.at(static_cast<std::size_t>(fold.test.front().group));
+      Job job{c.seeds == 1 ? user : user + " seed " + std::to_string(seeds[i].seed), seeds[i],
+              "fold " + std::to_string(i) + "/" + std::to_string(f), [folds, f] { return (*folds)[f]; },
+              fmt::format("fold {}/{}{}: {}", f + 1, folds->size(),
+                          c.seeds == 1 ? "" : fmt::format(" of seed {}/{}", i + 1, c.seeds), fold.description)};
+      job.spec.output_dir = repetition_folder(c.output_dir / ("fold-" + user), c, seeds[i]);
+      plan.jobs.push_back(std::move(job));
+      users.push_back(user);
+    }
+  }
+  std::vector<std::string> names;
+  for (const Job& job : plan.jobs) names.push_back(job.name);
+  plan.reduce = [c, users, names](const std::vector<nlohmann::json>& results) {
+    std::vector<io::FoldRun> runs;
+    nlohmann::json fold_results = nlohmann::json::array();
+    std::vector<double> finals;
+    for (std::size_t job = 0; job < results.size(); ++job) {
+      const nlohmann::json& one = results[job];
+      runs.push_back({names[job], io::run_summary(one)});
+      const nlohmann::json& final_result = one.at("final");
+      fold_results.push_back({{"fold", users[job]},
+                              {"seed", one.at("config").at("run").at("seed")},
+                              {"accuracy", final_result.at("accuracy")},
+                              {"average_accuracy", final_result.at("average_accuracy")},
+                              {"forgetting", final_result.at("forgetting")},
+                              {"bwt", final_result.at("bwt")},
+                              {"steps", one.at("steps").size()}});
+      finals.push_back(runs.back().summary.accuracy());
+    }
+    const io::MeanStd summary = io::mean_std(finals);
+    nlohmann::json report = {{"config", c},
+                             {"seeds", c.seeds},
+                             {"folds", fold_results},
+                             {"accuracy_mean", summary.mean},
+                             {"accuracy_std", summary.std}};
+    for (const char* figure : {"average_accuracy", "forgetting", "bwt"}) {
+      std::vector<double> values;
+      for (const nlohmann::json& fold : fold_results)
+        if (!fold.at(figure).is_null()) values.push_back(fold.at(figure).get<double>());
+      const io::MeanStd m = io::mean_std(values);
+      report[std::string(figure) + "_mean"] = m.mean;
+      report[std::string(figure) + "_std"] = m.std;
+    }
+    io::write_file_atomically(c.output_dir / "mhri.json", report.dump(2) + "\n");
+    io::write_folds(c.output_dir, "mhri", runs, "MHRI leave-one-user-out: " + c.variant.name());
+    spdlog::info("MHRI {}: {:.2f}% ± {:.2f} over {} fold runs ({} seed(s)); wrote {}", c.variant.name(),
+                 100 * summary.mean, 100 * summary.std, runs.size(), c.seeds, (c.output_dir / "mhri.md").string());
+  };
+  return plan;
 }
 
 }  // namespace ile::experiment

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <algorithm>
 #include <limits>
+#include <set>
 #include <type_traits>
 #include <utility>
 
@@ -70,10 +71,7 @@ namespace {
 template <typename T>
 nlohmann::json written(const T& value) {
   if constexpr (std::is_same_v<T, std::filesystem::path>) return value.string();
-  else if constexpr (std::is_same_v<T, Variant>) return value.name();
-  else if constexpr (std::is_same_v<T, memory::Policy>) return memory::policy_name(value);
-  else if constexpr (std::is_same_v<T, memory::Metric>) return memory::metric_name(value);
-  else if constexpr (std::is_same_v<T, DistSpec::Mode>) return mode_name(value);
+  else if constexpr (NamedValue<T>::named) return NamedValue<T>::name(value);
   else if constexpr (std::is_same_v<T, std::vector<int>>) return value.size() == 1 ? nlohmann::json(value.front()) : nlohmann::json(value);
   else return value;
 }
@@ -91,14 +89,8 @@ void read_value(const nlohmann::json& value, const std::string& name, T& field) 
       throw SpecError(name, e.what());
     }
   };
-  if constexpr (std::is_same_v<T, Variant>) {
-    named(Variant::parse);
-  } else if constexpr (std::is_same_v<T, memory::Policy>) {
-    named(memory::parse_policy);
-  } else if constexpr (std::is_same_v<T, memory::Metric>) {
-    named(memory::parse_metric);
-  } else if constexpr (std::is_same_v<T, DistSpec::Mode>) {
-    named(parse_mode);
+  if constexpr (NamedValue<T>::named) {
+    named(NamedValue<T>::parse);
   } else if constexpr (std::is_same_v<T, std::vector<int>>) {
     const nlohmann::json list = value.is_array() ? value : nlohmann::json::array({value});
     if (list.empty()) throw SpecError(name, "is an empty list");
@@ -136,12 +128,80 @@ void to_json(nlohmann::json& json, const ExperimentSpec& s) {
   for_each_key(s, [&json](const Key& key, const auto& field) { json[key.section][key.name] = written(field); });
 }
 
+namespace {
+
+// The value at "section.name" of a config, or null.
+const nlohmann::json* at_path(const nlohmann::json& config, const std::string& path) {
+  const std::size_t dot = path.find('.');
+  const std::string section = path.substr(0, dot), name = path.substr(dot + 1);
+  if (!config.is_object() || !config.contains(section) || !config[section].is_object() ||
+      !config[section].contains(name))
+    return nullptr;
+  return &config[section][name];
+}
+
+// `key`'s value in a recorded config: at its path, else where an earlier ILE recorded it; null when absent.
+const nlohmann::json* recorded(const nlohmann::json& config, const Key& key) {
+  if (const nlohmann::json* value = at_path(config, key.path())) return value;
+  return key.formerly ? at_path(config, key.formerly) : nullptr;
+}
+
+}  // namespace
+
 void from_json(const nlohmann::json& json, ExperimentSpec& s) {
   if (!json.is_object()) throw SpecError("config", "is not an object of sections");
   for_each_key(s, [&json](const Key& key, auto& field) {
-    if (json.contains(key.section) && json[key.section].is_object() && json[key.section].contains(key.name))
-      read_value(json[key.section][key.name], key.path(), field);
+    if (const nlohmann::json* value = recorded(json, key)) read_value(*value, key.path(), field);
   });
+}
+
+namespace {
+
+bool compared(Effect effect, Compared what) {
+  switch (what) {
+    case Compared::results: return effect == Effect::results || effect == Effect::seed;
+    case Compared::beyond_seeds: return effect == Effect::results;
+    case Compared::between_ranks: return effect != Effect::placement;
+  }
+  return true;
+}
+
+// Configs recorded before the typed ExperimentSpec held CLI11's text of a boolean, which read back as 0 or 1.
+bool same_value(const nlohmann::json& a, const nlohmann::json& b) {
+  if (a.is_number_integer() && b.is_boolean()) return a == (b.get<bool>() ? 1 : 0);
+  if (a.is_boolean() && b.is_number_integer()) return b == (a.get<bool>() ? 1 : 0);
+  return a == b;
+}
+
+}  // namespace
+
+std::vector<std::string> config_differences(const nlohmann::json& stored, const nlohmann::json& given, Compared what) {
+  std::vector<std::string> differences;
+  const auto compare = [&differences](const std::string& path, const nlohmann::json* a, const nlohmann::json* b) {
+    if (a == nullptr || b == nullptr || !same_value(*a, *b))
+      differences.push_back(path + ": " + (a ? a->dump() : "absent") + " -> " + (b ? b->dump() : "absent"));
+  };
+  std::set<std::string> known;
+  const ExperimentSpec defaults;
+  for_each_key(defaults, [&](const Key& key, const auto&) {
+    known.insert(key.path());
+    if (key.formerly) known.insert(key.formerly);
+    if (!compared(key.effect, what)) return;
+    const nlohmann::json absent = key.absent_means ? nlohmann::json::parse(key.absent_means) : nlohmann::json();
+    const nlohmann::json* a = recorded(stored, key);
+    const nlohmann::json* b = recorded(given, key);
+    compare(key.path(), a ? a : key.absent_means ? &absent : nullptr, b ? b : key.absent_means ? &absent : nullptr);
+  });
+  // A key this ILE does not know (another version's) may change results: it counts.
+  std::set<std::string> unknown;
+  for (const nlohmann::json* side : {&stored, &given})
+    if (side->is_object())
+      for (const auto& [section, keys] : side->items())
+        if (keys.is_object())
+          for (const auto& [name, value] : keys.items())
+            if (!known.count(section + "." + name)) unknown.insert(section + "." + name);
+  for (const std::string& path : unknown) compare(path, at_path(stored, path), at_path(given, path));
+  return differences;
 }
 
 void validate(const ExperimentSpec& s) {
@@ -178,13 +238,100 @@ void validate(const ExperimentSpec& s) {
   if (s.data.runs.size() > 1 && s.data.source != "core50")
     throw SpecError("data.run", "several runs are CORe50's, and data.source is " + s.data.source);
   const std::size_t last = s.seeds - 1;
-  for (const auto& [key, seed] : {std::pair<const char*, std::uint64_t>{"run.seed", s.seed},
-                                  {"train.seed", s.train.finetune.seed},
-                                  {"data.seed", s.data.fashion.seed}})
-    if (static_cast<double>(seed) + static_cast<double>(last) > kMaxSeed)
-      throw SpecError("seeds", std::to_string(s.seeds) + " runs would move " + key + " " + std::to_string(seed) +
-                                   " beyond " + std::to_string(static_cast<std::uint64_t>(kMaxSeed)) +
-                                   ", the largest seed: lower " + key + " or --seeds");
+  for_each_key(s, [&s, last](const Key& key, const auto& field) {
+    if constexpr (std::is_same_v<std::decay_t<decltype(field)>, std::uint64_t>) {
+      if (key.effect == Effect::seed && static_cast<double>(field) + static_cast<double>(last) > kMaxSeed)
+        throw SpecError("seeds", std::to_string(s.seeds) + " runs would move " + key.path() + " " +
+                                     std::to_string(field) + " beyond " +
+                                     std::to_string(static_cast<std::uint64_t>(kMaxSeed)) +
+                                     ", the largest seed: lower " + key.path() + " or --seeds");
+    }
+  });
+}
+
+std::string seed_summary(const ExperimentSpec& s) {
+  std::string summary;
+  for_each_key(s, [&summary](const Key& key, const auto& field) {
+    if constexpr (std::is_same_v<std::decay_t<decltype(field)>, std::uint64_t>)
+      if (key.effect == Effect::seed) summary += (summary.empty() ? "" : ", ") + key.path() + " " + std::to_string(field);
+  });
+  return summary;
+}
+
+std::string seed_key_names() {
+  std::vector<std::string> names;
+  const ExperimentSpec defaults;
+  for_each_key(defaults, [&names](const Key& key, const auto&) {
+    if (key.effect == Effect::seed) names.push_back(key.path());
+  });
+  std::string text;
+  for (std::size_t i = 0; i < names.size(); ++i)
+    text += (i == 0 ? "" : i + 1 == names.size() ? " and " : ", ") + names[i];
+  return text;
+}
+
+namespace {
+
+// A key's default as the table shows it: `text`, a number, or — for an empty text.
+std::string shown_default(const nlohmann::json& value) {
+  if (value.is_string()) return value.get<std::string>().empty() ? "—" : "`" + value.get<std::string>() + "`";
+  if (value.is_array()) {
+    std::string runs;
+    for (const nlohmann::json& run : value) runs += (runs.empty() ? "" : ",") + run.dump();
+    return runs;
+  }
+  return value.dump();
+}
+
+// What a key accepts beyond its type: its choices or its range.
+template <typename T>
+std::string accepted(const Key& key) {
+  if (key.accepts) return key.accepts;
+  std::vector<std::string> choices = key.choices;
+  if constexpr (NamedValue<T>::named) choices = NamedValue<T>::choices();
+  if (!choices.empty()) {
+    std::string text;
+    for (const std::string& choice : choices) text += (text.empty() ? "" : ", ") + ("`" + choice + "`");
+    return text;
+  }
+  if constexpr (std::is_same_v<T, bool>) {
+    return "true, false";
+  } else if constexpr (std::is_arithmetic_v<T> || std::is_same_v<T, std::vector<int>>) {
+    const bool bounded = std::isfinite(key.bounds.low) || std::isfinite(key.bounds.high);
+    return bounded ? key.bounds.text() : "any number";
+  }
+  return std::is_same_v<T, std::filesystem::path> ? "a path" : "text";
+}
+
+const char* effect_name(Effect effect) {
+  switch (effect) {
+    case Effect::results: return "results";
+    case Effect::seed: return "results (a seed)";
+    case Effect::protocol: return "how ranks share work";
+    case Effect::placement: return "nothing computed";
+  }
+  return "";
+}
+
+// A help text inside a table cell: a literal | would end the cell.
+std::string cell(std::string text) {
+  for (std::size_t at = text.find('|'); at != std::string::npos; at = text.find('|', at + 2)) text.replace(at, 1, "\\|");
+  return text;
+}
+
+}  // namespace
+
+std::string key_table_markdown() {
+  const ExperimentSpec defaults;
+  nlohmann::json values;
+  to_json(values, defaults);
+  std::string table = "| key | default | accepts | changes | meaning |\n|---|---|---|---|---|\n";
+  for_each_key(defaults, [&](const Key& key, const auto& field) {
+    using T = std::decay_t<decltype(field)>;
+    table += "| `" + key.path() + "` | " + shown_default(values[key.section][key.name]) + " | " + accepted<T>(key) +
+             " | " + effect_name(key.effect) + " | " + cell(key.help) + " |\n";
+  });
+  return table;
 }
 
 std::vector<ExperimentSpec> repetitions(const ExperimentSpec& s) {
@@ -194,9 +341,10 @@ std::vector<ExperimentSpec> repetitions(const ExperimentSpec& s) {
     for (std::size_t i = 0; i < s.seeds; ++i) {
       ExperimentSpec& one = runs.emplace_back(s);
       one.data.runs = {data_run};
-      one.seed += i;
-      one.train.finetune.seed += i;
-      one.data.fashion.seed += i;
+      for_each_key(one, [i](const Key& key, auto& field) {
+        if constexpr (std::is_same_v<std::decay_t<decltype(field)>, std::uint64_t>)
+          if (key.effect == Effect::seed) field += i;
+      });
     }
   return runs;
 }

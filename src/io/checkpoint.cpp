@@ -422,43 +422,4 @@ std::optional<std::pair<fs::path, Checkpoint>> CheckpointFolder::newest_valid(
   return std::nullopt;
 }
 
-namespace {
-
-// Configs recorded before the typed ExperimentSpec held CLI11's text of a boolean, which read back as 0 or 1.
-bool same_value(const nlohmann::json& a, const nlohmann::json& b) {
-  if (a.is_number_integer() && b.is_boolean()) return a == (b.get<bool>() ? 1 : 0);
-  if (a.is_boolean() && b.is_number_integer()) return b == (a.get<bool>() ? 1 : 0);
-  return a == b;
-}
-
-}  // namespace
-
-std::vector<std::string> result_changing_differences(const nlohmann::json& stored, const nlohmann::json& given) {
-  std::vector<std::string> differences;
-  // Where results go and how ranks meet change no result; whether BatchNorm synchronises over the ranks does.
-  const auto ignored = [](const std::string& section, const std::string& key) {
-    return section == "output" || section == "checkpoint" || (section == "dist" && key != "sync_batchnorm");
-  };
-  for (const nlohmann::json* side : {&stored, &given}) {
-    for (const auto& [section, keys] : side->items()) {
-      if (!keys.is_object()) continue;
-      for (const auto& [key, value] : keys.items()) {
-        if (ignored(section, key)) continue;
-        const nlohmann::json* a = stored.contains(section) && stored[section].contains(key) ? &stored[section][key] : nullptr;
-        const nlohmann::json* b = given.contains(section) && given[section].contains(key) ? &given[section][key] : nullptr;
-        if (side == &given && a != nullptr) continue;  // compared on the first pass
-        static const nlohmann::json kNoSync = false;  // configs from before dist.sync_batchnorm ran without it
-        if (section == "dist" && key == "sync_batchnorm") {
-          if (a == nullptr) a = &kNoSync;
-          if (b == nullptr) b = &kNoSync;
-        }
-        if (a == nullptr || b == nullptr || !same_value(*a, *b)) {
-          differences.push_back(section + "." + key + ": " + (a ? a->dump() : "absent") + " -> " + (b ? b->dump() : "absent"));
-        }
-      }
-    }
-  }
-  return differences;
-}
-
 }  // namespace ile::io

@@ -25,17 +25,6 @@ std::string fixed(double value, int decimals) {
   return text;
 }
 
-double train_seconds(const eval::RunRecord& record) {
-  double seconds = 0;
-  for (const eval::StepRecord& s : record.steps)
-    seconds += s.train.describe + s.train.insert + s.train.update + s.train.reembed;
-  return seconds;
-}
-
-eval::ContinualSummary continual(const eval::RunRecord& record) {
-  return eval::summarize(eval::accuracy_matrix(record));
-}
-
 // A percentage, or "–" where the figure is undefined (a one-step run has no forgetting).
 std::string percent_or_dash(const std::optional<double>& fraction) {
   return fraction ? fixed(100 * *fraction, 2) : "–";
@@ -65,7 +54,7 @@ std::optional<DefinedMeanStd> defined_mean_std(const std::vector<std::optional<d
 
 std::size_t most_steps(const std::vector<FoldRun>& folds) {
   std::size_t steps = 0;
-  for (const FoldRun& fold : folds) steps = std::max(steps, fold.record.steps.size());
+  for (const FoldRun& fold : folds) steps = std::max(steps, fold.summary.step_accuracy.size());
   return steps;
 }
 
@@ -73,7 +62,7 @@ std::size_t most_steps(const std::vector<FoldRun>& folds) {
 std::vector<double> accuracies_at(const std::vector<FoldRun>& folds, std::size_t step) {
   std::vector<double> values;
   for (const FoldRun& fold : folds)
-    if (step < fold.record.steps.size()) values.push_back(fold.record.steps[step].evaluation.accuracy);
+    if (step < fold.summary.step_accuracy.size()) values.push_back(fold.summary.step_accuracy[step]);
   return values;
 }
 
@@ -162,12 +151,6 @@ std::optional<double> number_or_null(const nlohmann::json& object, const std::st
 // Seconds and megabytes: finite and not negative.
 constexpr double kMost = std::numeric_limits<double>::max();
 
-bool is_seed_key(const std::string& difference) {
-  for (const char* key : {"run.seed:", "train.seed:", "data.seed:"})
-    if (difference.rfind(key, 0) == 0) return true;
-  return false;
-}
-
 std::string without_seed_folder(const std::string& name) {
   const std::size_t slash = name.find_last_of('/');
   const std::string last = slash == std::string::npos ? name : name.substr(slash + 1);
@@ -193,8 +176,11 @@ RunSummary run_summary(const nlohmann::json& results) {
     summary.train_seconds += train;
     summary.test_seconds += test;
     summary.step_seconds.push_back(train + test);
+    summary.step_train_seconds.push_back(train);
   }
   const nlohmann::json& final_result = member(results, "final", "");
+  if (final_result.contains("average_accuracy"))  // results.json of an ILE before it recorded none
+    summary.average_accuracy = number_or_null(final_result, "average_accuracy", "final.", 0, 1);
   summary.forgetting = number_or_null(final_result, "forgetting", "final.", -1, 1);
   summary.bwt = number_or_null(final_result, "bwt", "final.", -1, 1);
   const nlohmann::json& memory = member(results, "memory", "");
@@ -204,7 +190,8 @@ RunSummary run_summary(const nlohmann::json& results) {
   return summary;
 }
 
-std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs) {
+std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs,
+                                         const SameExperiment& same) {
   std::vector<ComparedRun> groups;
   std::vector<const nlohmann::json*> group_results;
   for (const auto& [name, results] : runs) {
@@ -213,8 +200,7 @@ std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string
     for (; g < groups.size(); ++g) {
       const nlohmann::json& first = *group_results[g];
       if (first.value("stream", nlohmann::json()) != results.value("stream", nlohmann::json())) continue;
-      const std::vector<std::string> differences = result_changing_differences(first.at("config"), config);
-      if (std::all_of(differences.begin(), differences.end(), is_seed_key)) break;
+      if (same(first.at("config"), config)) break;
     }
     if (g == groups.size()) {
       groups.push_back({without_seed_folder(name), {}});
@@ -240,7 +226,7 @@ std::string comparison_markdown(const std::vector<ComparedRun>& runs, const std:
        << " | " << fixed(f.stored_mb, 2) << " | " << fixed(f.network_mb, 1) << " | " << fixed(f.peak_rss_mb, 0)
        << " |\n";
   }
-  md << "\nruns: seeds per row (`--seeds N` moves run.seed, train.seed and data.seed together); acc: mean final "
+  md << "\nruns: seeds per row (`--seeds N` moves every seed key together); acc: mean final "
         "accuracy; std: its sample standard deviation over the seeds (– for one run). forgetting: mean over the "
         "earlier experiences of their best accuracy minus their last (Chaudhry et al. 2018); BWT: mean of their "
         "last accuracy minus the one just after they were learned (Lopez-Paz & Ranzato 2017); mean ± std over "
@@ -345,7 +331,7 @@ std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string&
   for (const FoldRun& fold : folds) {
     md << "| " << fold.name << " |";
     for (std::size_t s = 0; s < steps; ++s)
-      md << ' ' << (s < fold.record.steps.size() ? fixed(100 * fold.record.steps[s].evaluation.accuracy, 1) : "") << " |";
+      md << ' ' << (s < fold.summary.step_accuracy.size() ? fixed(100 * fold.summary.step_accuracy[s], 1) : "") << " |";
     md << '\n';
   }
   for (const bool average : {true, false}) {
@@ -358,8 +344,8 @@ std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string&
   }
   std::vector<double> finals, seconds;
   for (const FoldRun& fold : folds) {
-    if (!fold.record.steps.empty()) finals.push_back(fold.record.steps.back().evaluation.accuracy);
-    seconds.push_back(train_seconds(fold.record));
+    if (!fold.summary.step_accuracy.empty()) finals.push_back(fold.summary.accuracy());
+    seconds.push_back(fold.summary.train_seconds);
   }
   const MeanStd final_accuracy = mean_std(finals);
   md << "\n| acc (%) | std | T train (s) |\n|---:|---:|---:|\n| " << fixed(100 * final_accuracy.mean, 1) << " | "
@@ -370,7 +356,7 @@ std::string folds_markdown(const std::vector<FoldRun>& folds, const std::string&
         "(README, \"Continual-learning metrics\").\n\n| fold | avg acc | forgetting | BWT |\n|---|---:|---:|---:|\n";
   std::vector<std::optional<double>> averages, forgettings, transfers;
   for (const FoldRun& fold : folds) {
-    const eval::ContinualSummary summary = continual(fold.record);
+    const RunSummary& summary = fold.summary;
     averages.push_back(summary.average_accuracy);
     forgettings.push_back(summary.forgetting);
     transfers.push_back(summary.bwt);
@@ -392,9 +378,9 @@ std::string folds_csv(const std::vector<FoldRun>& folds) {
   std::ostringstream csv;
   csv << "fold,step,accuracy,train_seconds\n";
   for (const FoldRun& fold : folds)
-    for (const eval::StepRecord& s : fold.record.steps)
-      csv << fold.name << ',' << s.step << ',' << s.evaluation.accuracy << ','
-          << s.train.describe + s.train.insert + s.train.update + s.train.reembed << '\n';
+    for (std::size_t s = 0; s < fold.summary.step_accuracy.size(); ++s)
+      csv << fold.name << ',' << s + 1 << ',' << fold.summary.step_accuracy[s] << ','
+          << fold.summary.step_train_seconds[s] << '\n';
   return csv.str();
 }
 
@@ -402,9 +388,9 @@ cv::Mat folds_chart(const std::vector<FoldRun>& folds, const std::string& title)
   std::vector<eval::Series> series;
   for (const FoldRun& fold : folds) {
     eval::Series s{fold.name, {}, {}, {}};
-    for (const eval::StepRecord& step : fold.record.steps) {
-      s.x.push_back(step.step);
-      s.y.push_back(100 * step.evaluation.accuracy);
+    for (std::size_t step = 0; step < fold.summary.step_accuracy.size(); ++step) {
+      s.x.push_back(static_cast<double>(step + 1));
+      s.y.push_back(100 * fold.summary.step_accuracy[step]);
     }
     series.push_back(s);
   }

@@ -2,7 +2,8 @@
 
 #include "bench_commands.h"
 #include "bench_support.h"
-#include "cli/runtime.h"
+#include "cli/commands.h"
+#include "cli/options.h"
 
 #include "ile/encoders/encoder.h"
 #include "ile/encoders/preprocess.h"
@@ -67,7 +68,7 @@ void bench_knn(const KnnBench& b) {
     throw CLI::ValidationError("bench knn", "--queries, --centroids and --dim need " + std::to_string(gigabytes) +
                                                 " GB of floats; at most 8 GB is allowed");
   b.out.stage();
-  const int threads = configure_threads(b.threads);
+  const int threads = runtime::configure_threads(b.threads);
   std::mt19937 random(0);
   const memory::Matrix queries = random_unit_rows(b.queries, b.dim, random);
   const memory::Matrix centroids = random_unit_rows(b.centroids, b.dim, random);
@@ -115,7 +116,7 @@ double images_per_second(int batch, int iterations, const std::function<void()>&
 // torchvision's figures from scripts/bench_encoder.py, run with the same threads and allocator settings.
 std::map<std::string, double> python_figures(const EncoderBench& b, int threads) {
   const std::string script = source_dir() + "/scripts/bench_encoder.py";
-  const std::string command = malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
+  const std::string command = runtime::malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
                               " --size " + std::to_string(b.size) + " --batch " + std::to_string(b.batch) +
                               " --iterations " + std::to_string(b.iterations) + " --threads " +
                               std::to_string(threads);
@@ -199,7 +200,7 @@ nlohmann::json spreads_json(const std::map<std::string, Spread>& spreads) {
 
 void bench_encoder(const EncoderBench& b) {
   b.out.stage();
-  const int threads = configure_threads(b.threads);
+  const int threads = runtime::configure_threads(b.threads);
   torch::manual_seed(0);
   const encoders::Encoder encoder = encoders::make_encoder(b.arch);
   const torch::Tensor inputs = torch::rand({b.batch, 3, b.size, b.size});
@@ -214,12 +215,12 @@ void bench_encoder(const EncoderBench& b) {
     add_round(pytorch, python_figures(b, threads));
   }
   std::printf("%s at %d px, batch %d, %d thread(s), %d round(s) of %d step(s), %s\n", b.arch.c_str(), b.size,
-              b.batch, threads, b.rounds, b.iterations, allocator_summary().c_str());
+              b.batch, threads, b.rounds, b.iterations, runtime::allocator_summary().c_str());
   std::printf("%-44s %10s %10s\n", "images/s", "best", "worst");
   for (const auto& [name, spread] : ile)
     std::printf("ile %-40s %10.1f %10.1f\n", name.c_str(), spread.best, spread.worst);
   nlohmann::json result = {{"arch", b.arch}, {"size", b.size}, {"batch", b.batch}, {"threads", threads},
-                           {"rounds", b.rounds}, {"iterations", b.iterations}, {"allocator", allocator_summary()},
+                           {"rounds", b.rounds}, {"iterations", b.iterations}, {"allocator", runtime::allocator_summary()},
                            {"ile", spreads_json(ile)}};
   if (b.python && pytorch.empty()) std::printf("PyTorch figures unavailable\n");
   if (!b.python || pytorch.empty()) return b.out.write(result, "encoder");
@@ -276,7 +277,9 @@ void add_bench_command(CLI::App& app) {
   encoder->callback([e] { bench_encoder(*e); });
 
   add_classify_benchmark(*bench);
-  add_dataset_benchmarks(*bench);
+  cli::add_core50_command(*bench);  // the product's protocols, listed among the benchmarks
+  cli::add_mhri_command(*bench);
+  add_data_benchmark(*bench);
   add_step_benchmarks(*bench);
   add_dist_benchmark(*bench);
   add_contention_benchmark(*bench);

@@ -2,7 +2,7 @@
 #include "ile/lab/commands.h"
 
 #include "bench_support.h"
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include "ile/data/stream.h"
 #include "ile/io/recognizer.h"
@@ -32,7 +32,7 @@ struct ClassifyBench {
 
 void bench_classify(const ClassifyBench& b) {
   b.out.stage();
-  const int threads = configure_threads(b.threads);
+  const int threads = runtime::configure_threads(b.threads);
   Recognizer recognizer = Recognizer::open(b.bundle);
   std::vector<cv::Mat> images;
   for (const std::string& path : b.images) images.push_back(data::load_image(path));

@@ -6,8 +6,8 @@ namespace ile::lab {
 
 // bench classify (bench_classify.cpp).
 void add_classify_benchmark(CLI::App& bench);
-// bench core50, bench mhri and bench data (bench_datasets.cpp).
-void add_dataset_benchmarks(CLI::App& bench);
+// bench data (bench_datasets.cpp).
+void add_data_benchmark(CLI::App& bench);
 // bench step and bench project-core50 (bench_step.cpp).
 void add_step_benchmarks(CLI::App& bench);
 // bench dist (bench_dist.cpp).

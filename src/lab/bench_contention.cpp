@@ -5,7 +5,7 @@
 // must be separate processes anyway.
 #include "bench_commands.h"
 #include "bench_support.h"
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
@@ -66,7 +66,7 @@ double rate(double seconds, int items, const std::function<void()>& call) {
   const auto start = std::chrono::steady_clock::now();
   int calls = 0;
   do {
-    adapt_threads();
+    runtime::adapt_threads();
     call();
     ++calls;
   } while (seconds_since(start) < seconds);
@@ -74,7 +74,7 @@ double rate(double seconds, int items, const std::function<void()>& call) {
 }
 
 void measure(const ContentionBench& b) {
-  const int threads = configure_threads(b.threads);
+  const int threads = runtime::configure_threads(b.threads);
   descriptors::EncoderConfig config;
   config.input_size = b.size;
   descriptors::EncoderDescriptor descriptor(b.arch, config);
@@ -166,7 +166,7 @@ std::vector<Subject> subjects(const ContentionBench& b) {
       {"ile, threads auto", [=] { return worker + " --threads auto"; }}};
   if (b.python) {
     const std::string script = source_dir() + "/scripts/bench_encoder.py";
-    const std::string common = malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
+    const std::string common = runtime::malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
                                " --size " + std::to_string(b.size) + " --threads 2 --iterations " +
                                std::to_string(b.python_iterations) + " --batch ";
     list.push_back({"PyTorch eager, 2 threads", [=] {
@@ -197,12 +197,24 @@ std::map<std::string, double> read_rates(const std::string& command, const std::
   return rates;
 }
 
+// The threads an ile subject ran with at its start and end ({} for PyTorch's), from its JSON line.
+nlohmann::json read_threads(const std::string& output) {
+  std::istringstream lines(output);
+  for (std::string line; std::getline(lines, line);) {
+    const nlohmann::json figures = nlohmann::json::parse(line, nullptr, false);
+    if (figures.is_object() && figures.contains("threads_at_start"))
+      return {{"threads_at_start", figures["threads_at_start"]}, {"threads_at_end", figures["threads_at_end"]}};
+  }
+  return nlohmann::json::object();
+}
+
 void bench_contention(const ContentionBench& b) {
   b.out.stage();
   std::vector<std::string> loads = {"alone"};
   loads.insert(loads.end(), b.loads.begin(), b.loads.end());
   const std::vector<Subject> list = subjects(b);
   std::map<std::string, std::map<std::string, std::map<std::string, double>>> rates;  // load, subject, what
+  std::map<std::string, std::map<std::string, nlohmann::json>> threads;                // load, subject
   for (std::size_t l = 0; l < loads.size(); ++l) {
     const Competitors competitors(loads[l]);
     std::vector<Subject> order = list;
@@ -213,6 +225,7 @@ void bench_contention(const ContentionBench& b) {
       if (result.status != 0)
         throw std::runtime_error("bench contention: " + command + " failed:\n" + result.output);
       rates[loads[l]][subject.name] = read_rates(command, result.output);
+      threads[loads[l]][subject.name] = read_threads(result.output);
       spdlog::info("{}: {}: describe {:.1f} img/s, step {:.1f} img/s", loads[l], subject.name,
                    rates[loads[l]][subject.name]["describe"], rates[loads[l]][subject.name]["step"]);
     }
@@ -232,6 +245,7 @@ void bench_contention(const ContentionBench& b) {
                   describe_ratio, r.at("step"), step_ratio);
       out["loads"][load][subject.name] = {{"describe", r.at("describe")}, {"step", r.at("step")},
                                           {"describe_ratio", describe_ratio}, {"step_ratio", step_ratio}};
+      out["loads"][load][subject.name].update(threads[load][subject.name]);
     }
   b.out.write(out, "contention");
 }
@@ -243,7 +257,7 @@ void add_contention_benchmark(CLI::App& bench) {
       "contention", "describe and phase-2 rates with other CPU-bound processes running, as ratios to alone");
   auto b = std::make_shared<ContentionBench>();
   command->add_option("--arch", b->arch, "mobilenet_v2, resnet50 or vgg16")
-      ->check(CLI::IsMember({"mobilenet_v2", "resnet50", "vgg16"}))
+      ->check(CLI::IsMember(encoders::encoder_archs()))
       ->capture_default_str();
   command->add_option("--size", b->size, "network input side in pixels")->check(count_within(32, 1024))->capture_default_str();
   command->add_option("--views", b->views, "views described per call")->check(count_within(1, 1e5))->capture_default_str();

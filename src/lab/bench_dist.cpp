@@ -5,7 +5,7 @@
 #include "bench_commands.h"
 #include "bench_support.h"
 #include "cli/distributed.h"
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
@@ -36,6 +36,9 @@ namespace ile::lab {
 using namespace cli;  // the product's command-line helpers
 
 namespace {
+
+// SyncBatchNorm's cost is what this bench is about: the encoders with BatchNorm layers (vgg16 has none).
+const std::vector<std::string> kBatchNormArchs = {"mobilenet_v2", "resnet50"};
 
 namespace fs = std::filesystem;
 
@@ -103,10 +106,8 @@ double allreduce_seconds(int64_t floats, int repeats) {
 }
 
 void phase2_worker(const DistBench& b) {
-  dist::WorldConfig world = dist::from_environment({});
-  world.sync_batchnorm = b.sync_batchnorm;
-  dist::join(world);
-  const int threads = configure_threads(b.threads);
+  const std::unique_ptr<dist::World> world = dist::connect(dist::from_environment({}));
+  const int threads = runtime::configure_threads(b.threads);
   descriptors::EncoderConfig encoder_config;
   encoder_config.input_size = b.size;
   descriptors::EncoderDescriptor descriptor(b.arch, encoder_config);
@@ -124,13 +125,14 @@ void phase2_worker(const DistBench& b) {
   finetune.head_epochs = 0;
   finetune.all_epochs = b.epochs;
   finetune.batch_size = b.train_batch;
-  train::TwoPhaseFinetuner finetuner(descriptor, finetune);
+  finetune.sync_batchnorm = b.sync_batchnorm;
+  train::TwoPhaseFinetuner finetuner(descriptor, finetune, *world);
   const auto start = std::chrono::steady_clock::now();
   finetuner.train_all(inputs, targets);
   const double seconds = seconds_since(start);
-  if (!dist::world().is_root()) return;
+  if (!world->is_root()) return;
   const int64_t steps = b.epochs * static_cast<int64_t>(finetuner.epoch_batches(b.views).size());
-  const nlohmann::json result = {{"ranks", dist::world().size()}, {"threads", threads},
+  const nlohmann::json result = {{"ranks", world->size()}, {"threads", threads},
                                  {"train_batch", b.train_batch}, {"sync_batchnorm", b.sync_batchnorm},
                                  {"views", b.views},             {"epochs", b.epochs},
                                  {"seconds", seconds},           {"steps", steps},
@@ -163,13 +165,13 @@ nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_
 
 void bench_dist(const DistBench& b) {
   b.out.stage();
-  configure_threads(0);
+  runtime::configure_threads(0);
   nlohmann::json out = {{"arch", b.arch}, {"size", b.size}, {"views", b.views}, {"epochs", b.epochs}};
 
   std::printf("Gloo all-reduce of a network's gradients, 2 ranks on 127.0.0.1 (median of %d)\n",
               b.allreduce_repeats);
   std::printf("| network | floats | ms | GB/s on the wire |\n|---|---:|---:|---:|\n");
-  for (const std::string arch : {"mobilenet_v2", "resnet50"}) {
+  for (const std::string& arch : kBatchNormArchs) {
     const int64_t floats = parameter_count(arch, 1000);
     const double seconds = allreduce_seconds(floats, b.allreduce_repeats);
     // A 2-rank ring sends each rank's half once each way: bytes x 2 (N - 1) / N on the wire per rank.
@@ -303,7 +305,7 @@ void add_dist_benchmark(CLI::App& bench) {
               "a projection onto N machines (--projection)");
   auto b = std::make_shared<DistBench>();
   command->add_option("--arch", b->arch, "mobilenet_v2 or resnet50")
-      ->check(CLI::IsMember(std::vector<std::string>{"mobilenet_v2", "resnet50"}))
+      ->check(CLI::IsMember(kBatchNormArchs))
       ->capture_default_str();
   command->add_option("--size", b->size, "network input side in pixels")->check(count_within(32, 1024))->capture_default_str();
   command->add_option("--views", b->views, "views phase 2 trains on")->check(count_within(8, 1e6))->capture_default_str();

@@ -3,7 +3,7 @@
 // costs applied to the memory trajectory of an official CORe50 run, to project the whole run's hours.
 #include "bench_commands.h"
 #include "bench_support.h"
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include "ile/data/core50.h"
 #include "ile/data/stream.h"
@@ -11,6 +11,7 @@
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/encoders/encoder.h"
 #include "ile/eval/evaluator.h"
+#include "ile/experiment/cost_model.h"
 #include "ile/experiment/spec.h"
 #include "ile/io/atomic_file.h"
 #include "ile/learner/learner.h"
@@ -250,7 +251,7 @@ Seconds ile_step(const StepBench& b, const Workload& w) {
 // scripts/reference_step.py on the same workload with the same threads and allocator settings; its JSON.
 nlohmann::json python_step(const Workload& w, int threads) {
   const std::string script = source_dir() + "/scripts/reference_step.py";
-  const std::string command = malloc_environment() + " " + python_binary() + " " + script + " --spec " +
+  const std::string command = runtime::malloc_environment() + " " + python_binary() + " " + script + " --spec " +
                               (w.dir / "spec.json").string() + " --threads " + std::to_string(threads);
   spdlog::info("PyTorch side: {}", command);
   const auto [status, output] = run_command(command);
@@ -302,7 +303,7 @@ void print_ratio(const std::string& what, double value, const std::string& detai
 }
 
 void bench_step(const StepBench& b) {
-  const int threads = configure_threads(b.threads);
+  const int threads = runtime::configure_threads(b.threads);
   if (b.cap != 0 && b.batch_views == 0) throw CLI::ValidationError("--batch-views", "must be positive");
   b.out.stage();
   std::optional<TempDir> scratch;
@@ -334,7 +335,7 @@ void bench_step(const StepBench& b) {
               "%d + %d epochs, train batch %d, encoder batch %d, %zu test views, %d thread(s), %s%s%s\n",
               b.arch.c_str(), b.size, b.image_size, b.in_memory ? "in memory" : "batch and test decoded from PNG",
               b.views, b.batch_views, b.cap, b.epochs_head, b.epochs_all, b.train_batch, b.encoder_batch, b.test,
-              threads, allocator_summary().c_str(), b.channels_last ? ", channels_last" : ", contiguous",
+              threads, runtime::allocator_summary().c_str(), b.channels_last ? ", channels_last" : ", contiguous",
               b.optimize_inference ? ", inference graph optimised" : "");
   std::printf("SYNTHETIC views (procedural, seed %llu); seconds are the best per stage over %d repeat(s)\n",
               static_cast<unsigned long long>(b.seed), b.repeats);
@@ -344,7 +345,7 @@ void bench_step(const StepBench& b) {
                              {"epochs_head", b.epochs_head}, {"train_batch", b.train_batch},
                              {"encoder_batch", b.encoder_batch}, {"test", b.test}, {"channels_last", b.channels_last},
                              {"optimize_inference", b.optimize_inference}, {"in_memory", b.in_memory},
-                             {"threads", threads}, {"repeats", b.repeats}, {"allocator", allocator_summary()}}},
+                             {"threads", threads}, {"repeats", b.repeats}, {"allocator", runtime::allocator_summary()}}},
                            {"ile", ile},
                            {"ile_runs", ile_runs},
                            {"costs", per_view_costs(b, ile)}};
@@ -435,18 +436,16 @@ struct ProjectBench {
   StepBench measure;  // the short measurement
 };
 
-// Stored views after each batch: each label keeps min(views of it seen so far, S) (every view becomes a cluster;
-// a full label merges back to S). S = 0: unlimited.
-std::vector<std::size_t> stored_trajectory(const data::Core50Lists& lists, std::size_t cap) {
-  std::map<int, std::size_t> seen;
-  std::vector<std::size_t> stored;
+// The cost model's work of each step of the official lists' inc+d+r run: the batch, the views stored after it
+// (each label keeps min(views of it seen so far, S); S = 0: unlimited), the test views scored.
+std::vector<experiment::StepWork> listed_work(const data::Core50Lists& lists, const ProjectBench& p) {
+  std::vector<std::vector<int>> labels;
   for (const data::Core50List& batch : lists.train_batches) {
-    for (const data::Core50Line& line : batch.lines) ++seen[line.label];
-    std::size_t total = 0;
-    for (const auto& [label, count] : seen) total += cap == 0 ? count : std::min(count, cap);
-    stored.push_back(total);
+    std::vector<int>& batch_labels = labels.emplace_back();
+    for (const data::Core50Line& line : batch.lines) batch_labels.push_back(line.label);
   }
-  return stored;
+  return experiment::step_work(labels, lists.test.lines.size(), p.cap, experiment::Retraining::stored_views,
+                               {p.test_subsample, p.full_test_at_end}, 0);
 }
 
 // One of kCostKeys, which check_costs has checked.
@@ -472,7 +471,7 @@ void check_costs(const nlohmann::json& measurement) {
 }
 
 void bench_project(ProjectBench p) {
-  const int threads = configure_threads(p.measure.threads);
+  const int threads = runtime::configure_threads(p.measure.threads);
   p.out.stage();
   nlohmann::json measured_run;
   if (!p.against.empty()) {
@@ -499,7 +498,9 @@ void bench_project(ProjectBench p) {
                  p.epochs_head, p.epochs_all, p.cap, p.test_subsample);
   }
   const data::Core50Lists lists = data::read_core50_lists(p.filelists, p.scenario, p.run);
-  const std::vector<std::size_t> stored = stored_trajectory(lists, p.cap);
+  const std::vector<experiment::StepWork> work = listed_work(lists, p);
+  std::vector<std::size_t> stored;
+  for (const experiment::StepWork& step : work) stored.push_back(step.stored_views);
 
   nlohmann::json measurement;
   if (!p.costs.empty()) {
@@ -523,28 +524,25 @@ void bench_project(ProjectBench p) {
     measurement = {{"config", {{"arch", m.arch}, {"size", m.size}, {"image_size", m.image_size}, {"views", m.views},
                                {"batch_views", m.batch_views}, {"epochs_all", m.epochs_all},
                                {"epochs_head", m.epochs_head}, {"test", m.test}, {"threads", threads},
-                               {"allocator", allocator_summary()}}},
+                               {"allocator", runtime::allocator_summary()}}},
                    {"ile", s},
                    {"costs", per_view_costs(m, s)}};
   }
   const nlohmann::json& c = measurement["costs"];
 
-  // Per step: the batch, the stored views after it, the test views scored.
-  const std::size_t full_test = lists.test.lines.size();
   const std::size_t subsample = std::max<std::size_t>(1, p.test_subsample);
+  const std::size_t full_test = lists.test.lines.size();
   const std::size_t reduced_test = (full_test + subsample - 1) / subsample;
   std::map<std::string, double> projected;
   double train_views = 0, phase2_passes = 0, stored_sum = 0;
-  const std::size_t steps = stored.size();
+  const std::size_t steps = work.size();
   std::vector<double> per_step_total;
-  for (std::size_t t = 0; t < steps; ++t) {
-    const double batch = static_cast<double>(lists.train_batches[t].lines.size());
-    const double n = static_cast<double>(stored[t]);
-    const bool last = t + 1 == steps;
-    const bool full = subsample == 1 || (last && p.full_test_at_end);
-    const double tested = static_cast<double>(full ? full_test : reduced_test);
+  for (const experiment::StepWork& w : work) {
+    const double batch = static_cast<double>(w.batch_views);
+    const double n = static_cast<double>(w.train_views);
+    const double tested = static_cast<double>(w.test_views);
     train_views += batch;
-    stored_sum += n;
+    stored_sum += static_cast<double>(w.stored_views);
     phase2_passes += n * p.epochs_all;
     std::map<std::string, double> step = {
         {"describe", batch * cost(c, "describe_per_view")},
@@ -554,14 +552,14 @@ void bench_project(ProjectBench p) {
         {"phase1_head", n * p.epochs_head * cost(c, "head_per_stored_epoch")},
         {"phase2", n * p.epochs_all * cost(c, "phase2_per_stored_epoch")},
         {"update_other", cost(c, "update_other_per_step")},
-        {"reembed", n * cost(c, "reembed_per_stored")},
+        {"reembed", static_cast<double>(w.reembedded_views) * cost(c, "reembed_per_stored")},
         {"test_describe", tested * cost(c, "test_describe_per_view")},
-        {"test_predict", tested * n * cost(c, "test_predict_per_view_centroid")},
-        // the last step of a subsampled run scores the reduced set too; results.json does not record that part
+        {"test_predict", tested * static_cast<double>(w.stored_views) * cost(c, "test_predict_per_view_centroid")},
+        // the last step of a subsampled run scores the subsample too; results.json does not record that part
         {"test_reduced_at_end",
-         last && full && subsample > 1
-             ? reduced_test * (cost(c, "test_describe_per_view") + n * cost(c, "test_predict_per_view_centroid"))
-             : 0.0}};
+         static_cast<double>(w.subsample_views) * (cost(c, "test_describe_per_view") +
+                                                   static_cast<double>(w.stored_views) *
+                                                       cost(c, "test_predict_per_view_centroid"))}};
     double total = 0;
     for (const auto& [key, value] : step) {
       projected[key] += value;

@@ -1,6 +1,6 @@
 #include "bench_support.h"
 
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include "ile/io/atomic_file.h"
 

@@ -3,7 +3,7 @@
 #include "ile/lab/synth_core50.h"
 
 #include "cli/progress.h"
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include "ile/experiment/spec.h"
 #include "ile/io/output.h"

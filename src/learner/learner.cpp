@@ -44,10 +44,9 @@ descriptors::Matrix describe_range(descriptors::Descriptor& descriptor, std::siz
 
 }  // namespace
 
-descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
+descriptors::Matrix describe_all(dist::World& world, descriptors::Descriptor& descriptor, std::size_t count,
                                  const std::function<cv::Mat(std::size_t)>& image_at,
                                  const data::Progress& progress) {
-  dist::World& world = dist::world();
   if (world.size() == 1 || count == 0) return describe_range(descriptor, 0, count, image_at, progress);
   // Each rank describes its shard; all gather the rest, so that every rank ends with the same rows.
   const auto size = static_cast<int64_t>(count);
@@ -67,15 +66,16 @@ descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_
 }
 
 Learner::Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-                 train::EncoderUpdater* updater, RetrainData retrain_data)
+                 train::EncoderUpdater* updater, RetrainData retrain_data, dist::World& world)
     : descriptor_(descriptor),
+      world_(world),
       memory_(memory_config),
       classifier_(memory_),
       updater_(updater),
       retrain_data_(retrain_data) {}
 
-Learner::Learner(descriptors::Descriptor& descriptor, memory::Classifier& classifier)
-    : descriptor_(descriptor), memory_(memory::MemoryConfig{}), classifier_(classifier) {}
+Learner::Learner(descriptors::Descriptor& descriptor, memory::Classifier& classifier, dist::World& world)
+    : descriptor_(descriptor), world_(world), memory_(memory::MemoryConfig{}), classifier_(classifier) {}
 
 StepTimings Learner::learn(const data::Batch& batch) {
   StepTimings timings;
@@ -84,7 +84,7 @@ StepTimings Learner::learn(const data::Batch& batch) {
   std::vector<cv::Mat> images;
   images.reserve(batch.size());
   for (const data::Sample& sample : batch) images.push_back(data::load_image(sample));
-  const descriptors::Matrix described = describe_all(descriptor_, batch.size(), [&](std::size_t i) {
+  const descriptors::Matrix described = describe_all(world_, descriptor_, batch.size(), [&](std::size_t i) {
     return images[i];
   }, progress_.describe);
   timings.describe = seconds_since(start);
@@ -128,7 +128,7 @@ StepTimings Learner::learn(const data::Batch& batch) {
 
 void Learner::reembed() {
   const auto& clusters = memory_.clusters();
-  descriptors::Matrix centroids = describe_all(descriptor_, clusters.size(), [&](std::size_t i) {
+  descriptors::Matrix centroids = describe_all(world_, descriptor_, clusters.size(), [&](std::size_t i) {
     return views_.at(clusters[i].view_id).image;
   }, progress_.reembed);
   for (Eigen::Index i = 0; i < centroids.rows(); ++i)

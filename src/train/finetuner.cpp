@@ -20,11 +20,14 @@ torch::optim::SGD make_sgd(std::vector<at::Tensor> parameters, double lr, const 
                            torch::optim::SGDOptions(lr).momentum(config.momentum).weight_decay(config.weight_decay));
 }
 
-// Phase 2 on several ranks uses SyncBatchNorm while it lives, unless dist.sync_batchnorm is off.
+// Phase 2 on several ranks of `world` uses SyncBatchNorm while it lives, when `on` (train.sync_batchnorm).
 class BatchNormSync {
  public:
-  explicit BatchNormSync(encoders::EncoderImpl& encoder) : encoder_(encoder) {
-    if (dist::world().size() > 1 && dist::world().config().sync_batchnorm) encoder_.set_batch_norm_reducer(&reducer_);
+  BatchNormSync(encoders::EncoderImpl& encoder, dist::World& world, bool on)
+      : encoder_(encoder), reducer_([&world](const at::Tensor& local) {
+          return dist::differentiable_sum(world, local, "BatchNorm statistics");
+        }) {
+    if (world.size() > 1 && on) encoder_.set_batch_norm_reducer(&reducer_);
   }
   ~BatchNormSync() { encoder_.set_batch_norm_reducer(nullptr); }
   BatchNormSync(const BatchNormSync&) = delete;
@@ -32,9 +35,7 @@ class BatchNormSync {
 
  private:
   encoders::EncoderImpl& encoder_;
-  encoders::StatisticsReducer reducer_ = [](const at::Tensor& local) {
-    return dist::differentiable_sum(dist::world(), local, "BatchNorm statistics");
-  };
+  encoders::StatisticsReducer reducer_;
 };
 
 // The views of a global minibatch of `count` that this rank computes, and the share of the minibatch's mean
@@ -114,8 +115,9 @@ void clear_gradients(torch::optim::Optimizer& optimizer) {
     for (auto& parameter : group.params()) parameter.mutable_grad().reset();
 }
 
-TwoPhaseFinetuner::TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config)
-    : descriptor_(descriptor), config_(config) {
+TwoPhaseFinetuner::TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config,
+                                     dist::World& world)
+    : descriptor_(descriptor), config_(config), world_(world) {
   if (config_.batch_size < kMinBatchNormViews)
     throw std::invalid_argument("train.batch_size must be at least " + std::to_string(kMinBatchNormViews) +
                                 " (BatchNorm)");
@@ -143,7 +145,7 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
   {
     torch::NoGradGuard no_grad;
     // Each rank computes its shard of the views; all gather the rest.
-    dist::World& world = dist::world();
+    dist::World& world = world_;
     const auto [begin, end] = dist::shard(inputs.size(0), world.rank(), world.size());
     std::vector<at::Tensor> parts{torch::empty({0, encoder.head()->options.in_features()})};
     const auto views = static_cast<std::size_t>(end - begin);
@@ -186,8 +188,8 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
   encoders::EncoderImpl& encoder = descriptor_.encoder();
   const auto start = std::chrono::steady_clock::now();
   encoder.train();
-  dist::World& world = dist::world();
-  const BatchNormSync batch_norm_sync(encoder);
+  dist::World& world = world_;
+  const BatchNormSync batch_norm_sync(encoder, world, config_.sync_batchnorm);
   torch::optim::SGD optimizer = make_sgd(encoder.parameters(), config_.all_lr, config_);
   const std::size_t total = static_cast<std::size_t>(inputs.size(0)) * config_.all_epochs;
   std::size_t done = 0;
@@ -221,7 +223,7 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
   }
   encoder.set_minibatch_slice({});
   // Without SyncBatchNorm each rank's running statistics saw only its slices: rank 0's are kept by all.
-  if (world.size() > 1 && !world.config().sync_batchnorm) {
+  if (world.size() > 1 && !config_.sync_batchnorm) {
     std::vector<at::Tensor> buffers = encoder.buffers();
     world.broadcast_from_root(buffers, "BatchNorm running statistics");
   }
@@ -241,10 +243,10 @@ bool TwoPhaseFinetuner::update(const std::vector<cv::Mat>& views, const std::vec
   const at::Tensor targets = torch::tensor(std::vector<int64_t>(labels.begin(), labels.end()), torch::kLong);
   timings_.preprocess = seconds_since(start);
   descriptor_.encoder().set_num_classes(*std::max_element(labels.begin(), labels.end()) + 1);
-  if (dist::world().size() > 1) {  // every rank starts from rank 0's network, so that all take the same steps
+  if (world_.size() > 1) {  // every rank starts from rank 0's network, so that all take the same steps
     std::vector<at::Tensor> state = parameters_and_buffers(descriptor_.encoder());
     torch::NoGradGuard no_grad;
-    dist::world().broadcast_from_root(state, "the network before finetuning");
+    world_.broadcast_from_root(state, "the network before finetuning");
   }
   train_head(inputs, targets);
   train_all(inputs, targets);

@@ -136,7 +136,7 @@ class VggRun : public ::testing::Test {
   static inline const std::string kVggRun =
       "run --data.train_per_class 10 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
       " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 5 --memory.policy random"
-      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --dist.sync_batchnorm true --quiet";
+      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --train.sync_batchnorm true --quiet";
   static inline TempDir* dir_ = nullptr;
 };
 
@@ -189,12 +189,13 @@ TEST_F(VggRun, ARankKilledInPhaseTwoStopsItsPeerAndTheRunResumesOnOneRank) {
   expect_reference_numbers(killed);
 }
 
-TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKey) {
+// Also the BatchNorm setting, a training key: two ranks that differed only in it used to abort in Gloo.
+TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKeys) {
   TempDir dir("ile-test-dist");
   const int port = free_port();
   const std::string run = kRun + " --dist.timeout 60 --output.dir " + dir.path().string();
   const pid_t rank0 = start_ile(run, dir.path() / "rank0.log", rank_environment(0, port));
-  std::string other = run;
+  std::string other = run + " --train.sync_batchnorm true";
   other.replace(other.find("--memory.cap 10"), 15, "--memory.cap 9");
   const pid_t rank1 = start_ile(other, dir.path() / "rank1.log", rank_environment(1, port));
   for (const pid_t pid : {rank0, rank1}) {
@@ -206,6 +207,7 @@ TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKey) {
     const std::string text = read_text(dir.path() / log);
     EXPECT_NE(text.find("rank 1:"), std::string::npos) << text;
     EXPECT_NE(text.find("memory.cap: 10 -> 9"), std::string::npos) << text;
+    EXPECT_NE(text.find("train.sync_batchnorm: false -> true"), std::string::npos) << text;
   }
   EXPECT_FALSE(fs::exists(dir.path() / "results.json"));
 }
@@ -231,7 +233,7 @@ const std::string kAblation =
     " --encoder.input_size 32 --memory.cap 5 --train.head_epochs 1 --quiet";
 const std::string kAblationEpochs = " --train.all_epochs 2";
 
-// ablation.csv without its columns of seconds and memory use, which differ from run to run.
+// ablation.csv (or forgetting.csv) without its columns of seconds and memory use, which differ from run to run.
 std::vector<std::string> ablation_numbers(const fs::path& csv) {
   std::vector<std::string> rows;
   std::istringstream lines(read_text(csv));
@@ -266,6 +268,23 @@ TEST(Jobs, AnAblationSharedByTwoRanksWritesTheNumbersOfOneProcess) {
   EXPECT_EQ(ablation_numbers(dir.path() / "two" / "ablation.csv"), one);
   for (const char* variant : {"off", "inc", "inc+d", "inc+r"})
     EXPECT_TRUE(fs::exists(dir.path() / "two" / variant / "results.json")) << variant;
+}
+
+// The forgetting probes are a plan of jobs like any other protocol: jobs mode comes with the runner.
+TEST(Jobs, ForgettingProbesSharedByTwoRanksGiveTheReportOfOneProcess) {
+  TempDir dir("ile-test-dist");
+  std::string forgetting = kAblation + kAblationEpochs + " --train.offline_epochs 1";
+  forgetting.replace(0, std::string("ablate").size(), "forgetting");
+  const auto single = run_ile(forgetting + " --run.threads 1 --output.dir " + (dir.path() / "one").string());
+  ASSERT_EQ(single.status, 0) << single.output;
+  const auto shared = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + forgetting +
+                              " --dist.mode jobs --output.dir " + (dir.path() / "two").string());
+  ASSERT_EQ(shared.status, 0) << shared.output;
+  EXPECT_NE(shared.output.find("[rank 1] "), std::string::npos);
+  EXPECT_NE(shared.output.find("job 3/3"), std::string::npos) << shared.output;
+  const std::vector<std::string> one = ablation_numbers(dir.path() / "one" / "forgetting.csv");
+  ASSERT_EQ(one.size(), 4U);  // the header and the three probes
+  EXPECT_EQ(ablation_numbers(dir.path() / "two" / "forgetting.csv"), one);
 }
 
 TEST(Jobs, MhriFoldsSharedByTwoRanksGiveTheReportOfOneProcess) {
@@ -346,7 +365,7 @@ TEST(Jobs, RanksThatShareTheWorkInDifferentWaysAreRefused) {
   }
   for (const char* log : {"rank0.log", "rank1.log"}) {
     const std::string text = read_text(dir.path() / log);
-    EXPECT_NE(text.find("dist.mode: jobs -> data"), std::string::npos) << text;
+    EXPECT_NE(text.find("dist.mode: \"jobs\" -> \"data\""), std::string::npos) << text;
   }
 }
 
@@ -375,64 +394,32 @@ TEST(Jobs, ARankThatDiesDuringItsJobStopsRankZeroNamingIt) {
   EXPECT_FALSE(fs::exists(dir.path() / "ablation.md"));
 }
 
-TEST(SharedCpu, ThreadsAutoFollowTheLoadAndSaySo) {
+// `auto` takes the cores other processes leave: beside one busy process, one core fewer than the machine has.
+// (This test runs alone: nothing else loads the machine.)
+TEST(SharedCpu, ThreadsAutoLeaveTheCoreABusyProcessTakes) {
+  const int cores = static_cast<int>(std::thread::hardware_concurrency());
   TempDir dir("ile-test-dist");
+  const pid_t busy = fork();
+  if (busy == 0) {
+    for (volatile unsigned spin = 0;; spin = spin + 1) {
+    }
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // counted as busy from the first look
   const auto command = run_ile(kRun + " --run.threads auto --output.dir " + dir.path().string());
+  kill(busy, SIGKILL);
+  waitpid(busy, nullptr, 0);
   ASSERT_EQ(command.status, 0) << command.output;
   EXPECT_NE(command.output.find("(auto: following the load)"), std::string::npos) << command.output;
   const nlohmann::json runtime = read_json(dir.path() / "results.json")["runtime"];
   EXPECT_TRUE(runtime["threads_follow_load"].get<bool>());
-  EXPECT_GE(runtime["threads"].get<int>(), 1);
+  EXPECT_EQ(runtime["threads"].get<int>(), std::max(1, cores - 1)) << command.output;
+  // The same run with a fixed count records it, and says nothing of following.
+  const auto fixed = run_ile(kRun + " --run.threads 1 --overwrite --output.dir " + dir.path().string());
+  ASSERT_EQ(fixed.status, 0) << fixed.output;
+  const nlohmann::json fixed_runtime = read_json(dir.path() / "results.json")["runtime"];
+  EXPECT_FALSE(fixed_runtime["threads_follow_load"].get<bool>());
+  EXPECT_EQ(fixed_runtime["threads"].get<int>(), 1);
   EXPECT_NE(run_ile(kRun + " --run.threads -1 --output.dir " + dir.path().string()).status, 0);
-}
-
-}  // namespace
-
-namespace {
-
-// A tiny `ile bench dist`: every table printed, and its JSON holding positive figures. What the figures are on
-// this machine is the README's business, not a test's.
-TEST(BenchDist, PrintsItsTablesAndWritesTheirFigures) {
-  TempDir dir("ile-test-dist");
-  const fs::path out = dir.path() / "dist.json";
-  const auto command = run_ile("bench dist --size 32 --views 32 --epochs 1 --repeats 1 --allreduce-repeats 1 --out " +
-                               out.string());
-  ASSERT_EQ(command.status, 0) << command.output;
-  for (const char* table : {"| mobilenet_v2 |", "| resnet50 |", "| 2 ranks x 1 thread, SyncBatchNorm |",
-                            "| views per rank and step |", "SyncBatchNorm costs"})
-    EXPECT_NE(command.output.find(table), std::string::npos) << table << "\n" << command.output;
-  const nlohmann::json figures = read_json(out);
-  EXPECT_EQ(figures["bench"], "dist");
-  EXPECT_GT(figures["allreduce"]["resnet50"]["floats"].get<double>(), 2.5e7);
-  EXPECT_GT(figures["allreduce"]["mobilenet_v2"]["seconds"].get<double>(), 0);
-  for (const char* key : {"one_rank_two_threads", "two_ranks_sync_batchnorm", "two_ranks_per_rank_batchnorm"})
-    EXPECT_GT(figures["phase2"][key].get<double>(), 0) << key;
-}
-
-}  // namespace
-
-namespace {
-
-// A tiny `ile bench contention`: every load and subject measured, as ratios to alone, and the competitors it
-// started gone afterwards. (Run serially: it loads the CPU on purpose.)
-TEST(BenchContention, MeasuresEverySubjectUnderEveryLoadAndStopsItsCompetitors) {
-  TempDir dir("ile-test-dist");
-  const fs::path out = dir.path() / "contention.json";
-  const auto command = run_ile("bench contention --size 32 --views 4 --train-batch 4 --seconds 0.1 --python false"
-                               " --loads busy-thread,libtorch-job --out " + out.string());
-  ASSERT_EQ(command.status, 0) << command.output;
-  EXPECT_NE(command.output.find("| load | subject | describe img/s | ratio to alone |"), std::string::npos)
-      << command.output;
-  const nlohmann::json figures = read_json(out);
-  EXPECT_EQ(figures["bench"], "contention");
-  for (const char* load : {"alone", "busy-thread", "libtorch-job"})
-    for (const char* subject : {"ile, 2 threads", "ile, 2 threads, OMP_WAIT_POLICY=PASSIVE", "ile, threads auto"}) {
-      const nlohmann::json& r = figures["loads"][load][subject];
-      EXPECT_GT(r["describe"].get<double>(), 0) << load << ", " << subject;
-      EXPECT_GT(r["step_ratio"].get<double>(), 0) << load << ", " << subject;
-    }
-  EXPECT_DOUBLE_EQ(figures["loads"]["alone"]["ile, threads auto"]["describe_ratio"].get<double>(), 1.0);
-  EXPECT_EQ(ile::testing::run_shell("pgrep -f 'bench contention --[c]ompetitor' | wc -l").output, "0\n");
 }
 
 }  // namespace

@@ -111,6 +111,14 @@ TEST_F(RunCommand, AnUnknownConfigKeyIsRejected) {
   const Command core50 = run_ile("bench core50 --config " + (dir / "bad.toml").string());
   EXPECT_NE(core50.status, 0);
   EXPECT_NE(core50.output.find("unknown key memory.capp for `ile bench core50`"), std::string::npos) << core50.output;
+  // A key an earlier ILE had elsewhere is named by its new place.
+  std::ofstream(dir / "renamed.toml") << "[dist]\nsync_batchnorm = true\n";
+  const Command renamed = run_ile("run --config " + (dir / "renamed.toml").string());
+  EXPECT_NE(renamed.status, 0);
+  EXPECT_NE(renamed.output.find((dir / "renamed.toml").string() +
+                                ":2:18: dist.sync_batchnorm is now train.sync_batchnorm"),
+            std::string::npos)
+      << renamed.output;
 }
 
 // The rules between keys see the config file's values, not only the flags': CLI11 applies the file after it
@@ -460,7 +468,7 @@ TEST_F(RunCommand, ASeededRunResumesTheSeedsThatDidNotFinish) {
       << again.output;
   const Command resumed = run_ile(arguments + " --resume " + out.string());
   ASSERT_EQ(resumed.status, 0) << resumed.output;
-  EXPECT_NE(resumed.output.find("repetition 1/2: seed 0: finished earlier"), std::string::npos) << resumed.output;
+  EXPECT_NE(resumed.output.find("job 1/2: seed 0: finished earlier"), std::string::npos) << resumed.output;
   EXPECT_NE(resumed.output.find("resuming from " + (out / "seed-1" / "checkpoints").string()), std::string::npos)
       << resumed.output;
   const Command changed = run_ile(arguments + " --memory.k 3 --resume " + out.string());

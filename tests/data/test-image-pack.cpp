@@ -4,6 +4,7 @@
 #include "ile/data/stream.h"
 
 #include "ile/data/temp_dir.h"
+#include "support.h"
 
 #include <H5Cpp.h>
 #include <gtest/gtest.h>
@@ -26,9 +27,7 @@ namespace fs = std::filesystem;
 
 using ile::TempDir;
 
-void write_file(const fs::path& file, const std::string& bytes) {
-  std::ofstream(file, std::ios::binary) << bytes;
-}
+using ile::testing::write_file;
 
 std::string read_file(const fs::path& file) {
   std::ifstream in(file, std::ios::binary);

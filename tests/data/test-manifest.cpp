@@ -3,6 +3,7 @@
 #include "ile/data/utf8.h"
 
 #include "ile/data/temp_dir.h"
+#include "support.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -22,9 +23,7 @@ namespace fs = std::filesystem;
 
 using ile::TempDir;
 
-void write_file(const fs::path& file, const std::string& bytes) {
-  std::ofstream(file, std::ios::binary) << bytes;
-}
+using ile::testing::write_file;
 
 // A folder with a few small images next to which each test writes its manifest.csv.
 class ManifestTest : public ::testing::Test {

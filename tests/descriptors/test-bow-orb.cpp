@@ -2,6 +2,7 @@
 #include "ile/descriptors/factory.h"
 
 #include "ile/data/temp_dir.h"
+#include "support.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
@@ -54,15 +55,7 @@ const OrbVocabulary& shared_vocabulary() {
 
 using ile::TempDir;
 
-template <typename E, typename F>
-void expect_throw_with(F&& call, const std::string& fragment) {
-  try {
-    call();
-    ADD_FAILURE() << "no exception; expected one mentioning '" << fragment << "'";
-  } catch (const E& error) {
-    EXPECT_NE(std::string(error.what()).find(fragment), std::string::npos) << error.what();
-  }
-}
+using ile::testing::expect_throw_with;
 
 TEST(OrbFeatures, TexturedImageHasFeaturesBlankHasNone) {
   const cv::Mat features = orb_features(textured_image(1), kSide);

@@ -3,6 +3,7 @@
 #include "ile/descriptors/hog.h"
 #include "ile/descriptors/raw.h"
 #include "ile/vision/image.h"
+#include "support.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -14,16 +15,7 @@
 namespace ile::descriptors {
 namespace {
 
-// Expects `call` to throw E with a message containing `fragment`.
-template <typename E, typename F>
-void expect_throw_with(F&& call, const std::string& fragment) {
-  try {
-    call();
-    ADD_FAILURE() << "no exception; expected one mentioning '" << fragment << "'";
-  } catch (const E& error) {
-    EXPECT_NE(std::string(error.what()).find(fragment), std::string::npos) << error.what();
-  }
-}
+using ile::testing::expect_throw_with;
 
 cv::Mat gradient_image(int rows, int cols) {
   cv::Mat image(rows, cols, CV_8UC3);

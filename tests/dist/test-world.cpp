@@ -66,7 +66,7 @@ TEST(Shard, SplitsContiguouslyWithTheRemainderFirst) {
 }
 
 TEST(World, OfOneIsTheIdentity) {
-  World& world = ile::dist::world();
+  World& world = ile::dist::alone();
   EXPECT_EQ(world.size(), 1);
   std::vector<at::Tensor> tensors{torch::ones({3})};
   world.all_reduce_sum(tensors, "test");

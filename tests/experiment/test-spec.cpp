@@ -1,3 +1,4 @@
+#include "ile/dist/world.h"
 #include "ile/experiment/pipeline.h"
 #include "ile/experiment/spec.h"
 #include "ile/experiment/spec_keys.h"
@@ -196,6 +197,60 @@ TEST(ExperimentSpec, EveryKeyHasHelpAndEveryNumberARange) {
   EXPECT_EQ(keys, nlohmann::json(spec).flatten().size());  // one key per value that results.json records
 }
 
+// What each key's Effect says decides what a resumed run, a finished run read back, `ile report`'s grouping and
+// the ranks of one world compare (issue 29: one list, not one per caller).
+TEST(ConfigDifferences, CompareWhatTheKeyListSaysChangesResults) {
+  using ile::experiment::Compared;
+  using ile::experiment::config_differences;
+  ExperimentSpec spec;
+  const nlohmann::json stored = spec;
+  ExperimentSpec other = spec;
+  other.memory.k = 3;
+  other.output_dir = "elsewhere";
+  other.checkpoint_every = 7;
+  other.dist.world.world_size = 4;
+  other.dist.world.master_port = 1;
+  EXPECT_EQ(config_differences(stored, nlohmann::json(other), Compared::results),
+            (std::vector<std::string>{"memory.k: 5 -> 3"}));
+  EXPECT_TRUE(config_differences(stored, stored, Compared::results).empty());
+
+  // Seeds change results but repetitions are one experiment; how ranks share the work matters only between them.
+  ExperimentSpec repeated = spec;
+  repeated.seed = 1;
+  repeated.train.finetune.seed = 1;
+  repeated.dist.mode = ile::experiment::DistSpec::Mode::jobs;
+  EXPECT_EQ(config_differences(stored, nlohmann::json(repeated), Compared::results),
+            (std::vector<std::string>{"train.seed: 0 -> 1", "run.seed: 0 -> 1"}));
+  EXPECT_TRUE(config_differences(stored, nlohmann::json(repeated), Compared::beyond_seeds).empty());
+  EXPECT_EQ(config_differences(stored, nlohmann::json(repeated), Compared::between_ranks),
+            (std::vector<std::string>{"train.seed: 0 -> 1", "run.seed: 0 -> 1", "dist.mode: \"data\" -> \"jobs\""}));
+
+  // SyncBatchNorm changes results: a training key now, dist.sync_batchnorm before, off where not recorded.
+  ExperimentSpec synced = spec;
+  synced.train.finetune.sync_batchnorm = true;
+  EXPECT_EQ(config_differences(stored, nlohmann::json(synced), Compared::between_ranks),
+            (std::vector<std::string>{"train.sync_batchnorm: false -> true"}));
+  nlohmann::json earlier = stored;
+  earlier["train"].erase("sync_batchnorm");
+  EXPECT_TRUE(config_differences(earlier, stored, Compared::results).empty()) << "not recorded: it was off";
+  earlier["dist"]["sync_batchnorm"] = true;
+  EXPECT_EQ(config_differences(earlier, stored, Compared::results),
+            (std::vector<std::string>{"train.sync_batchnorm: true -> false"}));
+  ExperimentSpec read;
+  ile::experiment::from_json(earlier, read);
+  EXPECT_TRUE(read.train.finetune.sync_batchnorm);
+
+  // Configs of the previous version recorded booleans as CLI11's text, 0 or 1; keys this ILE does not know count.
+  nlohmann::json legacy = stored;
+  legacy["train"]["augment"] = 0;
+  EXPECT_TRUE(config_differences(legacy, stored, Compared::results).empty());
+  legacy["train"]["augment"] = 1;
+  EXPECT_EQ(config_differences(legacy, stored, Compared::results),
+            (std::vector<std::string>{"train.augment: 1 -> false"}));
+  legacy["memory"]["future"] = 2;
+  EXPECT_EQ(config_differences(legacy, stored, Compared::results).back(), "memory.future: 2 -> absent");
+}
+
 TEST(ExperimentSpec, RepetitionsMoveEverySeedAndHaveTheirOwnFolders) {
   ExperimentSpec spec;
   spec.data.source = "core50";
@@ -212,6 +267,7 @@ TEST(ExperimentSpec, RepetitionsMoveEverySeedAndHaveTheirOwnFolders) {
   EXPECT_EQ(runs[2].seed, 10u);
   EXPECT_EQ(nlohmann::json(runs[2])["data"]["run"], 7);
   EXPECT_EQ(ile::experiment::repetition_name(spec, runs[3]), "run 7 seed 11");
+  EXPECT_EQ(ile::experiment::seed_summary(runs[3]), "data.seed 1, train.seed 1, run.seed 11");
   EXPECT_EQ(ile::experiment::repetition_folder("out", spec, runs[3]), std::filesystem::path("out/run-7/seed-11"));
   ExperimentSpec one;
   EXPECT_EQ(ile::experiment::repetition_name(one, one), "");
@@ -240,30 +296,30 @@ TEST(Pipeline, EachVariantAssemblesItsParts) {
   spec.train.offline_epochs = 7;
 
   spec.variant = Variant::parse("inc+d");
-  ile::experiment::Pipeline capped = ile::experiment::build_pipeline(spec, stream);
+  ile::experiment::Pipeline capped = ile::experiment::build_pipeline(spec, stream, ile::dist::alone());
   EXPECT_EQ(capped.stream, &stream);  // learned as given, not copied
   EXPECT_EQ(capped.memory.cap, 2u);
   EXPECT_EQ(capped.updater, nullptr);
   EXPECT_EQ(capped.softmax, nullptr);
 
   spec.variant = Variant::parse("off");
-  ile::experiment::Pipeline offline = ile::experiment::build_pipeline(spec, stream);
+  ile::experiment::Pipeline offline = ile::experiment::build_pipeline(spec, stream, ile::dist::alone());
   ASSERT_EQ(offline.stream->train_batches.size(), 1u);
   EXPECT_EQ(offline.stream->train_batches[0].size(), 12u);
   EXPECT_EQ(offline.memory.cap, 0u);
 
   spec.variant = Variant::parse("softmax");
-  EXPECT_NE(ile::experiment::build_pipeline(spec, stream).softmax, nullptr);
+  EXPECT_NE(ile::experiment::build_pipeline(spec, stream, ile::dist::alone()).softmax, nullptr);
 
   spec.variant = Variant::parse("inc+d+r");
   std::string reason;
-  EXPECT_EQ(refused_key([&] { ile::experiment::build_pipeline(spec, stream); }, &reason), "learner.variant");
+  EXPECT_EQ(refused_key([&] { ile::experiment::build_pipeline(spec, stream, ile::dist::alone()); }, &reason), "learner.variant");
   EXPECT_NE(reason.find("descriptor.kind must be a CNN"), std::string::npos) << reason;
 
   spec.descriptor.kind = "mobilenet_v2";
   spec.descriptor.encoder.input_size = 32;
   spec.variant = Variant::parse("off+r");
-  const ile::experiment::Pipeline retrained = ile::experiment::build_pipeline(spec, stream);
+  const ile::experiment::Pipeline retrained = ile::experiment::build_pipeline(spec, stream, ile::dist::alone());
   EXPECT_NE(retrained.updater, nullptr);
   EXPECT_EQ(retrained.finetune.head_epochs, 0);  // off+r is one phase over all data
   EXPECT_EQ(retrained.finetune.all_epochs, 7);
@@ -275,7 +331,7 @@ TEST(Pipeline, LearnsTheStreamItWasGiven) {
   ExperimentSpec spec;
   spec.descriptor.kind = "raw";
   spec.variant = Variant::parse("inc");
-  ile::experiment::Pipeline p = ile::experiment::build_pipeline(spec, stream);
+  ile::experiment::Pipeline p = ile::experiment::build_pipeline(spec, stream, ile::dist::alone());
   const ile::eval::RunRecord record =
       ile::eval::run_stream(*p.stream, *p.learner, nullptr, ile::experiment::test_schedule(spec));
   ASSERT_EQ(record.steps.size(), 2u);

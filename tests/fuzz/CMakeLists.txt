@@ -28,7 +28,7 @@ option(ILE_FUZZ_TOML_HEADER_ONLY
 
 # The main build's archives, as imported libraries. Checked at configure time and, through the dependency on the
 # files, again at each build.
-set(ILE_STAGES io eval learner train dist descriptors memory encoders vision data)
+set(ILE_STAGES experiment runtime io eval learner train dist descriptors memory encoders vision data)
 foreach(stage IN LISTS ILE_STAGES)
   set(archive "${ILE_BUILD_DIR}/libile_${stage}.a")
   if(NOT EXISTS "${archive}")
@@ -119,10 +119,10 @@ ile_fuzz_target(checkpoint SOURCES src/io/checkpoint.cpp src/data/hdf5.cpp STAGE
 # upstream marzer/tomlplusplus#295 (and #190), fixed after 3.3.0.
 if(ILE_FUZZ_TOML_HEADER_ONLY)
   get_target_property(TOML_INCLUDE_DIRS tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
-  ile_fuzz_target(config SOURCES src/cli/runtime.cpp STAGES ${ILE_STAGES} DEPS ${ILE_ALL_DEPS}
+  ile_fuzz_target(config SOURCES src/cli/options.cpp STAGES ${ILE_STAGES} DEPS ${ILE_ALL_DEPS}
                   INCLUDES ${TOML_INCLUDE_DIRS} DEFINITIONS TOML_HEADER_ONLY=1)
 else()
-  ile_fuzz_target(config SOURCES src/cli/runtime.cpp STAGES ${ILE_STAGES}
+  ile_fuzz_target(config SOURCES src/cli/options.cpp STAGES ${ILE_STAGES}
                   DEPS ${ILE_ALL_DEPS} tomlplusplus::tomlplusplus)
 endif()
 

@@ -4,7 +4,7 @@
 // returns to the subcommand's options. Every problem is to surface as a CLI::Error.
 #include "fuzz_common.h"
 
-#include "cli/runtime.h"
+#include "cli/options.h"
 
 #include <CLI/CLI.hpp>
 

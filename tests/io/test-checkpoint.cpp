@@ -266,27 +266,5 @@ TEST(Checkpoint, ADamagedShapeIsANamedErrorNotAnAllocation) {
   expect_error("/memory/centroids claims 17179869184 bytes but the file stores");
 }
 
-TEST(CheckpointConfig, OnlyResultChangingDifferencesCount) {
-  const nlohmann::json stored = {{"memory", {{"cap", 20}, {"k", 5}}}, {"output", {{"dir", "a"}}}};
-  const nlohmann::json given = {{"memory", {{"cap", 20}, {"k", 3}}}, {"output", {{"dir", "b"}}},
-                                {"checkpoint", {{"every", 2}}}};
-  EXPECT_EQ(result_changing_differences(stored, given), (std::vector<std::string>{"memory.k: 5 -> 3"}));
-  EXPECT_TRUE(result_changing_differences(stored, stored).empty());
-  // Checkpoints of the previous version recorded booleans as CLI11's text, 0 or 1.
-  const nlohmann::json legacy = {{"train", {{"augment", 0}, {"head_epochs", 5}}}};
-  EXPECT_TRUE(result_changing_differences(legacy, {{"train", {{"augment", false}, {"head_epochs", 5}}}}).empty());
-  EXPECT_EQ(result_changing_differences(legacy, {{"train", {{"augment", true}, {"head_epochs", 5}}}}),
-            (std::vector<std::string>{"train.augment: 0 -> true"}));
-  EXPECT_TRUE(result_changing_differences({{"train", {{"augment", false}, {"head_epochs", 5}}}}, legacy).empty());
-  // How many ranks meet where changes no result, but synchronising BatchNorm over them does (issue 30).
-  const nlohmann::json ranks = {{"dist", {{"world_size", 2}, {"master_port", 29500}, {"sync_batchnorm", false}}}};
-  EXPECT_TRUE(
-      result_changing_differences(ranks, {{"dist", {{"world_size", 1}, {"master_port", 1}, {"sync_batchnorm", false}}}})
-          .empty());
-  EXPECT_EQ(result_changing_differences(ranks, {{"dist", {{"world_size", 2}, {"master_port", 29500}, {"sync_batchnorm", true}}}}),
-            (std::vector<std::string>{"dist.sync_batchnorm: false -> true"}));
-  EXPECT_TRUE(result_changing_differences({{"dist", {{"world_size", 1}}}}, ranks).empty()) << "no key: it was off";
-}
-
 }  // namespace
 }  // namespace ile::io

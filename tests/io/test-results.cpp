@@ -228,14 +228,17 @@ TEST(Report, ARunSummaryIsReadFromResultsJson) {
 }
 
 // Seeds 0 and 1 of cap 3 end at 0.6 and 0.8: mean 0.7, sample std sqrt(0.02) = 0.141421...; forgetting 0.1 and
-// 0.3: mean 0.2, std 0.141421... A run of cap 4 differs in what changes results: a row of its own.
-TEST(Report, RunsThatDifferOnlyInSeedsShareARowWithTheirStd) {
+// 0.3: mean 0.2, std 0.141421... A run of cap 4 is another experiment (which the experiment stage's key list
+// decides; here: the cap alone): a row of its own.
+TEST(Report, RunsOfOneExperimentShareARowWithTheirStd) {
   nlohmann::json other_stream = seeded_results(0.5, 0.6, 0.1, 3, 2);
   other_stream["stream"] = "another fold";
+  const auto same_cap = [](const nlohmann::json& a, const nlohmann::json& b) { return a["memory"] == b["memory"]; };
   const std::vector<io::ComparedRun> rows = io::group_by_config({{"runs/x/seed-0", seeded_results(0.5, 0.6, 0.1, 3, 0)},
                                                                  {"runs/y", seeded_results(0.5, 0.9, 0.0, 4, 0)},
                                                                  {"runs/x/seed-1", seeded_results(0.7, 0.8, 0.3, 3, 1)},
-                                                                 {"runs/z", other_stream}});
+                                                                 {"runs/z", other_stream}},
+                                                                same_cap);
   ASSERT_EQ(rows.size(), 3u);
   EXPECT_EQ(rows[2].name, "runs/z");  // the same config on another stream (an MHRI fold, say)
   EXPECT_EQ(rows[0].name, "runs/x");

@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstdlib>
 #include <string>
 
@@ -121,7 +122,7 @@ TEST_F(SyntheticCore50, SeveralRunsAreLearnedInTurnAndCompared) {
 
   const Command resumed = run_ile(arguments + " --run 0-1 --resume " + out.string());
   ASSERT_EQ(resumed.status, 0) << resumed.output;
-  EXPECT_NE(resumed.output.find("repetition 2/2: run 1: finished earlier"), std::string::npos) << resumed.output;
+  EXPECT_NE(resumed.output.find("job 2/2: run 1: finished earlier"), std::string::npos) << resumed.output;
 
   for (const auto& [runs, refusal] : std::vector<std::pair<std::string, std::string>>{
            {"1-0", "a range runs upwards"}, {"0,1,0", "gives run 0 twice"}, {"x", "is not a run, a range"}}) {
@@ -239,19 +240,33 @@ TEST(BenchMhri, LeaveOneUserOutOverThreeUsers) {
 }
 
 // A bench prints same-run ratios, no goals (those are the README's), and writes them as JSON for
-// scripts/readme_figures.sh.
-TEST(BenchKnn, WritesTheRatioToGemm) {
+// scripts/readme_figures.sh. Its GFLOP/s are the work of the shape asked for (2 x queries x centroids x dims
+// multiply-adds, counted here from the flags) over its seconds, and no faster than a CPU can be.
+TEST(BenchKnn, TimesTheShapeAskedForAgainstGemm) {
   TempDir dir{"ile-test-bench-knn"};
-  const Command command =
-      run_ile("bench knn --queries 64 --centroids 200 --dim 32 --repeats 1 --out " + (dir.path() / "knn.json").string());
+  const Command command = run_ile("bench knn --queries 64 --centroids 200 --dim 32 --k 3 --repeats 2 --threads 1 "
+                                  "--out " + (dir.path() / "knn.json").string());
   ASSERT_EQ(command.status, 0) << command.output;
-  EXPECT_NE(command.output.find("knn / gemm = "), std::string::npos) << command.output;
   EXPECT_EQ(command.output.find("target"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("k-NN euclidean, 64 queries x 200 centroids x 32 dims, k = 3, 1 thread(s)"),
+            std::string::npos)
+      << command.output;
   const nlohmann::json figures = read_json(dir.path() / "knn.json");
   EXPECT_EQ(figures["bench"], "knn");
-  EXPECT_EQ(figures["centroids"], 200);
-  EXPECT_DOUBLE_EQ(figures["knn_over_gemm"].get<double>(),
-                   figures["knn_seconds"].get<double>() / figures["gemm_seconds"].get<double>());
+  EXPECT_EQ(figures["threads"], 1);
+  const double flops = 2.0 * 64 * 200 * 32;
+  for (const char* name : {"gemm", "knn"}) {
+    const double seconds = figures[std::string(name) + "_seconds"].get<double>();
+    const double gflops = flops / seconds / 1e9;
+    EXPECT_LT(gflops, 1000) << name << ": faster than any CPU core";
+    char row[128];
+    std::snprintf(row, sizeof row, "%-10s %10.4f %10.1f\n", name, seconds, gflops);
+    EXPECT_NE(command.output.find(row), std::string::npos) << row << command.output;
+  }
+  char ratio[64];
+  std::snprintf(ratio, sizeof ratio, "knn / gemm = %.2f\n",
+                figures["knn_seconds"].get<double>() / figures["gemm_seconds"].get<double>());
+  EXPECT_NE(command.output.find(ratio), std::string::npos) << command.output;
 }
 
 TEST(BenchEncoder, TimesIleAndPyTorchWithTheOptimisedGraph) {

@@ -20,9 +20,6 @@ struct WorldConfig {
   std::string master_addr = "127.0.0.1";
   int master_port = 29500;
   int timeout_seconds = 120;  // a collective or the rendezvous waiting longer than this fails
-  // Phase 2's BatchNorm statistics over the whole minibatch (SyncBatchNorm), not per rank. Off by default:
-  // `ile bench dist` measured it costing 89 % of phase 2's time on 2 ranks here (README).
-  bool sync_batchnorm = false;
 };
 
 // What a failed c10d or Gloo call says, its first line only: c10::Error appends a LibTorch backtrace, which is
@@ -69,15 +66,13 @@ class World {
   WorldConfig config_;
 };
 
-// The process's world: a world of one until join() succeeds.
-World& world();
+// A world of one rank, for what runs without peers (a library caller, a test).
+World& alone();
 
 // Connects to the world `config` describes (a world of one needs no peers): every rank waits for the others at
 // master_addr:master_port, rank 0 serving the store, for at most config.timeout_seconds. Throws
 // std::runtime_error naming the rank and the address on failure.
 std::unique_ptr<World> connect(const WorldConfig& config);
-// connect(), and the result becomes the process's world().
-void join(const WorldConfig& config);
 
 // Every rank's `part`, rows shard(count, r, size) of a whole of `count` rows, stacked back into that whole.
 at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count, const std::string& what);

@@ -34,8 +34,9 @@ struct Pipeline {
 
 // Assembles spec.variant: off/off+r learn `stream` as one batch with unlimited memory, +d caps it at
 // memory.cap, +r finetunes (which needs a CNN descriptor: else SpecError on learner.variant), softmax trains a
-// softmax regression instead of keeping clusters. `stream` must outlive the pipeline.
-Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream);
+// softmax regression instead of keeping clusters. The learner and the finetuner share their work over the ranks
+// of `world`. `stream` and `world` must outlive the pipeline.
+Pipeline build_pipeline(const ExperimentSpec& spec, const data::Stream& stream, dist::World& world);
 
 // What a run will hold in memory at most, estimated before it learns from one described view: the descriptors
 // of the memory, of the largest batch and of the test set, the stored views, and for +r the finetuning input.

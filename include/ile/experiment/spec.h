@@ -88,8 +88,29 @@ void from_json(const nlohmann::json& json, ExperimentSpec& spec);
 // seeds is in [1, kMaxRepetitions] and moves no seed beyond kMaxSeed. Throws SpecError naming the key.
 void validate(const ExperimentSpec& spec);
 
-// Each CORe50 run of data.runs times each of `seeds`, runs outer. The i-th seed (from 0) has run.seed, train.seed
-// and data.seed each moved by i.
+// Which keys config_differences compares, as the key list's Effect says.
+enum class Compared {
+  results,       // what changes results (a resumed run, a finished one read back)
+  beyond_seeds,  // what changes results but the seeds (runs that are repetitions of one experiment)
+  between_ranks, // what ranks of one world must agree on: results and how they share the work
+};
+
+// "section.key: stored -> given" for each key of `what` whose recorded values differ (JSON as results.json and
+// checkpoints record configs; an absent key is "absent", or what configs before it ran with), and for each key
+// this ILE does not know.
+std::vector<std::string> config_differences(const nlohmann::json& stored, const nlohmann::json& given,
+                                            Compared what);
+
+// "data.seed 3, train.seed 3, run.seed 3": the seed keys of `spec`.
+std::string seed_summary(const ExperimentSpec& spec);
+// "data.seed, train.seed and run.seed": the keys that --seeds moves.
+std::string seed_key_names();
+
+// The README's key table: one Markdown row per key with its default, what it accepts and what it changes.
+std::string key_table_markdown();
+
+// Each CORe50 run of data.runs times each of `seeds`, runs outer. The i-th seed (from 0) has every seed key
+// moved by i.
 std::vector<ExperimentSpec> repetitions(const ExperimentSpec& spec);
 // "run 3 seed 5" (the parts that vary), empty for an experiment of one repetition.
 std::string repetition_name(const ExperimentSpec& spec, const ExperimentSpec& one);

@@ -82,10 +82,4 @@ class CheckpointFolder {
   std::size_t keep_;
 };
 
-// Keys of two effective configs that differ, ignoring those that cannot change results (output.*,
-// checkpoint.*, and dist.* but dist.sync_batchnorm: a checkpoint of N ranks resumes on M), as
-// "section.key: stored -> given". A stored 0 or 1 equals a given false or true: configs written before the
-// typed spec recorded booleans so, and their checkpoints and results resume.
-std::vector<std::string> result_changing_differences(const nlohmann::json& stored, const nlohmann::json& given);
-
 }  // namespace ile::io

@@ -5,6 +5,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -14,13 +15,15 @@ namespace ile::io {
 // What a comparison shows of one run. It is read from the run's results.json (see results_json), so that
 // `ile ablate` and `ile report` over the same folders give the same table.
 struct RunSummary {
-  std::vector<double> step_accuracy;  // after each step
+  std::vector<double> step_accuracy;  // after each step (steps 1, 2, ...)
   std::vector<double> step_seconds;   // train + test seconds of each step
+  std::vector<double> step_train_seconds;
   double train_seconds = 0;
   double test_seconds = 0;
   double stored_mb = 0;
   double network_mb = 0;
   double peak_rss_mb = 0;
+  std::optional<double> average_accuracy;  // over the experiences, where defined
   std::optional<double> forgetting;  // undefined for a one-step run
   std::optional<double> bwt;
   double accuracy() const { return step_accuracy.empty() ? 0 : step_accuracy.back(); }
@@ -35,11 +38,15 @@ struct ComparedRun {
   std::vector<RunSummary> seeds;
 };
 
+// Whether two recorded configs ("config" of results.json) are one experiment, repeated (the experiment stage
+// knows which keys are seeds and which change results).
+using SameExperiment = std::function<bool(const nlohmann::json& first, const nlohmann::json& other)>;
+
 // Runs (name, results.json document) on the same stream (results.json "stream", e.g. one MHRI fold) whose
-// configs differ only in seeds (run.seed, train.seed, data.seed) or in keys that cannot change results
-// (io::result_changing_differences) form one row, in order of first appearance, named after their first run
-// with a trailing "/seed-N" dropped.
-std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs);
+// configs are `same` experiment form one row, in order of first appearance, named after their first run with a
+// trailing "/seed-N" dropped.
+std::vector<ComparedRun> group_by_config(const std::vector<std::pair<std::string, nlohmann::json>>& runs,
+                                         const SameExperiment& same);
 
 // Thesis Tables 8.2/8.3 with the memory columns of Table 8.4: runs (seeds), final accuracy and its sample std
 // over the seeds (– for one), forgetting and BWT (mean ± std over seeds), then means of training and test
@@ -60,7 +67,7 @@ void write_comparison(const std::filesystem::path& dir, const std::string& stem,
 // One fold of a leave-one-user-out protocol: `name` is the held-out user.
 struct FoldRun {
   std::string name;
-  eval::RunRecord record;
+  RunSummary summary;
 };
 
 // Mean and sample standard deviation (n - 1; 0 for one value).

@@ -2,6 +2,7 @@
 #include "ile/data/progress.h"
 #include "ile/data/stream.h"
 #include "ile/descriptors/descriptor.h"
+#include "ile/dist/world.h"
 #include "ile/learner/view_store.h"
 #include "ile/memory/cluster_memory.h"
 #include "ile/train/encoder_updater.h"
@@ -31,9 +32,10 @@ std::string origin_of(const data::Sample& sample);
 void require_memory_width(const memory::ClusterMemory& memory, const descriptors::Matrix& described,
                           const std::string& what);
 
-// Describes `images` in chunks of kDescribeChunk; `image_at(i)` yields image i (decoded on demand).
+// Describes `images` in chunks of kDescribeChunk; `image_at(i)` yields image i (decoded on demand). On several
+// ranks of `world` each describes its shard and all gather the rest, so that every rank ends with every row.
 // `progress` hears the views described, at the start and after each chunk.
-descriptors::Matrix describe_all(descriptors::Descriptor& descriptor, std::size_t count,
+descriptors::Matrix describe_all(dist::World& world, descriptors::Descriptor& descriptor, std::size_t count,
                                  const std::function<cv::Mat(std::size_t)>& image_at,
                                  const data::Progress& progress = {});
 
@@ -48,15 +50,17 @@ struct LearnProgress {
 };
 
 // Thesis Alg. 1 driven by batches: describe, add to the classifier (the memory policy selects what to keep),
-// keep the views it refers to, and optionally update the encoder on them.
+// keep the views it refers to, and optionally update the encoder on them. Describing is shared by the ranks of
+// `world` (which must outlive the learner; an updater is given its own).
 class Learner {
  public:
   // ILE: the cluster memory of `memory_config` classifies; `updater`, if any, retrains on `retrain_data`.
   Learner(descriptors::Descriptor& descriptor, memory::MemoryConfig memory_config,
-          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views);
+          train::EncoderUpdater* updater = nullptr, RetrainData retrain_data = RetrainData::stored_views,
+          dist::World& world = dist::alone());
   // A baseline: `classifier` (e.g. train::SoftmaxRegression, which keeps no views) learns each batch's
   // descriptors and classifies; the cluster memory stays empty.
-  Learner(descriptors::Descriptor& descriptor, memory::Classifier& classifier);
+  Learner(descriptors::Descriptor& descriptor, memory::Classifier& classifier, dist::World& world = dist::alone());
   Learner(const Learner&) = delete;  // classifier_ may refer to memory_
   Learner& operator=(const Learner&) = delete;
 
@@ -65,6 +69,7 @@ class Learner {
   std::vector<memory::Prediction> predict(const descriptors::Matrix& descriptors) const;
 
   descriptors::Descriptor& descriptor() { return descriptor_; }
+  dist::World& world() const { return world_; }
   const memory::ClusterMemory& memory() const { return memory_; }
   const ViewStore& views() const { return views_; }
   // Stored data as in thesis Table 8.4: the views' pixels plus the centroids.
@@ -77,6 +82,7 @@ class Learner {
   void reembed();
 
   descriptors::Descriptor& descriptor_;
+  dist::World& world_;
   memory::ClusterMemory memory_;
   ViewStore views_;
   memory::Classifier& classifier_;  // memory_, or a baseline's

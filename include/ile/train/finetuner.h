@@ -1,6 +1,7 @@
 #pragma once
 #include "ile/data/progress.h"
 #include "ile/descriptors/encoder_descriptor.h"
+#include "ile/dist/world.h"
 #include "ile/train/encoder_updater.h"
 
 #include <ATen/core/Tensor.h>
@@ -26,6 +27,10 @@ struct FinetuneConfig {
   double weight_decay = 0.0;
   std::uint64_t seed = 0;  // minibatch order (and flips with augment)
   bool augment = false;    // random horizontal flips in phase 2
+  // On several ranks, phase 2 normalises with the BatchNorm statistics of the whole minibatch (SyncBatchNorm),
+  // as one rank would; off, each rank with its slice's. Off by default: `ile bench dist` measured it costing
+  // 89 % of phase 2's time on 2 ranks here (README).
+  bool sync_batchnorm = false;
 };
 
 // The fewest views a BatchNorm layer normalises over in training, on any number of ranks. Over two views every
@@ -50,7 +55,6 @@ struct FinetuneTimings {
   double all = 0;         // phase 2 epochs
 };
 
-// Two-phase finetuning of an encoder descriptor on the stored views only.
 // What an update reports while it runs: phase 1's frozen features (views), its head epochs and phase 2
 // (views x epochs: done counts every view of every epoch so far).
 struct FinetuneProgress {
@@ -59,9 +63,12 @@ struct FinetuneProgress {
   data::Progress all;
 };
 
+// Two-phase finetuning of an encoder descriptor on the stored views only, data parallel over the ranks of
+// `world` (which must outlive it): each rank computes its slice of every minibatch and the gradients are summed.
 class TwoPhaseFinetuner : public EncoderUpdater {
  public:
-  TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config);
+  TwoPhaseFinetuner(descriptors::EncoderDescriptor& descriptor, FinetuneConfig config,
+                    dist::World& world = dist::alone());
 
   // Resizes the head to max(label) + 1 classes, runs both phases, marks the descriptor changed.
   bool update(const std::vector<cv::Mat>& views, const std::vector<int>& labels) override;
@@ -86,6 +93,7 @@ class TwoPhaseFinetuner : public EncoderUpdater {
  private:
   descriptors::EncoderDescriptor& descriptor_;
   FinetuneConfig config_;
+  dist::World& world_;
   std::uint64_t epochs_run_ = 0;  // seeds each epoch's order, so that every epoch differs yet reruns agree
   FinetuneTimings timings_;
   FinetuneProgress progress_;

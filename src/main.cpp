@@ -1,6 +1,5 @@
-#include "commands.h"
-#include "distributed.h"
-#include "runtime.h"
+#include "cli/commands.h"
+#include "cli/options.h"
 
 #include "ile/experiment/spec_error.h"
 #include "ile/lab/commands.h"
@@ -13,8 +12,8 @@
 #include <exception>
 
 int main(int argc, char** argv) {
-  ile::cli::configure_allocator();
-  ile::cli::configure_numerics();
+  ile::runtime::configure_allocator();
+  ile::runtime::configure_numerics();
   // Logs and errors go to stderr, so that stdout carries only results (classify's CSV, bench figures).
   spdlog::set_default_logger(spdlog::stderr_color_mt("ile"));
   // SPDLOG_LEVEL=debug also logs the start of each phase of each step.

@@ -1,0 +1,51 @@
+#pragma once
+#include <chrono>
+#include <string>
+
+// The process settings every computation of ILE runs under, whoever starts it (the `ile` command, a library
+// caller, a benchmark): the allocator, denormals and the thread policy of LibTorch, OpenMP and BLAS. All are
+// process-wide, as the runtimes they set are.
+namespace ile::runtime {
+
+// Keeps freed blocks in the heap: glibc otherwise returns large blocks to the OS on every free and each
+// training step page-faults its tensors in again, which is very slow on these VMs. ILE_MALLOC=default in the
+// environment leaves glibc's defaults, to measure the difference.
+void configure_allocator();
+std::string allocator_summary();
+// The same settings as environment assignments for a child process ("MALLOC_...=N ..."), or "" when off.
+std::string malloc_environment();
+
+// Flushes denormal floats to zero (CPU FTZ/DAZ, as torch.set_flush_denormal(True)): a randomly initialised
+// CNN on real images produces denormal activations that make inference about 7x slower here. Values below
+// 1.2e-38 become 0, so embeddings can differ in the last bits. ILE_DENORMALS=keep in the environment keeps
+// them, to measure the difference. Before any compute thread starts, so that threads inherit the mode.
+void configure_numerics();
+bool flush_denormals();
+
+// The thread count that means `auto`.
+inline constexpr int kAutoThreads = -1;
+inline constexpr const char* kThreadsHelp =
+    "compute threads for LibTorch, OpenMP and BLAS (0 = $OMP_NUM_THREADS if set, else all cores; auto = the cores "
+    "other processes leave idle, followed during the run)";
+
+// LibTorch starts with one thread here and OpenCV runs its own pool: give LibTorch (and OpenMP, which
+// OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = $OMP_NUM_THREADS
+// where set (ile launch sets each rank's share), else all cores; kAutoThreads = the cores other processes
+// leave idle, followed as they change (see adapt_threads). Returns the threads set now; throws
+// std::invalid_argument below kAutoThreads.
+int configure_threads(int threads);
+// Whether configure_threads was given kAutoThreads.
+bool threads_follow_load();
+// With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
+// idle since the last call (at least 1). OpenMP threads that outnumber the free cores spin waiting for peers
+// the scheduler parked (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call
+// it only between parallel regions (between minibatches and chunks).
+void adapt_threads();
+// Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
+// less this process's own time (/proc/self/stat).
+double cores_used_by_others(std::chrono::milliseconds window);
+
+// The BLAS shared library actually mapped into this process, read from /proc/self/maps.
+std::string loaded_blas_library();
+
+}  // namespace ile::runtime

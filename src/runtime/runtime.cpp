@@ -1,0 +1,194 @@
+#include "ile/runtime/threads.h"
+
+#include <spdlog/spdlog.h>
+
+#include <ATen/Context.h>
+#include <ATen/Parallel.h>
+#include <malloc.h>
+#include <opencv2/core/utility.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <thread>
+
+#include <unistd.h>
+
+namespace ile::runtime {
+
+namespace {
+
+// glibc refuses mmap thresholds above half its 64 MiB heap size.
+constexpr int kMmapThreshold = 32 << 20;
+constexpr int kTrimThreshold = 1 << 30;
+
+bool allocator_tuned() {
+  const char* setting = std::getenv("ILE_MALLOC");
+  return setting == nullptr || std::string(setting) != "default";
+}
+
+}  // namespace
+
+void configure_allocator() {
+  if (!allocator_tuned()) return;
+  mallopt(M_MMAP_THRESHOLD, kMmapThreshold);
+  mallopt(M_TRIM_THRESHOLD, kTrimThreshold);
+  // Blocks above the threshold's 32 MiB cap (a batch of 64 at 128 px has such activations) would still be
+  // mmapped, and faulted in, on every use: no mmap at all keeps them in the heap too.
+  mallopt(M_MMAP_MAX, 0);
+}
+
+std::string allocator_summary() {
+  if (!allocator_tuned()) return "glibc malloc defaults (ILE_MALLOC=default)";
+  return "glibc malloc, mmap threshold " + std::to_string(kMmapThreshold >> 20) + " MiB, trim threshold " +
+         std::to_string(kTrimThreshold >> 20) + " MiB, no mmap";
+}
+
+std::string malloc_environment() {
+  if (!allocator_tuned()) return "";
+  return "MALLOC_MMAP_THRESHOLD_=" + std::to_string(kMmapThreshold) +
+         " MALLOC_TRIM_THRESHOLD_=" + std::to_string(kTrimThreshold) + " MALLOC_MMAP_MAX_=0";
+}
+
+void configure_numerics() {
+  if (flush_denormals()) at::globalContext().setFlushDenormal(true);
+}
+
+bool flush_denormals() {
+  const char* setting = std::getenv("ILE_DENORMALS");
+  return setting == nullptr || std::string(setting) != "keep";
+}
+
+namespace {
+
+struct CpuTimes {
+  double all_busy = 0;  // ticks every core spent outside idle and iowait
+  double own = 0;       // ticks of this process (user + system, all threads)
+  std::chrono::steady_clock::time_point at;
+};
+
+CpuTimes read_cpu_times() {
+  CpuTimes times;
+  times.at = std::chrono::steady_clock::now();
+  std::ifstream stat("/proc/stat");
+  std::string cpu;
+  double user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
+  stat >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
+  times.all_busy = user + nice + system + irq + softirq + steal;
+  // /proc/self/stat: the command name in parentheses may hold spaces; utime and stime are fields 14 and 15.
+  std::ifstream self("/proc/self/stat");
+  const std::string line((std::istreambuf_iterator<char>(self)), std::istreambuf_iterator<char>());
+  std::istringstream fields(line.substr(line.rfind(')') + 2));
+  std::string field;
+  for (int i = 3; i <= 13; ++i) fields >> field;
+  double utime = 0, stime = 0;
+  fields >> utime >> stime;
+  times.own = utime + stime;
+  return times;
+}
+
+double cores_used_between(const CpuTimes& before, const CpuTimes& after) {
+  const double ticks_per_second = static_cast<double>(sysconf(_SC_CLK_TCK));
+  const double seconds = std::chrono::duration<double>(after.at - before.at).count();
+  if (seconds <= 0) return 0;
+  return std::max(0.0, (after.all_busy - before.all_busy) - (after.own - before.own)) / ticks_per_second / seconds;
+}
+
+int machine_cores() { return static_cast<int>(std::max(1u, std::thread::hardware_concurrency())); }
+
+// Threads for the cores `others` leaves: a core counts as taken once another process used 0.6 of it.
+int threads_beside(double others) {
+  return std::max(1, machine_cores() - static_cast<int>(std::floor(others + 0.4)));
+}
+
+struct LoadFollower {
+  bool on = false;
+  CpuTimes last;
+};
+
+LoadFollower& load_follower() {
+  static LoadFollower follower;
+  return follower;
+}
+
+// Runnable threads of other processes now: /proc/stat's procs_running less this thread, the least of three
+// looks 20 ms apart so that a passing process does not count.
+int threads_running_elsewhere() {
+  int fewest = std::numeric_limits<int>::max();
+  for (int look = 0; look < 3; ++look) {
+    if (look > 0) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    std::ifstream stat("/proc/stat");
+    std::string name;
+    int running = 1;
+    for (std::string line; std::getline(stat, line);)
+      if (std::istringstream(line) >> name >> running && name == "procs_running") break;
+    fewest = std::min(fewest, running - 1);
+  }
+  return std::max(0, fewest);
+}
+
+}  // namespace
+
+double cores_used_by_others(std::chrono::milliseconds window) {
+  const CpuTimes before = read_cpu_times();
+  std::this_thread::sleep_for(window);
+  return cores_used_between(before, read_cpu_times());
+}
+
+int configure_threads(int threads) {
+  if (threads < kAutoThreads) throw std::invalid_argument("threads must be auto, 0 (all cores) or positive");
+  cv::setNumThreads(1);
+  load_follower().on = threads == kAutoThreads;
+  if (threads == kAutoThreads) {
+    threads = threads_beside(cores_used_by_others(std::chrono::milliseconds(250)));
+    load_follower().last = read_cpu_times();
+  } else if (threads == 0) {
+    // `ile launch` (as torchrun) gives each rank its share of the cores in OMP_NUM_THREADS.
+    const char* launched = std::getenv("OMP_NUM_THREADS");
+    const int given = launched != nullptr ? std::atoi(launched) : 0;
+    threads = given > 0 ? given : machine_cores();
+  }
+  at::set_num_threads(threads);  // also sets OpenMP's count, which OpenBLAS follows
+  const int others = threads_running_elsewhere();
+  if (!load_follower().on && threads > 1 && threads + others > machine_cores())
+    spdlog::warn("{} other thread(s) are running on this machine's {} cores: {} threads of ile wait for each other "
+                 "whenever one is parked, which can make it many times slower; --run.threads auto (or --threads auto) "
+                 "follows the load",
+                 others, machine_cores(), threads);
+  return threads;
+}
+
+bool threads_follow_load() { return load_follower().on; }
+
+void adapt_threads() {
+  LoadFollower& follower = load_follower();
+  if (!follower.on) return;
+  const CpuTimes now = read_cpu_times();
+  if (std::chrono::duration<double>(now.at - follower.last.at).count() < 1.0) return;
+  const int threads = threads_beside(cores_used_between(follower.last, now));
+  follower.last = now;
+  if (threads != at::get_num_threads()) at::set_num_threads(threads);
+}
+
+std::string loaded_blas_library() {
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  while (std::getline(maps, line)) {
+    const auto slash = line.find('/');
+    if (slash == std::string::npos) continue;
+    const std::string path = line.substr(slash);
+    const std::string file = path.substr(path.rfind('/') + 1);
+    if (file.rfind("libblas.so", 0) == 0 || file.rfind("libopenblas", 0) == 0 || file.rfind("libmkl_rt", 0) == 0)
+      return path;
+  }
+  return "none mapped";
+}
+
+}  // namespace ile::runtime

@@ -1,0 +1,94 @@
+// End to end: `ile bench dist` and `ile bench contention`, tiny. What the figures are on this machine is the
+// README's business; a test checks what the bench must get right whatever the machine: what it measured, that
+// its tables are its JSON, and the threads each subject ran with. Run alone: both load the CPU on purpose.
+#include "cli/ile_command.h"
+#include "ile/data/temp_dir.h"
+#include "ile/encoders/encoder.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cstdio>
+#include <string>
+#include <thread>
+
+namespace {
+
+namespace fs = std::filesystem;
+using ile::testing::read_json;
+using ile::testing::run_ile;
+using ile::TempDir;
+
+// "%.1f" of `value`, as the bench's tables print it.
+std::string one_decimal(double value) {
+  char text[64];
+  std::snprintf(text, sizeof text, "%.1f", value);
+  return text;
+}
+
+TEST(BenchDist, AllReducesEachNetworksGradientsAndTablesItsJson) {
+  TempDir dir("ile-test-bench-dist");
+  const fs::path out = dir.path() / "dist.json";
+  const auto command = run_ile("bench dist --size 32 --views 32 --epochs 1 --repeats 1 --allreduce-repeats 1 --out " +
+                               out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json figures = read_json(out);
+  EXPECT_EQ(figures["bench"], "dist");
+  // The all-reduce carries one float per parameter of the network with ImageNet's 1000-class head.
+  for (const char* arch : {"mobilenet_v2", "resnet50"}) {
+    ile::encoders::EncoderOptions options;
+    options.num_classes = 1000;
+    std::int64_t parameters = 0;
+    for (const at::Tensor& p : ile::encoders::make_encoder(arch, options)->parameters()) parameters += p.numel();
+    EXPECT_EQ(figures["allreduce"][arch]["floats"].get<std::int64_t>(), parameters) << arch;
+    EXPECT_NE(command.output.find("| " + std::string(arch) + " | " + std::to_string(parameters) + " |"),
+              std::string::npos)
+        << command.output;
+  }
+  // Each phase-2 layout's row is its JSON figure, and the cost line follows from the two 2-rank figures.
+  const nlohmann::json& phase2 = figures["phase2"];
+  const double synced = phase2["two_ranks_sync_batchnorm"].get<double>();
+  const double unsynced = phase2["two_ranks_per_rank_batchnorm"].get<double>();
+  for (const auto& [row, key] : std::vector<std::pair<std::string, std::string>>{
+           {"| 1 rank x 2 threads | ", "one_rank_two_threads"},
+           {"| 2 ranks x 1 thread, SyncBatchNorm | ", "two_ranks_sync_batchnorm"},
+           {"| 2 ranks x 1 thread, per-rank BatchNorm | ", "two_ranks_per_rank_batchnorm"}})
+    EXPECT_NE(command.output.find(row + one_decimal(phase2[key].get<double>()) + " |"), std::string::npos)
+        << row << "\n" << command.output;
+  EXPECT_NEAR(phase2["sync_batchnorm_cost"].get<double>(), unsynced / synced - 1, 1e-12);
+  EXPECT_NE(command.output.find("SyncBatchNorm costs " + one_decimal(100 * (unsynced / synced - 1)) + "%"),
+            std::string::npos)
+      << command.output;
+  EXPECT_NE(command.output.find("| views per rank and step |"), std::string::npos) << command.output;
+}
+
+// Every load and subject measured, each subject's threads as its policy says (a fixed count is kept, `auto`
+// leaves the cores the load takes), ratios to alone, and the competitors it started gone afterwards.
+TEST(BenchContention, MeasuresEverySubjectUnderEveryLoadWithTheThreadsItsPolicyGives) {
+  const int cores = static_cast<int>(std::thread::hardware_concurrency());
+  TempDir dir("ile-test-bench-dist");
+  const fs::path out = dir.path() / "contention.json";
+  const auto command = run_ile("bench contention --size 32 --views 4 --train-batch 4 --seconds 0.1 --python false"
+                               " --loads busy-thread,libtorch-job --out " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("| load | subject | describe img/s | ratio to alone |"), std::string::npos)
+      << command.output;
+  const nlohmann::json figures = read_json(out);
+  EXPECT_EQ(figures["bench"], "contention");
+  for (const char* load : {"alone", "busy-thread", "libtorch-job"})
+    for (const char* subject : {"ile, 2 threads", "ile, 2 threads, OMP_WAIT_POLICY=PASSIVE", "ile, threads auto"}) {
+      const nlohmann::json& r = figures["loads"][load][subject];
+      const nlohmann::json& alone = figures["loads"]["alone"][subject];
+      EXPECT_GT(r["describe"].get<double>(), 0) << load << ", " << subject;
+      EXPECT_NEAR(r["describe_ratio"].get<double>(), r["describe"].get<double>() / alone["describe"].get<double>(),
+                  1e-12);
+      EXPECT_NEAR(r["step_ratio"].get<double>(), r["step"].get<double>() / alone["step"].get<double>(), 1e-12);
+      if (std::string(subject) != "ile, threads auto") EXPECT_EQ(r["threads_at_start"], 2) << load << ", " << subject;
+    }
+  const nlohmann::json& loads = figures["loads"];
+  EXPECT_EQ(loads["alone"]["ile, threads auto"]["threads_at_start"], cores);
+  EXPECT_EQ(loads["busy-thread"]["ile, threads auto"]["threads_at_start"], std::max(1, cores - 1));
+  EXPECT_EQ(ile::testing::run_shell("pgrep -f 'bench contention --[c]ompetitor' | wc -l").output, "0\n");
+}
+
+}  // namespace
