@@ -147,17 +147,19 @@ void RunProgress::advance(RunPhase phase, std::size_t done, std::size_t total) {
     case RunPhase::features: what = "phase 1 features"; break;
     case RunPhase::head: what = "phase 1 head"; break;
     case RunPhase::finetune: {
-      const std::size_t per_epoch = outline_.all_epochs > 0 ? total / static_cast<std::size_t>(outline_.all_epochs) : total;
-      const std::size_t epoch = per_epoch > 0 ? std::min<std::size_t>(done / per_epoch + 1, outline_.all_epochs) : 1;
-      what = fmt::format("phase 2 epoch {}/{}", epoch, outline_.all_epochs);
+      const auto epochs = static_cast<std::size_t>(outline_.all_epochs);
+      const std::size_t per_epoch = epochs > 0 ? total / epochs : total;
+      const std::size_t epoch = per_epoch > 0 ? std::min(done / per_epoch + 1, epochs) : 1;
+      what = fmt::format("phase 2 epoch {}/{}", epoch, epochs);
       break;
     }
     case RunPhase::reembed: what = "re-embed"; break;
     case RunPhase::test: what = "test describe"; break;
   }
-  if (done == 0) spdlog::debug("{} step {}/{} {}: starts, {} views", outline_.name, step_ + 1, outline_.steps.size(), what, total);
+  const std::size_t steps = outline_.steps.size();
+  if (done == 0) spdlog::debug("{} step {}/{} {}: starts, {} views", outline_.name, step_ + 1, steps, what, total);
   const std::string rate = unit && *unit > 0 ? fmt::format("{:.0f} views/s", 1.0 / *unit) : "– views/s";
-  line_.show(fmt::format("{} step {}/{} {}: {}/{}, {}; ETA phase {}, step {}, run {}", outline_.name, step_ + 1, outline_.steps.size(),
+  line_.show(fmt::format("{} step {}/{} {}: {}/{}, {}; ETA phase {}, step {}, run {}", outline_.name, step_ + 1, steps,
                          what, done, total, rate, format_duration(phase_left), format_duration(step_left),
                          format_duration(run_left)),
              done == 0);

@@ -23,7 +23,8 @@ void add_run_command(CLI::App& app) {
       ->check(CLI::IsMember({"markdown"}));
   command->callback([command, config] {
     if (config->spec.data.source == "mhri")
-      throw experiment::SpecError("data.source", "mhri is the leave-one-user-out protocol: run it with `ile bench mhri`");
+      throw experiment::SpecError("data.source",
+                                  "mhri is the leave-one-user-out protocol: run it with `ile bench mhri`");
     run_protocol(*command, *config, experiment::run_plan);
   });
 }

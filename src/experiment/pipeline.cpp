@@ -60,7 +60,8 @@ data::Stream load_stream(const ExperimentSpec& spec) {
     return stream;
   }
   if (d.source == "mhri")
-    throw SpecError("data.source", "mhri is a leave-one-user-out protocol of folds (leave_one_out_plan), not one stream");
+    throw SpecError("data.source",
+                    "mhri is a leave-one-user-out protocol of folds (leave_one_out_plan), not one stream");
   return data::fashion_mnist_stream(d.fashion);
 }
 

@@ -111,7 +111,8 @@ VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisp
       {variant, step_work(p, spec, first_step), first_step, p.finetune.head_epochs, p.finetune.all_epochs});
   learner.set_progress({following_load(shown.describe), following_load(shown.reembed)});
   if (finetuner)
-    finetuner->set_progress({following_load(shown.features), following_load(shown.head), following_load(shown.finetune)});
+    finetuner->set_progress(
+        {following_load(shown.features), following_load(shown.head), following_load(shown.finetune)});
   VariantRun run{variant, {}, p.descriptor->summary(), 0, 0};
   run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
     display.step_done();
@@ -415,7 +416,8 @@ Plan compared_plan(const ExperimentSpec& c, const std::vector<ComparedRow>& rows
       job.spec.output_dir = repetition_folder(c.output_dir / row.folder, c, runs[i]);
       plan.jobs.push_back(std::move(job));
     }
-  plan.reduce = [dir = c.output_dir, rows, stem, title, accuracy_png, time_png](const std::vector<nlohmann::json>& results) {
+  plan.reduce = [dir = c.output_dir, rows, stem, title, accuracy_png,
+                 time_png](const std::vector<nlohmann::json>& results) {
     std::vector<io::ComparedRun> compared;
     for (const ComparedRow& row : rows) compared.push_back({row.name, {}});
     std::string description;

@@ -253,7 +253,8 @@ std::string seed_summary(const ExperimentSpec& s) {
   std::string summary;
   for_each_key(s, [&summary](const Key& key, const auto& field) {
     if constexpr (std::is_same_v<std::decay_t<decltype(field)>, std::uint64_t>)
-      if (key.effect == Effect::seed) summary += (summary.empty() ? "" : ", ") + key.path() + " " + std::to_string(field);
+      if (key.effect == Effect::seed)
+        summary += (summary.empty() ? "" : ", ") + key.path() + " " + std::to_string(field);
   });
   return summary;
 }
@@ -315,7 +316,8 @@ const char* effect_name(Effect effect) {
 
 // A help text inside a table cell: a literal | would end the cell.
 std::string cell(std::string text) {
-  for (std::size_t at = text.find('|'); at != std::string::npos; at = text.find('|', at + 2)) text.replace(at, 1, "\\|");
+  for (std::size_t at = text.find('|'); at != std::string::npos; at = text.find('|', at + 2))
+    text.replace(at, 1, "\\|");
   return text;
 }
 

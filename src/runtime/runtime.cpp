@@ -170,8 +170,9 @@ bool threads_follow_load() { return load_follower().on; }
 void adapt_threads() {
   LoadFollower& follower = load_follower();
   if (!follower.on) return;
+  // Called between every chunk and minibatch: the clock first, /proc only once a second.
+  if (std::chrono::steady_clock::now() - follower.last.at < std::chrono::seconds(1)) return;
   const CpuTimes now = read_cpu_times();
-  if (std::chrono::duration<double>(now.at - follower.last.at).count() < 1.0) return;
   const int threads = threads_beside(cores_used_between(follower.last, now));
   follower.last = now;
   if (threads != at::get_num_threads()) at::set_num_threads(threads);

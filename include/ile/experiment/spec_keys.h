@@ -258,8 +258,9 @@ void for_each_key(Spec& s, Visit&& visit) {
         w.timeout_seconds);
   visit(Key{"dist", "mode",
             "data: the ranks run each experiment together; jobs: each rank runs whole jobs alone (run and "
-            "bench core50: the data.run runs x seeds; ablate: variants x those; bench mhri: folds x seeds), "
-            "the next one when it is free (same results as one process running them in turn)"}
+            "bench core50: the data.run runs x seeds; ablate: variants x those; forgetting: probes x those; "
+            "bench mhri: folds x seeds), the next one when it is free (same results as one process running them in "
+            "turn)"}
             .with(Effect::protocol),
         s.dist.mode);
 }
