@@ -40,9 +40,10 @@ find_library(DNNL_LIBRARY dnnl REQUIRED)
 
 # One library per stage; a stage links only the stages below it, so CMake enforces the one-way flow of
 # ILE_STAGES, and tests/layering.sh checks that no source includes a header of a stage above its own (nor a
-# product one the lab's). dist (LibTorch's c10d only) is below train and learner, which shard their work over its
-# ranks; runtime (process settings, thread policy) below experiment, which applies a run's threads.
-set(ILE_STAGES data vision encoders dist descriptors memory train learner eval io runtime experiment cli lab)
+# product one the lab's). runtime (process settings, thread policy; ATen, OpenCV and spdlog only) comes first, so
+# that the Recognizer (io) applies its threads as the experiment does; dist (LibTorch's c10d only) is below train
+# and learner, which shard their work over its ranks.
+set(ILE_STAGES runtime data vision encoders dist descriptors memory train learner eval io experiment cli lab)
 function(ile_add_stage name)
   cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
   add_library(ile_${name} STATIC ${STAGE_SOURCES})
@@ -51,6 +52,9 @@ function(ile_add_stage name)
   target_link_libraries(ile_${name} PUBLIC ${STAGE_DEPS})
 endfunction()
 
+ile_add_stage(runtime
+  SOURCES src/runtime/runtime.cpp
+  DEPS ${TORCH_LIBRARIES} opencv_core spdlog::spdlog)
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
           src/data/image_pack.cpp src/data/hdf5.cpp src/data/core50.cpp src/data/mhri.cpp src/data/sha256.cpp src/data/utf8.cpp
@@ -69,7 +73,7 @@ target_link_libraries(ile_encoders PRIVATE ${DNNL_LIBRARY})
 target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
 # Torch's targets define USE_C10D_GLOO, which c10d's ProcessGroupGloo.hpp needs; Gloo is linked into libtorch.
 ile_add_stage(dist
-  SOURCES src/dist/world.cpp src/dist/jobs.cpp
+  SOURCES src/dist/world.cpp src/dist/store.cpp src/dist/jobs.cpp
   DEPS ${TORCH_LIBRARIES} spdlog::spdlog)
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
@@ -95,19 +99,15 @@ ile_add_stage(io
   SOURCES src/io/atomic_file.cpp src/io/csv.cpp src/io/output.cpp src/io/run_folder.cpp src/io/results.cpp
           src/io/report.cpp src/io/checkpoint.cpp
           src/io/bundle.cpp src/io/recognizer.cpp
-  DEPS ile_eval nlohmann_json::nlohmann_json spdlog::spdlog)
+  DEPS ile_eval ile_runtime nlohmann_json::nlohmann_json spdlog::spdlog)
 target_precompile_headers(ile_io REUSE_FROM ile_encoders)
-
-ile_add_stage(runtime
-  SOURCES src/runtime/runtime.cpp
-  DEPS ${TORCH_LIBRARIES} opencv_core spdlog::spdlog)
 
 # What an experiment is and how it runs (learns, checkpoints, resumes, writes), apart from how the command line
 # asks for it and shows its progress.
 ile_add_stage(experiment
   SOURCES src/experiment/variant.cpp src/experiment/spec.cpp src/experiment/pipeline.cpp
           src/experiment/cost_model.cpp src/experiment/runner.cpp
-  DEPS ile_io ile_runtime spdlog::spdlog)
+  DEPS ile_io spdlog::spdlog)
 target_precompile_headers(ile_experiment REUSE_FROM ile_encoders)
 
 # The command line: every product command, as a library so that the lab can build on it.

@@ -74,7 +74,7 @@ def performance(runs):
     config = step["config"]
     ratios = step["ratios"]
     loads = contention["loads"]
-    auto, fixed = "ile, threads auto", "ile, 2 threads"
+    auto, fixed = "ile, threads auto", default_subject(loads)
     hours = project["total_seconds"] / 3600
     thesis_hours = project["thesis_gpu_seconds"] / 3600
     rows = [
@@ -92,6 +92,11 @@ def performance(runs):
         f"{loads['busy-thread'][auto]['describe_ratio']:.2f} / {loads['busy-thread'][auto]['step_ratio']:.2f} | ≥ 0.4 |",
         f"| the same with the fixed default of 2 threads | {loads['busy-thread'][fixed]['describe_ratio']:.2f} / "
         f"{loads['busy-thread'][fixed]['step_ratio']:.2f} | |",
+        f"| beside two busy threads, the default (2 threads) / alone, describe / step | "
+        f"{loads['two-busy-threads'][fixed]['describe_ratio']:.2f} / {loads['two-busy-threads'][fixed]['step_ratio']:.2f} "
+        f"| ≥ 0.3 / ≥ 0.4 |",
+        f"| beside a 2-thread LibTorch job, the default / alone, step | {loads['libtorch-job'][fixed]['step_ratio']:.2f} "
+        f"| ≥ 0.4 |",
         f"| beside a 2-thread LibTorch job, `auto` / alone | {loads['libtorch-job'][auto]['describe_ratio']:.2f} / "
         f"{loads['libtorch-job'][auto]['step_ratio']:.2f} | ≥ 0.3 |",
         f"| phase 2 on 2 ranks × 1 thread / 1 rank × 2 threads (`bench dist`) | "
@@ -112,11 +117,46 @@ def performance(runs):
     return "\n".join(rows)
 
 
+def default_subject(loads):
+    """The name of `bench contention`'s subject that runs ile's defaults ("ile, 2 threads (default: ...)")."""
+    return next(name for name in loads["alone"] if name.startswith("ile, 2 threads (default"))
+
+
+def shared_cpu(runs):
+    contention = load(runs / "contention.json")
+    loads = contention["loads"]
+    others = [load_name for load_name in loads if load_name != "alone"]
+    rows = ["| subject | alone: describe / step img/s | " + " | ".join(f"{name}: ratios" for name in others) + " |",
+            "|---|---:|" + "---:|" * len(others)]
+    for subject, alone in loads["alone"].items():
+        ratios = " | ".join(f"{loads[name][subject]['describe_ratio']:.2f} / {loads[name][subject]['step_ratio']:.2f}"
+                            for name in others)
+        rows.append(f"| {subject} | {alone['describe']:.0f} / {alone['step']:.0f} | {ratios} |")
+    rows.append("")
+    rows.append(f"`bench contention`: {contention['arch']} at {contention['size']} px, describe {contention['views']} "
+                f"views per call, SGD steps of {contention['train_batch']}; a ratio is the rate under the load over "
+                f"the same subject's rate alone, describe / step ({machine(runs)}).")
+    rows.append("")
+    rows.append("| recognizer threads | load | threads at the end | p50 ms | p99 ms | p99 / p99 alone |")
+    rows.append("|---|---|---:|---:|---:|---:|")
+    for name in ("classify.json", "classify-fixed.json"):
+        figures = load(runs / name)
+        for load_name, latency in figures["loads"].items():
+            rows.append(f"| {figures['threads']} | {load_name} | {latency['threads_at_end']} | {latency['p50_ms']:.2f} | "
+                        f"{latency['p99_ms']:.2f} | {latency['p99_ratio_to_alone']:.2f} |")
+    classify = load(runs / "classify.json")
+    rows.append("")
+    rows.append(f"`bench classify` on the main job's bundle ({classify['labels']} labels), one 128 px image per call, "
+                f"{classify['calls']} timed calls per load after 1.5 s of untimed ones.")
+    return "\n".join(rows)
+
+
 FIGURES = {
     "default-run": default_run,
     "ablation": report("ablation"),
     "forgetting": report("forgetting"),
     "performance": performance,
+    "shared-cpu": shared_cpu,
 }
 
 

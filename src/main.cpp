@@ -11,7 +11,17 @@
 
 #include <exception>
 
+namespace {
+
+// Runs before every shared library's constructor, so before libgomp reads its environment.
+void before_the_libraries(int, char** argv, char** envp) { ile::runtime::bound_openmp_spinning(argv, envp); }
+__attribute__((section(".preinit_array"), used)) void (*const kBeforeTheLibraries)(int, char**, char**) =
+    before_the_libraries;
+
+}  // namespace
+
 int main(int argc, char** argv) {
+  ile::runtime::restore_openmp_environment();
   ile::runtime::configure_allocator();
   ile::runtime::configure_numerics();
   // Logs and errors go to stderr, so that stdout carries only results (classify's CSV, bench figures).

@@ -51,7 +51,7 @@ bool is_embedding_csv(const std::filesystem::path& file) {
 }
 
 void embed(const EmbedOptions& o) {
-  runtime::configure_threads(o.threads);
+  const int threads = runtime::configure_threads(o.threads);
   io::StagedOutput out(o.out, {"an embedding CSV", false, is_embedding_csv, {}}, o.force);
   data::Batch samples;
   if (!o.manifest.empty()) {
@@ -68,13 +68,15 @@ void embed(const EmbedOptions& o) {
   if (samples.empty()) throw CLI::ValidationError("ile embed", "give images or --manifest");
 
   descriptors::EncoderDescriptor descriptor(o.arch, o.encoder);
-  spdlog::info("embedding {} images with {}", samples.size(), descriptor.summary());
+  spdlog::info("embedding {} images with {}, {}", samples.size(), descriptor.summary(),
+               runtime::threads_summary(threads));
   std::string csv;
   std::size_t done = 0;
   // Chunks bound memory and give progress; describe_all decodes each chunk's images on demand.
   constexpr std::size_t kChunk = 1024;
   for (std::size_t start = 0; start < samples.size(); start += kChunk) {
     const std::size_t count = std::min(kChunk, samples.size() - start);
+    runtime::adapt_threads();
     const descriptors::Matrix rows = learner::describe_all(
         dist::alone(), descriptor, count, [&](std::size_t i) { return data::load_image(samples[start + i]); });
     if (start == 0) {
@@ -119,7 +121,7 @@ void add_embed_command(CLI::App& app) {
   command->add_option("--out", o->out, "CSV file to write")->required();
   add_force_flag(*command, o->force);
   command->add_option("images", o->images, "image files")->check(CLI::ExistingFile);
-  add_threads_option(*command, o->threads);
+  add_inference_threads_option(*command, o->threads);
   command->callback([o] { embed(*o); });
 }
 

@@ -1,13 +1,18 @@
 #include "experiment.h"
 
 #include "distributed.h"
+#include "launch.h"
 #include "progress.h"
 #include "options.h"
 
+#include "ile/dist/world.h"
 #include "ile/experiment/spec_keys.h"
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
+#include <cstdlib>
+#include <fstream>
 #include <memory>
 #include <type_traits>
 
@@ -101,6 +106,14 @@ void add_resume_option(CLI::App& command, ExperimentOptions& o, const std::strin
   command.add_option("--resume", o.resume,
                      "continue the " + what + " whose output.dir is DIR" + how +
                          " (give the same config: a difference that changes results is refused)");
+  command
+      .add_option("--max-restarts", o.max_restarts,
+                  "run under a supervising parent that starts the " + what +
+                      " again when it dies (killed, out of memory), up to this many times, resuming output.dir from "
+                      "its newest valid checkpoint: `ile launch --nproc 1 --max-restarts N` of this command. Not "
+                      "restarted: a failure like the one before it (the same exit at the same step)")
+      ->check(count_within(0, 1000))
+      ->capture_default_str();
   command.add_flag("--overwrite", o.overwrite,
                    "start afresh in an output.dir that holds an earlier run, removing that run's files "
                    "(results.json, steps.csv, accuracy.png, checkpoints/step-N.h5 and the comparison's; nothing "
@@ -142,13 +155,50 @@ ExperimentOptions resolve_resume(const CLI::App& command, const ExperimentOption
   return o;
 }
 
+namespace {
+
+// This process's command line without --max-restarts and its value: what the supervising launcher runs.
+std::vector<std::string> command_without_max_restarts() {
+  std::ifstream cmdline("/proc/self/cmdline", std::ios::binary);
+  std::vector<std::string> words;
+  for (std::string word; std::getline(cmdline, word, '\0');) words.push_back(word);
+  std::vector<std::string> kept;
+  for (std::size_t i = 0; i < words.size(); ++i) {
+    if (words[i] == "--max-restarts") {
+      ++i;
+      continue;
+    }
+    if (words[i].rfind("--max-restarts=", 0) != 0) kept.push_back(words[i]);
+  }
+  return kept;
+}
+
+// `ile launch --nproc 1 --max-restarts N` of this command, with this process's threads.
+[[noreturn]] void supervise(int max_restarts) {
+  LaunchOptions launch_options;
+  launch_options.max_restarts = max_restarts;
+  if (const char* threads = std::getenv("OMP_NUM_THREADS"); threads != nullptr)
+    launch_options.threads_per_rank = std::max(0, std::atoi(threads));
+  const int status = launch(launch_options, command_without_max_restarts());
+  if (status != 0) throw CLI::RuntimeError(status);
+  throw CLI::Success();
+}
+
+}  // namespace
+
 void run_protocol(const CLI::App& command, const ExperimentOptions& given, const PlanOf& plan_of) {
+  // A rank that a launcher started (it sets TORCHELASTIC_RESTART_COUNT) is supervised already.
+  if (given.max_restarts > 0 && std::getenv("TORCHELASTIC_RESTART_COUNT") == nullptr) supervise(given.max_restarts);
   const ExperimentOptions o = resolve_resume(command, given);
   const experiment::JoinedWorlds joined = join_world(command, o.spec);
   const experiment::Worlds worlds = joined.worlds();
   ProgressDisplay display(o.quiet || !worlds.writes());
+  experiment::RunOptions options{!o.resume.empty(), o.overwrite};
+  // torchrun's elastic agent, or `ile launch`, restarting the world: it continues what its launch started.
+  options.restarted = dist::from_environment({}).attempt > 0;
+  if (const char* launch_id = std::getenv("TORCHELASTIC_RUN_ID"); launch_id != nullptr) options.launch_id = launch_id;
   try {
-    experiment::run_jobs(plan_of(o.spec), {!o.resume.empty(), o.overwrite}, worlds, display);
+    experiment::run_jobs(plan_of(o.spec), options, worlds, display);
   } catch (const experiment::EarlierRun& e) {
     throw std::runtime_error("output.dir " + e.dir().string() + " holds an earlier " + e.protocol() + " (" +
                              e.files() + "): give --resume " + e.dir().string() +

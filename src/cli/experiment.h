@@ -20,6 +20,7 @@ struct ExperimentOptions {
   std::filesystem::path resume;  // a run's output.dir to continue from its newest valid checkpoint
   bool overwrite = false;        // replace an earlier run's files in output.dir instead of refusing
   bool quiet = false;            // --quiet: no progress line
+  int max_restarts = 0;          // --max-restarts: run under a supervising `ile launch` of one process
 };
 
 // Benchmark commands also accept their data options by short names (--root for --data.root, ...).

@@ -58,10 +58,9 @@ void add_export_commands(CLI::App& app) {
   auto threads = std::make_shared<int>(0);
   classify->add_option("--bundle", *bundle, "bundle folder from `ile export`")->required();
   classify->add_option("images", *images, "image files")->required();
-  add_threads_option(*classify, *threads);
+  add_inference_threads_option(*classify, *threads);
   classify->callback([bundle, images, threads] {
-    runtime::configure_threads(*threads);
-    Recognizer recognizer = Recognizer::open(*bundle);
+    Recognizer recognizer = Recognizer::open(*bundle, {*threads});
     std::printf("%s", io::csv_record({"path", "label", "confidence", "distance"}).c_str());
     std::size_t failed = 0;
     for (const std::string& path : *images) {
@@ -84,15 +83,14 @@ void add_export_commands(CLI::App& app) {
   teach->add_option("--bundle", *bundle, "bundle folder from `ile export`")->required();
   teach->add_option("--label", *label, "the images' label; a new one is added")->required();
   teach->add_option("images", *images, "image files")->required();
-  add_threads_option(*teach, *threads);
+  add_inference_threads_option(*teach, *threads);
   teach->callback([bundle, label, images, threads] {
     try {
       data::check_label(*label);
     } catch (const std::invalid_argument& e) {
       throw CLI::ValidationError("--label", e.what());
     }
-    runtime::configure_threads(*threads);
-    Recognizer recognizer = Recognizer::open(*bundle);
+    Recognizer recognizer = Recognizer::open(*bundle, {*threads});
     for (const std::string& path : *images)
       with_image(path, [&](const cv::Mat& image) { recognizer.teach(image, *label); });
     recognizer.save();

@@ -29,6 +29,7 @@ void add_info_command(CLI::App& app) {
               << encoders::onednn_cpu_isa() << '\n'
               << "opencv " << CV_VERSION << ", " << cv::getNumThreads() << " thread(s)\n"
               << "allocator " << runtime::allocator_summary() << '\n'
+              << "OpenMP wait " << runtime::openmp_wait_summary() << '\n'
               << "denormals " << (runtime::flush_denormals() ? "flushed to zero" : "kept (ILE_DENORMALS=keep)") << '\n';
   });
 }

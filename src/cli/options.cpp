@@ -28,6 +28,14 @@ CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::stri
           "auto or 0..1024"));
 }
 
+CLI::Option* add_inference_threads_option(CLI::App& command, int& threads) {
+  threads = runtime::kAutoThreads;
+  return add_threads_option(command, threads)
+      ->description(std::string(runtime::kThreadsHelp) +
+                    "; auto by default here: results differ from a fixed count's only in the last bits")
+      ->default_str("auto");
+}
+
 namespace {
 
 // The current path of a key that configs of an earlier ILE wrote as `path`, or "".

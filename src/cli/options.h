@@ -22,8 +22,12 @@ CLI::Validator bounded(double low, double high, bool open_low, bool open_high, b
 // Adds --force to a command that writes --out: replace an existing target that is not what it writes.
 CLI::Option* add_force_flag(CLI::App& command, bool& force);
 
-// Adds `--threads` (or `name`) to a subcommand, defaulting to 0 = all cores; "auto" gives runtime::kAutoThreads.
+// Adds `--threads` (or `name`) to a subcommand, defaulting to `threads` (0 = all cores); "auto" gives
+// runtime::kAutoThreads.
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name = "--threads");
+// `--threads` of a command that only infers (embed, classify, teach): `auto` by default, since such commands
+// run beside other work; it sets `threads` to runtime::kAutoThreads.
+CLI::Option* add_inference_threads_option(CLI::App& command, int& threads);
 
 // TOML config files (read by toml++; errors give file:line:column) whose [section] tables map onto the
 // --section.key options of the subcommand given on the command line (CLI11 reads config files for the root

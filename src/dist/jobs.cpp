@@ -1,6 +1,6 @@
 #include "ile/dist/jobs.h"
 
-#include "store_client.h"
+#include "store.h"
 
 #include <chrono>
 #include <map>
@@ -19,7 +19,7 @@ std::string text(const std::vector<std::uint8_t>& bytes) { return {bytes.begin()
 }  // namespace
 
 struct JobQueue::Store {
-  c10::intrusive_ptr<c10d::TCPStore> client;
+  c10::intrusive_ptr<c10d::Store> client;
 };
 
 JobQueue::JobQueue(const World& world, std::string queue, std::vector<std::string> jobs)
@@ -63,7 +63,7 @@ std::vector<std::string> JobQueue::results(const std::function<void(std::size_t)
     }
     return all;
   }
-  c10d::TCPStore& store = *store_->client;
+  c10d::Store& store = *store_->client;
   std::vector<bool> arrived(jobs_.size(), false);
   std::size_t remaining = jobs_.size();
   // Each rank's heartbeat count and when it last moved.

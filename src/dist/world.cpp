@@ -1,6 +1,6 @@
 #include "ile/dist/world.h"
 
-#include "store_client.h"
+#include "store.h"
 
 #include <ATen/ATen.h>
 #include <torch/csrc/autograd/custom_function.h>
@@ -77,63 +77,15 @@ class SoloWorld final : public World {
   int64_t heartbeats(int) const override { return 0; }
 };
 
+struct DuplicateRank : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
 constexpr auto kBeat = std::chrono::seconds(1);
 // Long enough for a live rank to beat twice even on a loaded machine.
 constexpr auto kSilence = std::chrono::seconds(3);
 
 std::string beat_key(int rank) { return "beat/" + std::to_string(rank); }
-
-bool is_loopback(const std::string& address) {
-  return address == "localhost" || address.rfind("127.", 0) == 0 || address == "::1";
-}
-
-struct DuplicateRank : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
-
-// While it lives, a wildcard address that this thread binds (as c10d's TCPStore server does: `[::]`, dual stack)
-// is replaced by `address`'s own, so that the store listens only where the world meets (127.0.0.1 for a world on
-// one host). c10d 1.13 offers no listen address: ILE's bind() below stands in front of the C library's. Where
-// `address` is not this host's (a NAT or service address), or a host name that this host resolves to loopback
-// (Debian's 127.0.1.1) while the others reach it by the network, the store has to listen on every interface: the
-// caller warns.
-thread_local std::optional<sockaddr_storage> listen_address;
-thread_local bool listen_widened = false;  // the address could not be bound: the wildcard was
-
-class ListenOnlyOn {
- public:
-  explicit ListenOnlyOn(const std::string& address) {
-    listen_widened = false;
-    if (address.empty()) return;
-    // IPv4 first, as the ranks' clients and Gloo reach "localhost" on 127.0.0.1.
-    addrinfo hints{};
-    hints.ai_family = AF_INET;
-    hints.ai_socktype = SOCK_STREAM;
-    addrinfo* found = nullptr;
-    if (::getaddrinfo(address.c_str(), nullptr, &hints, &found) != 0) {
-      hints.ai_family = AF_UNSPEC;
-      if (const int error = ::getaddrinfo(address.c_str(), nullptr, &hints, &found); error != 0)
-        throw std::runtime_error("master_addr " + address + " does not resolve: " + ::gai_strerror(error));
-    }
-    sockaddr_storage chosen{};
-    std::memcpy(&chosen, found->ai_addr, found->ai_addrlen);
-    ::freeaddrinfo(found);
-    const bool resolves_to_loopback =
-        chosen.ss_family == AF_INET
-            ? (ntohl(reinterpret_cast<const sockaddr_in*>(&chosen)->sin_addr.s_addr) >> 24) == 127
-            : IN6_IS_ADDR_LOOPBACK(&reinterpret_cast<const sockaddr_in6*>(&chosen)->sin6_addr);
-    if (resolves_to_loopback && !is_loopback(address)) {
-      listen_widened = true;
-      return;
-    }
-    listen_address = chosen;
-  }
-  ~ListenOnlyOn() { listen_address.reset(); }
-  ListenOnlyOn(const ListenOnlyOn&) = delete;
-  ListenOnlyOn& operator=(const ListenOnlyOn&) = delete;
-  // Whether the store had to listen on every interface.
-  bool widened() const { return listen_widened; }
-};
 
 class GlooWorld final : public World {
  public:
@@ -148,24 +100,20 @@ class GlooWorld final : public World {
           std::chrono::seconds(1),
           std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()));
     };
-    std::string waiting = config.rank == 0 ? "its store to listen on " + where
-                                           : "a connection to rank 0's store (is rank 0 started?)";
+    std::string waiting = config.agent_store ? "a connection to the launcher's store (is it running?)"
+                          : config.rank == 0 ? "its store to listen on " + where
+                                             : "a connection to rank 0's store (is rank 0 started?)";
     try {
-      c10d::TCPStoreOptions options;
-      options.port = static_cast<std::uint16_t>(config.master_port);
-      options.isServer = config.rank == 0;
-      options.numWorkers = static_cast<std::size_t>(config.world_size);
-      options.waitWorkers = false;
       // c10d counts whole seconds and gives up a retry (1 s) before its deadline.
-      options.timeout = std::chrono::ceil<std::chrono::seconds>(remaining()) + std::chrono::seconds(1);
-      {
-        const ListenOnlyOn only(config.rank == 0 ? config.master_addr : std::string());
-        store_ = c10::make_intrusive<c10d::TCPStore>(config.master_addr, options);
-        if (only.widened())
-          spdlog::warn("dist: rank 0's store listens on every interface, since master_addr {} is not an address of "
-                       "this host or is a name it resolves to loopback (which other hosts would not reach); the "
-                       "store has no authentication: keep the ranks on a network you trust",
-                       config.master_addr);
+      const auto joining = std::chrono::ceil<std::chrono::seconds>(remaining()) + std::chrono::seconds(1);
+      if (config.rank == 0 && !config.agent_store) {
+        c10d::TCPStoreOptions options;
+        options.numWorkers = static_cast<std::size_t>(config.world_size);
+        options.waitWorkers = false;
+        options.timeout = joining;
+        store_ = serve_store(config, options, "rank 0's");
+      } else {
+        store_ = store_client(config, joining);
       }
       waiting = "an answer from the store at " + where +
                 " (something accepted the connection but does not answer as a c10d store)";
@@ -333,14 +281,15 @@ class GlooWorld final : public World {
                std::to_string(config_.timeout_seconds) + " s or left the collective";
       return stopped + " stopped (no heartbeat for " + std::to_string(kSilence.count()) + " s: died or was stopped)";
     } catch (const std::exception&) {
-      return "rank 0 is gone (its store at " + config_.master_addr + ":" + std::to_string(config_.master_port) +
-             " does not answer)";
+      return std::string(config_.agent_store ? "the launcher's store" : "rank 0 is gone (its store") + " at " +
+             config_.master_addr + ":" + std::to_string(config_.master_port) + " does not answer" +
+             (config_.agent_store ? "" : ")");
     }
   }
 
-  c10::intrusive_ptr<c10d::TCPStore> store_;
+  c10::intrusive_ptr<c10d::Store> store_;
   c10::intrusive_ptr<c10d::ProcessGroupGloo> group_;
-  c10::intrusive_ptr<c10d::TCPStore> beat_store_;
+  c10::intrusive_ptr<c10d::Store> beat_store_;
   std::atomic<bool> stop_{false};
   std::thread beat_;
 };
@@ -378,6 +327,9 @@ WorldConfig from_environment(WorldConfig c) {
   if (const char* address = std::getenv("MASTER_ADDR"); address != nullptr && *address != '\0')
     c.master_addr = address;
   c.master_port = environment_int("MASTER_PORT", c.master_port, 1, 65535);
+  if (const char* agent = std::getenv("TORCHELASTIC_USE_AGENT_STORE"); agent != nullptr)
+    c.agent_store = std::string(agent) == "True";
+  c.attempt = environment_int("TORCHELASTIC_RESTART_COUNT", c.attempt, 0, 1 << 20);
   return c;
 }
 
@@ -449,50 +401,3 @@ void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameter
 }
 
 }  // namespace ile::dist
-
-// The C library's bind(), except for the wildcard address while a ListenOnlyOn lives on this thread. A dual-stack
-// IPv6 wildcard becomes the IPv4-mapped form of an IPv4 address, which still takes IPv4 connections.
-extern "C" int bind(int fd, const sockaddr* address, socklen_t length) {
-  using Bind = int (*)(int, const sockaddr*, socklen_t);
-  static const auto real = reinterpret_cast<Bind>(::dlsym(RTLD_NEXT, "bind"));
-  if (real == nullptr) {
-    errno = ENOSYS;
-    return -1;
-  }
-  const std::optional<sockaddr_storage>& only = ile::dist::listen_address;
-  if (!only || address == nullptr) return real(fd, address, length);
-  // The rewritten address, or the wildcard after all where this host cannot bind it (not one of its addresses).
-  const auto bind_instead = [&](const sockaddr* rewritten, socklen_t rewritten_length) {
-    const int bound = real(fd, rewritten, rewritten_length);
-    if (bound == 0 || errno != EADDRNOTAVAIL) return bound;
-    ile::dist::listen_widened = true;
-    return real(fd, address, length);
-  };
-  if (address->sa_family == AF_INET6 && length >= sizeof(sockaddr_in6)) {
-    sockaddr_in6 rewritten;
-    std::memcpy(&rewritten, address, sizeof rewritten);
-    if (!IN6_IS_ADDR_UNSPECIFIED(&rewritten.sin6_addr)) return real(fd, address, length);
-    if (only->ss_family == AF_INET6) {
-      rewritten.sin6_addr = reinterpret_cast<const sockaddr_in6*>(&*only)->sin6_addr;
-      rewritten.sin6_scope_id = reinterpret_cast<const sockaddr_in6*>(&*only)->sin6_scope_id;  // fe80::...%eth0
-    } else {
-      const in_addr v4 = reinterpret_cast<const sockaddr_in*>(&*only)->sin_addr;
-      std::memset(&rewritten.sin6_addr, 0, sizeof rewritten.sin6_addr);
-      rewritten.sin6_addr.s6_addr[10] = rewritten.sin6_addr.s6_addr[11] = 0xff;
-      std::memcpy(&rewritten.sin6_addr.s6_addr[12], &v4, sizeof v4);
-    }
-    return bind_instead(reinterpret_cast<const sockaddr*>(&rewritten), sizeof rewritten);
-  }
-  if (address->sa_family == AF_INET && length >= sizeof(sockaddr_in)) {
-    sockaddr_in rewritten;
-    std::memcpy(&rewritten, address, sizeof rewritten);
-    if (rewritten.sin_addr.s_addr != htonl(INADDR_ANY)) return real(fd, address, length);
-    if (only->ss_family != AF_INET) {
-      errno = EADDRNOTAVAIL;  // an IPv6 master_addr: the IPv4 wildcard would listen beyond it
-      return -1;
-    }
-    rewritten.sin_addr = reinterpret_cast<const sockaddr_in*>(&*only)->sin_addr;
-    return bind_instead(reinterpret_cast<const sockaddr*>(&rewritten), sizeof rewritten);
-  }
-  return real(fd, address, length);
-}

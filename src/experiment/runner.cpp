@@ -15,7 +15,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <chrono>
+#include <cstdlib>
 #include <exception>
 #include <fstream>
 #include <functional>
@@ -58,6 +62,7 @@ nlohmann::json runtime_table(int threads, int ranks) {
           {"threads_follow_load", runtime::threads_follow_load()},
           {"ranks", ranks},
           {"allocator", runtime::allocator_summary()},
+          {"openmp_wait", runtime::openmp_wait_summary()},
           {"denormals", runtime::flush_denormals() ? "flushed to zero" : "kept"},
           {"onednn_isa", encoders::onednn_cpu_isa()}};
 }
@@ -70,10 +75,22 @@ struct Checkpointing {
   std::optional<io::Checkpoint> resume;
 };
 
-// A display's callback that lets `auto` threads follow the load first: between chunks and minibatches, where
-// changing the thread count is safe.
-data::Progress following_load(data::Progress shown) {
-  return [shown = std::move(shown)](std::size_t done, std::size_t total) {
+// Tells `ile launch` where this rank is ("phase 2 of step 3/5"), through the file it names in
+// kPositionFileVariable, so that a failure it reports says where the run was; each position replaces the last.
+void report_position(const std::string& position) {
+  static const int fd = [] {
+    const char* file = std::getenv(kPositionFileVariable);
+    return file == nullptr ? -1 : ::open(file, O_WRONLY | O_CREAT | O_CLOEXEC, 0600);
+  }();
+  if (fd < 0) return;
+  if (::pwrite(fd, position.data(), position.size(), 0) >= 0) (void)!::ftruncate(fd, static_cast<off_t>(position.size()));
+}
+
+// A display's callback that reports the phase's start as the position of `step` (from 0, of `steps`) and lets
+// `auto` threads follow the load first: between chunks and minibatches, where changing the thread count is safe.
+data::Progress following_load(data::Progress shown, const char* phase, const std::size_t& step, std::size_t steps) {
+  return [shown = std::move(shown), phase, &step, steps](std::size_t done, std::size_t total) {
+    if (done == 0) report_position(fmt::format("{} of step {}/{}", phase, step + 1, steps));
     runtime::adapt_threads();
     if (shown) shown(done, total);
   };
@@ -109,10 +126,13 @@ VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisp
   const std::size_t first_step = resumed.steps.size();
   const PhaseProgress shown = display.begin(
       {variant, step_work(p, spec, first_step), first_step, p.finetune.head_epochs, p.finetune.all_epochs});
-  learner.set_progress({following_load(shown.describe), following_load(shown.reembed)});
+  std::size_t step = first_step;  // the one being learned, from 0
+  learner.set_progress({following_load(shown.describe, "describe", step, steps),
+                        following_load(shown.reembed, "re-embed", step, steps)});
   if (finetuner)
-    finetuner->set_progress(
-        {following_load(shown.features), following_load(shown.head), following_load(shown.finetune)});
+    finetuner->set_progress({following_load(shown.features, "phase 1 features", step, steps),
+                             following_load(shown.head, "phase 1 head", step, steps),
+                             following_load(shown.finetune, "phase 2", step, steps)});
   VariantRun run{variant, {}, p.descriptor->summary(), 0, 0};
   run.record = eval::run_stream(learned, learner, [&](const eval::StepRecord& s, const eval::RunRecord& so_far) {
     display.step_done();
@@ -134,12 +154,14 @@ VariantRun learn(const data::Stream& stream, const ExperimentSpec& spec, RunDisp
     if (checkpointing && checkpointing->every > 0 &&
         (s.step % checkpointing->every == 0 || static_cast<std::size_t>(s.step) == steps)) {
       const auto start = std::chrono::steady_clock::now();
+      report_position(fmt::format("the checkpoint of step {}/{}", s.step, steps));
       const fs::path file = checkpointing->folder.save(
           io::capture_checkpoint(learner, finetuner, checkpointing->config, variant, learned.label_names, so_far));
       spdlog::info("checkpoint {} ({:.1f} MB, {:.2f} s)", file.string(), fs::file_size(file) / 1e6,
                    seconds_since(start));
     }
-  }, schedule, std::move(resumed), following_load(shown.test));
+    step = static_cast<std::size_t>(s.step);
+  }, schedule, std::move(resumed), following_load(shown.test, "test", step, steps));
   run.network_mb = network_mb(p);
   run.peak_rss_mb = peak_rss_mb();
   return run;
@@ -180,6 +202,15 @@ std::string count_text(const std::vector<fs::path>& files, const fs::path& dir) 
          (files.size() > 1 ? " and " + std::to_string(files.size() - 1) + " more" : "");
 }
 
+// Whether `o` continues what `plan`'s dir holds: --resume, or an elastic restart of the launch that started it.
+bool continues(const Plan& plan, const RunOptions& o) {
+  if (o.resume) return true;
+  if (!o.restarted || o.launch_id.empty()) return false;
+  std::ifstream recorded(plan.dir / kLaunchFile);
+  std::string launch;
+  return std::getline(recorded, launch) && launch == o.launch_id;
+}
+
 // Rank 0's checks of a plan's folders before any job learns, so that a bad state fails before anything is
 // written: the earlier protocol there is refused unless resumed or overwritten, a resumed job's results or
 // checkpoints are found, a `checkpoints` path is writable. Returns how each job starts.
@@ -200,7 +231,7 @@ std::vector<Start> check_folders(const Plan& plan, const RunOptions& o) {
     } else if (o.resume && plan.checkpoints &&
                !io::CheckpointFolder(checkpoints, spec.checkpoint_keep).all().empty()) {
       starts[j] = Start::from_checkpoint;
-    } else if (o.resume && plan.jobs.size() == 1 && plan.checkpoints) {
+    } else if (o.resume && !o.restarted && plan.jobs.size() == 1 && plan.checkpoints) {
       throw std::runtime_error("no valid checkpoint in " + checkpoints.string());
     }
     if (starts[j] == Start::fresh)
@@ -235,8 +266,7 @@ nlohmann::json run_job(const Plan& plan, const Job& job, Start start, const data
   const ExperimentSpec& spec = job.spec;
   const bool writes = worlds.writes();
   const int threads = runtime::configure_threads(spec.threads);
-  spdlog::info("{} thread(s){}{}, output in {}", threads,
-               runtime::threads_follow_load() ? " (auto: following the load)" : "",
+  spdlog::info("{}{}, output in {}", runtime::threads_summary(threads),
                worlds.data.size() > 1 ? fmt::format(" on each of {} ranks", worlds.data.size()) : "",
                spec.output_dir.string());
   // Rank 0 holds the plan's folder; a job's own folder is held while it learns.
@@ -298,11 +328,19 @@ nlohmann::json run_job(const Plan& plan, const Job& job, Start start, const data
 
 }  // namespace
 
-std::vector<nlohmann::json> run_jobs(const Plan& plan, const RunOptions& o, Worlds worlds, RunDisplay& display) {
-  // Rank 0 holds the plan's folder from its checks to its reports.
+std::vector<nlohmann::json> run_jobs(const Plan& plan, const RunOptions& given, Worlds worlds,
+                                     RunDisplay& display) {
+  // Rank 0 holds the plan's folder from its checks to its reports, and alone decides what the folder continues.
   std::optional<io::RunFolder> folder;
-  if (worlds.merges()) folder.emplace(plan.dir);
+  RunOptions o = given;
+  if (worlds.merges()) {
+    folder.emplace(plan.dir);
+    o.resume = continues(plan, given);
+    if (given.restarted && o.resume && !given.resume)
+      spdlog::info("restarted by launch {}: continuing {}", given.launch_id, plan.dir.string());
+  }
   const std::vector<Start> starts = agree_on_starts(plan, o, worlds);
+  if (worlds.merges() && !o.launch_id.empty()) io::write_file_atomically(plan.dir / kLaunchFile, o.launch_id + "\n");
   if (worlds.merges() && (o.resume || o.overwrite)) {
     std::size_t removed = 0;  // derived from the jobs: it would mix earlier and new ones
     for (const std::string& report : plan.reports) removed += fs::remove(plan.dir / report) ? 1 : 0;

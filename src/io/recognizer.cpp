@@ -16,6 +16,8 @@
 #include <optional>
 #include <stdexcept>
 
+#include <spdlog/spdlog.h>
+
 namespace ile {
 namespace {
 
@@ -40,7 +42,8 @@ Recognizer::Recognizer(Recognizer&&) noexcept = default;
 Recognizer& Recognizer::operator=(Recognizer&&) noexcept = default;
 Recognizer::~Recognizer() = default;
 
-Recognizer Recognizer::open(const fs::path& bundle) {
+Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& options) {
+  const int threads = runtime::configure_threads(options.threads);
   auto state = std::make_unique<State>();
   state->bundle = bundle;
   state->manifest = io::read_bundle_manifest(bundle);
@@ -111,12 +114,15 @@ Recognizer Recognizer::open(const fs::path& bundle) {
       throw std::runtime_error(encoder_file.string() + ": " + e.what());
     }
   }
+  spdlog::info("bundle {}: {} labels, {} clusters, {}", bundle.string(), state->labels.size(),
+               state->memory->size(), runtime::threads_summary(threads));
   return Recognizer(std::move(state));
 }
 
 std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images) {
   std::vector<Recognition> results;
   if (images.empty()) return results;
+  runtime::adapt_threads();
   const descriptors::Matrix described = state_->describe(images);
   learner::require_memory_width(*state_->memory, described, "the image(s)");
   for (const memory::Prediction& p : state_->memory->predict(described)) {
@@ -140,6 +146,7 @@ void Recognizer::teach(const cv::Mat& image, const std::string& label) {
   auto known = std::find(state_->labels.begin(), state_->labels.end(), label);
   const int id = static_cast<int>(known - state_->labels.begin());
   if (known == state_->labels.end()) state_->labels.push_back(label);
+  runtime::adapt_threads();
   const descriptors::Matrix described = state_->describe({image});
   learner::require_memory_width(*state_->memory, described, "the image");
   state_->memory->insert(described.row(0), id, state_->next_view_id++);

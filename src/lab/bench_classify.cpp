@@ -7,6 +7,7 @@
 #include "ile/data/stream.h"
 #include "ile/io/recognizer.h"
 
+#include <ATen/Parallel.h>
 #include <opencv2/core.hpp>
 
 #include <algorithm>
@@ -27,24 +28,23 @@ struct ClassifyBench {
   std::vector<std::string> images;
   int repeats = 200;
   int threads = 0;
+  std::vector<std::string> loads = {"two-busy-threads"};
   BenchJsonOut out;
 };
 
-void bench_classify(const ClassifyBench& b) {
-  b.out.stage();
-  const int threads = runtime::configure_threads(b.threads);
-  Recognizer recognizer = Recognizer::open(b.bundle);
-  std::vector<cv::Mat> images;
-  for (const std::string& path : b.images) images.push_back(data::load_image(path));
-  if (images.empty()) {  // a synthetic view when none is given
-    cv::Mat image(128, 128, CV_8UC3);
-    cv::randu(image, 0, 255);
-    images.push_back(image);
-  }
-  recognizer.classify(images.front());  // warm-up
+struct Latencies {
+  double p50 = 0, p99 = 0, images_per_second = 0;
+  int threads_at_end = 0;
+};
+
+// `repeats` timed calls after 1.5 s of untimed ones, in which threads = auto has followed the load (it looks
+// once a second), as a robot's recogniser that has been running beside that load.
+Latencies measure(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats) {
+  const auto warm = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; seconds_since(warm) < 1.5; ++i) recognizer.classify(images[i % images.size()]);
   std::vector<double> latencies;
   const auto start = std::chrono::steady_clock::now();
-  for (int r = 0; r < b.repeats; ++r) {
+  for (int r = 0; r < repeats; ++r) {
     const auto one = std::chrono::steady_clock::now();
     recognizer.classify(images[static_cast<std::size_t>(r) % images.size()]);
     latencies.push_back(seconds_since(one) * 1e3);
@@ -54,25 +54,56 @@ void bench_classify(const ClassifyBench& b) {
   const auto percentile = [&](double p) {
     return latencies[std::min(latencies.size() - 1, static_cast<std::size_t>(p * latencies.size()))];
   };
-  std::printf("bundle %s, %zu labels, %d thread(s), one image per call, %d calls\n", b.bundle.string().c_str(),
-              recognizer.labels().size(), threads, b.repeats);
-  std::printf("| p50 ms | p99 ms | images/s |\n|---:|---:|---:|\n| %.2f | %.2f | %.1f |\n", percentile(0.5),
-              percentile(0.99), b.repeats / total);
-  b.out.write({{"bundle", b.bundle.string()}, {"labels", recognizer.labels().size()}, {"threads", threads},
-               {"calls", b.repeats}, {"p50_ms", percentile(0.5)}, {"p99_ms", percentile(0.99)},
-               {"images_per_second", b.repeats / total}},
-              "classify");
+  return {percentile(0.5), percentile(0.99), repeats / total, at::get_num_threads()};
+}
+
+void bench_classify(const ClassifyBench& b) {
+  b.out.stage();
+  Recognizer recognizer = Recognizer::open(b.bundle, {b.threads});
+  std::vector<cv::Mat> images;
+  for (const std::string& path : b.images) images.push_back(data::load_image(path));
+  if (images.empty()) {  // a synthetic view when none is given
+    cv::Mat image(128, 128, CV_8UC3);
+    cv::randu(image, 0, 255);
+    images.push_back(image);
+  }
+  const std::string threads = b.threads == runtime::kAutoThreads ? "auto" : std::to_string(b.threads);
+  std::printf("bundle %s, %zu labels, threads %s, one image per call, %d timed calls per load\n",
+              b.bundle.string().c_str(), recognizer.labels().size(), threads.c_str(), b.repeats);
+  std::printf("| load | threads at end | p50 ms | p99 ms | images/s | p99 / p99 alone |\n|---|---:|---:|---:|---:|---:|\n");
+  nlohmann::json out = {{"bundle", b.bundle.string()}, {"labels", recognizer.labels().size()}, {"threads", threads},
+                        {"calls", b.repeats}};
+  std::vector<std::string> loads = {"alone"};
+  loads.insert(loads.end(), b.loads.begin(), b.loads.end());
+  double alone_p99 = 0;
+  for (const std::string& load : loads) {
+    const Competitors competitors(load);
+    const Latencies l = measure(recognizer, images, b.repeats);
+    if (load == "alone") alone_p99 = l.p99;
+    std::printf("| %s | %d | %.2f | %.2f | %.1f | %.2f |\n", load.c_str(), l.threads_at_end, l.p50, l.p99,
+                l.images_per_second, l.p99 / alone_p99);
+    out["loads"][load] = {{"p50_ms", l.p50},
+                          {"p99_ms", l.p99},
+                          {"images_per_second", l.images_per_second},
+                          {"threads_at_end", l.threads_at_end},
+                          {"p99_ratio_to_alone", l.p99 / alone_p99}};
+  }
+  b.out.write(out, "classify");
 }
 
 }  // namespace
 
 void add_classify_benchmark(CLI::App& bench) {
-  auto* bench_command = bench.add_subcommand("classify", "per-image latency (p50, p99) and images/s of a bundle");
+  auto* bench_command = bench.add_subcommand("classify", "per-image latency (p50, p99) and images/s of a bundle, alone and beside other processes");
   auto b = std::make_shared<ClassifyBench>();
   bench_command->add_option("--bundle", b->bundle, "bundle folder from `ile export`")->required();
   bench_command->add_option("images", b->images, "images to classify in turn (default: one random 128 px view)");
   bench_command->add_option("--repeats", b->repeats, "timed calls")->check(count_within(1, 1e9))->capture_default_str();
-  add_threads_option(*bench_command, b->threads);
+  add_inference_threads_option(*bench_command, b->threads);
+  bench_command->add_option("--loads", b->loads, std::string("loads measured after alone: ") + kLoadsHelp)
+      ->delimiter(',')
+      ->check(CLI::IsMember({"busy-thread", "two-busy-threads", "libtorch-job"}))
+      ->capture_default_str();
   b->out.add_options(*bench_command);
   bench_command->callback([b] { bench_classify(*b); });
 }

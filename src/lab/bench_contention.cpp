@@ -30,6 +30,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -52,6 +53,8 @@ struct ContentionBench {
   int python_iterations = 5;  // PyTorch's calls per figure (scripts/bench_encoder.py times a fixed count)
   bool python = true;
   std::vector<std::string> loads = {"busy-thread", "two-busy-threads", "libtorch-job"};
+  // Environment settings of the OpenMP runtime, each a subject (libgomp reads them when it starts).
+  std::vector<std::string> settings = {"GOMP_SPINCOUNT=0", "GOMP_SPINCOUNT=300000"};
   BenchJsonOut out;
   // Internal modes: --worker measures one subject and prints its JSON; --competitor runs one competitor.
   bool worker = false;
@@ -99,55 +102,10 @@ void measure(const ContentionBench& b) {
   train::TwoPhaseFinetuner finetuner(descriptor, finetune);
   const double step = rate(b.seconds, b.train_batch, [&] { finetuner.train_all(inputs, targets); });
   const nlohmann::json result = {{"describe", describe}, {"step", step}, {"threads_at_start", threads},
-                                 {"threads_at_end", at::get_num_threads()}};
+                                 {"threads_at_end", at::get_num_threads()},
+                                 {"openmp_wait", runtime::openmp_wait_summary()}};
   std::printf("%s\n", result.dump().c_str());
 }
-
-// Runs until killed, dying with the benchmark that started it.
-[[noreturn]] void compete(const std::string& kind) {
-  prctl(PR_SET_PDEATHSIG, SIGKILL);
-  if (kind == "torch") {
-    // A LibTorch job with 2 threads and OpenMP's default (spinning) wait policy, like any that ignores the load.
-    at::set_num_threads(2);
-    const at::Tensor a = torch::rand({384, 384});
-    at::Tensor sum = torch::zeros({384, 384});
-    for (;;) sum.add_(at::mm(a, a)).mul_(1e-3);
-  }
-  volatile std::uint64_t counter = 0;
-  for (;;) counter = counter + 1;
-}
-
-class Competitors {
- public:
-  Competitors(const std::string& load) {
-    std::vector<std::string> kinds;
-    if (load == "busy-thread") kinds = {"spin"};
-    else if (load == "two-busy-threads") kinds = {"spin", "spin"};
-    else if (load == "libtorch-job") kinds = {"torch"};
-    const std::string self = fs::read_symlink("/proc/self/exe").string();
-    for (const std::string& kind : kinds) {
-      const pid_t pid = fork();
-      if (pid < 0) throw std::runtime_error("bench contention: cannot fork a competitor");
-      if (pid == 0) {
-        execl(self.c_str(), self.c_str(), "bench", "contention", "--competitor", kind.c_str(),
-              static_cast<char*>(nullptr));
-        _exit(127);
-      }
-      pids_.push_back(pid);
-    }
-    // Let them start (and the LibTorch one reach its loop) before anything is timed.
-    if (!pids_.empty()) std::this_thread::sleep_for(std::chrono::seconds(1));
-  }
-  ~Competitors() {
-    for (pid_t pid : pids_) kill(pid, SIGKILL);
-    for (pid_t pid : pids_) waitpid(pid, nullptr, 0);
-  }
-  Competitors(const Competitors&) = delete;
-  Competitors& operator=(const Competitors&) = delete;
-
- private:
-  std::vector<pid_t> pids_;
-};
 
 struct Subject {
   std::string name;
@@ -159,14 +117,20 @@ std::vector<Subject> subjects(const ContentionBench& b) {
   std::ostringstream shape;
   shape << " --arch " << b.arch << " --size " << b.size << " --views " << b.views << " --train-batch "
         << b.train_batch << " --seconds " << b.seconds;
+  // Each subject under its own OpenMP wait settings only: this process runs under ile's.
+  const std::string clean = "env -u GOMP_SPINCOUNT -u OMP_WAIT_POLICY ";
   const std::string worker = self + " bench contention --worker" + shape.str();
+  const std::string ile_default = "ile, 2 threads (default: GOMP_SPINCOUNT=" + std::to_string(runtime::kSpinCount) + ")";
   std::vector<Subject> list = {
-      {"ile, 2 threads", [=] { return worker + " --threads 2"; }},
-      {"ile, 2 threads, OMP_WAIT_POLICY=PASSIVE", [=] { return "OMP_WAIT_POLICY=PASSIVE " + worker + " --threads 2"; }},
-      {"ile, threads auto", [=] { return worker + " --threads auto"; }}};
+      {ile_default, [=] { return clean + worker + " --threads 2"; }},
+      {"ile, 2 threads, OMP_WAIT_POLICY=PASSIVE",
+       [=] { return clean + "OMP_WAIT_POLICY=PASSIVE " + worker + " --threads 2"; }},
+      {"ile, threads auto", [=] { return clean + worker + " --threads auto"; }}};
+  for (const std::string& setting : b.settings)
+    list.push_back({"ile, 2 threads, " + setting, [=] { return clean + setting + " " + worker + " --threads 2"; }});
   if (b.python) {
     const std::string script = source_dir() + "/scripts/bench_encoder.py";
-    const std::string common = runtime::malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
+    const std::string common = clean + runtime::malloc_environment() + " " + python_binary() + " " + script + " --arch " + b.arch +
                                " --size " + std::to_string(b.size) + " --threads 2 --iterations " +
                                std::to_string(b.python_iterations) + " --batch ";
     list.push_back({"PyTorch eager, 2 threads", [=] {
@@ -203,7 +167,8 @@ nlohmann::json read_threads(const std::string& output) {
   for (std::string line; std::getline(lines, line);) {
     const nlohmann::json figures = nlohmann::json::parse(line, nullptr, false);
     if (figures.is_object() && figures.contains("threads_at_start"))
-      return {{"threads_at_start", figures["threads_at_start"]}, {"threads_at_end", figures["threads_at_end"]}};
+      return {{"threads_at_start", figures["threads_at_start"]}, {"threads_at_end", figures["threads_at_end"]},
+              {"openmp_wait", figures["openmp_wait"]}};
   }
   return nlohmann::json::object();
 }
@@ -271,10 +236,22 @@ void add_contention_benchmark(CLI::App& bench) {
       ->check(count_within(1, 1e6))
       ->capture_default_str();
   command->add_option("--loads", b->loads,
-                      "competitor loads besides alone: busy-thread (one single-thread busy loop), two-busy-threads, "
-                      "libtorch-job (2 LibTorch threads with OpenMP's default wait policy)")
+                      std::string("competitor loads besides alone: ") + kLoadsHelp)
       ->delimiter(',')
       ->check(CLI::IsMember({"busy-thread", "two-busy-threads", "libtorch-job"}))
+      ->capture_default_str();
+  command->add_option("--settings", b->settings,
+                      "environment settings, each a subject of ile at 2 threads: GOMP_SPINCOUNT=N (libgomp's own "
+                      "default is 300000 when OMP_WAIT_POLICY is unset, ile's " + std::to_string(runtime::kSpinCount) +
+                      "; 0 is the passive policy), OMP_PROC_BIND=true (threads pinned), ...")
+      ->delimiter(',')
+      ->check(CLI::Validator(
+          [](const std::string& setting) {
+            static const std::regex kSetting("[A-Z][A-Z0-9_]*=[A-Za-z0-9_.]+");
+            return std::regex_match(setting, kSetting) ? std::string()
+                                                       : "expected NAME=VALUE (capitals, then letters, digits, _ .)";
+          },
+          "NAME=VALUE"))
       ->capture_default_str();
   b->out.add_options(*command);
   command->add_flag("--worker", b->worker, "(internal) measure one subject and print its JSON");
@@ -282,7 +259,7 @@ void add_contention_benchmark(CLI::App& bench) {
   command->add_option("--competitor", b->competitor, "(internal) be a competitor: spin or torch")
       ->check(CLI::IsMember({"spin", "torch"}));
   command->callback([b] {
-    if (!b->competitor.empty()) compete(b->competitor);
+    if (!b->competitor.empty()) run_competitor(b->competitor);
     if (b->worker) return measure(*b);
     bench_contention(*b);
   });

@@ -6,12 +6,22 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <ATen/ATen.h>
+
+#include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <thread>
 #include <cstdio>
 #include <cstdlib>
 #include <stdexcept>
+
+extern char** environ;
 
 namespace ile::lab {
 
@@ -90,6 +100,52 @@ CommandOutput run_command(const std::string& command) {
   const int status = pclose(pipe);
   result.status = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   return result;
+}
+
+Competitors::Competitors(const std::string& load) {
+  std::vector<std::string> kinds;
+  if (load == "busy-thread") kinds = {"spin"};
+  else if (load == "two-busy-threads") kinds = {"spin", "spin"};
+  else if (load == "libtorch-job") kinds = {"torch"};
+  else if (load != "alone") throw std::invalid_argument("no load named " + load);
+  const std::string self = std::filesystem::read_symlink("/proc/self/exe").string();
+  // A job that ignores the load spins as long as libgomp does by default: not under ile's bounded spinning.
+  std::vector<std::string> environment{"GOMP_SPINCOUNT=300000"};
+  for (char** entry = environ; *entry != nullptr; ++entry)
+    if (std::string(*entry).rfind("GOMP_SPINCOUNT=", 0) != 0 && std::string(*entry).rfind("OMP_WAIT_POLICY=", 0) != 0)
+      environment.emplace_back(*entry);
+  std::vector<char*> envp;
+  for (std::string& entry : environment) envp.push_back(entry.data());
+  envp.push_back(nullptr);
+  for (const std::string& kind : kinds) {
+    const pid_t pid = fork();
+    if (pid < 0) throw std::runtime_error("cannot fork a competitor process");
+    if (pid == 0) {
+      execle(self.c_str(), self.c_str(), "bench", "contention", "--competitor", kind.c_str(),
+             static_cast<char*>(nullptr), envp.data());
+      _exit(127);
+    }
+    pids_.push_back(pid);
+  }
+  // Let them start (and the LibTorch one reach its loop) before anything is timed.
+  if (!pids_.empty()) std::this_thread::sleep_for(std::chrono::seconds(1));
+}
+
+Competitors::~Competitors() {
+  for (const int pid : pids_) kill(pid, SIGKILL);
+  for (const int pid : pids_) waitpid(pid, nullptr, 0);
+}
+
+void run_competitor(const std::string& kind) {
+  prctl(PR_SET_PDEATHSIG, SIGKILL);
+  if (kind == "torch") {
+    at::set_num_threads(2);
+    const at::Tensor a = at::rand({384, 384});
+    at::Tensor sum = at::zeros({384, 384});
+    for (;;) sum.add_(at::mm(a, a)).mul_(1e-3);
+  }
+  volatile std::uint64_t counter = 0;
+  for (;;) counter = counter + 1;
 }
 
 }  // namespace ile::lab

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
 // What the benchmarks share: their synthetic views, their JSON output, and the PyTorch they compare against.
 namespace ile::lab {
@@ -54,5 +55,26 @@ struct CommandOutput {
 };
 // Runs `command` with /bin/sh and waits for it. Throws std::runtime_error when it cannot be started.
 CommandOutput run_command(const std::string& command);
+
+// The loads a benchmark measures beside: "alone" (none), "busy-thread" (one single-thread busy loop),
+// "two-busy-threads", "libtorch-job" (2 LibTorch threads with OpenMP's default wait policy, like any job that
+// ignores the load).
+inline constexpr const char* kLoadsHelp =
+    "busy-thread (one single-thread busy loop), two-busy-threads, libtorch-job (2 LibTorch threads with OpenMP's "
+    "default wait policy)";
+// While it lives, the competitor processes of `load` run (each `ile bench contention --competitor KIND`, which
+// dies with its parent); the constructor gives them a second to start.
+class Competitors {
+ public:
+  explicit Competitors(const std::string& load);
+  ~Competitors();
+  Competitors(const Competitors&) = delete;
+  Competitors& operator=(const Competitors&) = delete;
+
+ private:
+  std::vector<int> pids_;
+};
+// A competitor's loop ("spin" or "torch"), until killed.
+[[noreturn]] void run_competitor(const std::string& kind);
 
 }  // namespace ile::lab

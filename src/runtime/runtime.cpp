@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
@@ -18,6 +19,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <unistd.h>
 
@@ -64,6 +66,59 @@ void configure_numerics() {
 bool flush_denormals() {
   const char* setting = std::getenv("ILE_DENORMALS");
   return setting == nullptr || std::string(setting) != "keep";
+}
+
+namespace {
+
+// Marks the environment that bound_openmp_spinning gave the executable it started again.
+constexpr char kBoundedMarker[] = "ILE_BOUNDED_OPENMP_SPINNING=1";
+bool spinning_bounded_by_ile = false;  // constant-initialised: set before any constructor runs
+
+bool starts_with(const char* text, const char* prefix) {
+  while (*prefix != '\0')
+    if (*text++ != *prefix++) return false;
+  return true;
+}
+
+}  // namespace
+
+void bound_openmp_spinning(char** argv, char** envp) {
+  std::size_t count = 0;
+  bool set_already = false;
+  for (; envp[count] != nullptr; ++count) {
+    spinning_bounded_by_ile = spinning_bounded_by_ile || starts_with(envp[count], kBoundedMarker);
+    set_already = set_already || starts_with(envp[count], "GOMP_SPINCOUNT=") ||
+                  starts_with(envp[count], "OMP_WAIT_POLICY=");
+  }
+  if (set_already) return;
+  // "GOMP_SPINCOUNT=" and kSpinCount's digits, without the C library (it is not set up yet).
+  static char setting[40] = "GOMP_SPINCOUNT=";
+  char digits[20];
+  int length = 0;
+  for (long value = kSpinCount; length == 0 || value > 0; value /= 10) digits[length++] = char('0' + value % 10);
+  char* end = setting + sizeof("GOMP_SPINCOUNT=") - 1;
+  while (length > 0) *end++ = digits[--length];
+  *end = '\0';
+  std::vector<char*> environment(envp, envp + count);  // operator new works before constructors
+  environment.push_back(setting);
+  environment.push_back(const_cast<char*>(kBoundedMarker));
+  environment.push_back(nullptr);
+  ::execve("/proc/self/exe", argv, environment.data());
+}
+
+void restore_openmp_environment() {
+  if (!spinning_bounded_by_ile) return;
+  ::unsetenv("GOMP_SPINCOUNT");
+  ::unsetenv("ILE_BOUNDED_OPENMP_SPINNING");
+}
+
+std::string openmp_wait_summary() {
+  if (spinning_bounded_by_ile) return "GOMP_SPINCOUNT=" + std::to_string(kSpinCount);
+  std::string summary;
+  for (const char* name : {"GOMP_SPINCOUNT", "OMP_WAIT_POLICY"})
+    if (const char* value = std::getenv(name); value != nullptr)
+      summary += (summary.empty() ? "" : " ") + std::string(name) + "=" + value;
+  return summary.empty() ? "libgomp's defaults" : summary;
 }
 
 namespace {
@@ -166,6 +221,10 @@ int configure_threads(int threads) {
 }
 
 bool threads_follow_load() { return load_follower().on; }
+
+std::string threads_summary(int threads) {
+  return std::to_string(threads) + " thread(s)" + (threads_follow_load() ? " (auto: following the load)" : "");
+}
 
 void adapt_threads() {
   LoadFollower& follower = load_follower();

@@ -84,6 +84,29 @@ inline pid_t start_ile(const std::string& arguments, const std::filesystem::path
   return pid;
 }
 
+// The pid of a child of `parent` whose environment holds `entry` ("RANK=1"): a rank that `ile launch` started, or
+// the worker of a supervised `ile run`; -1 while there is none.
+inline pid_t child_with(pid_t parent, const std::string& entry) {
+  for (const std::filesystem::directory_entry& process : std::filesystem::directory_iterator("/proc")) {
+    const std::string name = process.path().filename().string();
+    if (name.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::ifstream stat(process.path() / "stat");
+    std::string line;
+    std::getline(stat, line);
+    const auto close = line.rfind(')');
+    if (close == std::string::npos) continue;
+    std::istringstream fields(line.substr(close + 2));
+    std::string state;
+    pid_t ppid = 0;
+    fields >> state >> ppid;
+    if (ppid != parent) continue;
+    std::ifstream environment(process.path() / "environ", std::ios::binary);
+    for (std::string variable; std::getline(environment, variable, '\0');)
+      if (variable == entry) return static_cast<pid_t>(std::stol(name));
+  }
+  return -1;
+}
+
 // A small CNN run that finetunes after every batch (random flips, the random memory policy), so that every kind
 // of state is in play: 5 batches of Fashion-MNIST, MobileNetV2 at 32 px.
 inline const std::string kSmallFinetuningRun =

@@ -48,7 +48,7 @@ std::vector<cv::Mat> test_images() {
 void expect_same_predictions(const fs::path& checkpoint, const fs::path& bundle, bool diverse) {
   const std::vector<cv::Mat> images = test_images();
   const std::vector<ile::memory::Prediction> expected = learner_predictions(checkpoint, images);
-  ile::Recognizer recognizer = ile::Recognizer::open(bundle);
+  ile::Recognizer recognizer = ile::Recognizer::open(bundle, {1});  // the learner's one thread: no rounding apart
   const std::vector<ile::Recognition> got = recognizer.classify(images);
   ASSERT_EQ(got.size(), expected.size());
   std::set<float> distances;
@@ -149,12 +149,47 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
 
   const fs::path figures_file = dir_.path() / "classify.json";
   const auto bench = run_ile("bench classify --bundle " + bundle.string() + " --repeats 20 " + image.string() +
-                             " --out " + figures_file.string());
+                             " --loads busy-thread --out " + figures_file.string());
   ASSERT_EQ(bench.status, 0) << bench.output;
-  EXPECT_NE(bench.output.find("| p50 ms | p99 ms | images/s |"), std::string::npos) << bench.output;
+  EXPECT_NE(bench.output.find("| load | threads at end | p50 ms | p99 ms | images/s | p99 / p99 alone |"),
+            std::string::npos)
+      << bench.output;
+  EXPECT_NE(bench.output.find("threads auto"), std::string::npos) << bench.output;  // the default
   const nlohmann::json figures = ile::testing::read_json(figures_file);
   EXPECT_EQ(figures["calls"], 20);
-  EXPECT_LE(figures["p50_ms"].get<double>(), figures["p99_ms"].get<double>());
+  for (const char* load : {"alone", "busy-thread"}) {
+    const nlohmann::json& l = figures["loads"][load];
+    EXPECT_LE(l["p50_ms"].get<double>(), l["p99_ms"].get<double>()) << load;
+    EXPECT_GE(l["threads_at_end"].get<int>(), 1) << load;
+  }
+  EXPECT_EQ(figures["loads"]["alone"]["p99_ratio_to_alone"], 1.0);
+}
+
+// Commands that only infer follow the load by default (a robot's CPU is shared), and say so; a training run keeps
+// a fixed count, since its numbers must not depend on the load.
+TEST_F(Bundle, InferenceCommandsFollowTheLoadByDefaultAndTrainingKeepsItsThreads) {
+  const fs::path out = dir_.path() / "run";
+  const auto trained = run_ile("run" + kData + " --descriptor.kind raw --descriptor.size 16 --output.dir " + out.string());
+  ASSERT_EQ(trained.status, 0) << trained.output;
+  EXPECT_NE(trained.output.find("1 thread(s), output in"), std::string::npos) << trained.output;  // OMP_NUM_THREADS
+  EXPECT_EQ(trained.output.find("(auto: following the load)"), std::string::npos) << trained.output;
+  const fs::path bundle = export_bundle(out / "checkpoints" / "step-000002.h5");
+  const fs::path image = dir_.path() / "gray.png";
+  cv::imwrite(image.string(), cv::Mat(28, 28, CV_8UC1, cv::Scalar(90)));
+  for (const std::string& command :
+       {"classify --bundle " + bundle.string() + " " + image.string(),
+        "teach --bundle " + bundle.string() + " --label gray " + image.string(),
+        "embed --size 32 --out " + (dir_.path() / "embedded.csv").string() + " " + image.string()}) {
+    const auto inferred = run_ile(command);
+    ASSERT_EQ(inferred.status, 0) << command << "\n" << inferred.output;
+    EXPECT_NE(inferred.output.find("thread(s) (auto: following the load)"), std::string::npos)
+        << command << "\n" << inferred.output;
+  }
+  const auto fixed = run_ile("classify --threads 1 --bundle " + bundle.string() + " " + image.string());
+  ASSERT_EQ(fixed.status, 0) << fixed.output;
+  EXPECT_NE(fixed.output.find("1 thread(s)\n"), std::string::npos) << fixed.output;
+  const auto help = run_ile("classify --help");
+  EXPECT_NE(help.output.find("auto by default here"), std::string::npos) << help.output;
 }
 
 // Labels that would break classify's output, or are not names at all, are refused; any other label comes out of

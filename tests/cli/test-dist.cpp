@@ -15,6 +15,7 @@
 
 #include <chrono>
 #include <fstream>
+#include <optional>
 #include <regex>
 #include <sstream>
 #include <thread>
@@ -26,6 +27,7 @@ using ile::dist::free_port;
 using ile::testing::read_json;
 using ile::testing::read_text;
 using ile::testing::run_ile;
+using ile::testing::child_with;
 using ile::testing::start_ile;
 using ile::TempDir;
 
@@ -42,6 +44,18 @@ std::optional<int> wait_for(pid_t pid, std::chrono::seconds limit) {
   kill(pid, SIGKILL);
   waitpid(pid, nullptr, 0);
   return std::nullopt;
+}
+
+// Polls `log` until `ready(text)` or `limit`; returns whether it got there.
+template <typename Ready>
+bool wait_for_log(const fs::path& log, Ready&& ready, std::chrono::seconds limit = std::chrono::seconds(300),
+                  std::chrono::milliseconds interval = std::chrono::milliseconds(10)) {
+  const auto deadline = std::chrono::steady_clock::now() + limit;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (ready(read_text(log))) return true;
+    std::this_thread::sleep_for(interval);
+  }
+  return false;
 }
 
 std::vector<std::string> rank_environment(int rank, int port) {
@@ -70,6 +84,81 @@ TEST(Launch, StopsEveryRankWhenOneFailsAndLeavesNoOrphan) {
   EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(30));
   EXPECT_NE(ile::testing::run_shell("pgrep -f 'sleep 351[7]' >/dev/null; echo $?").output, "0\n")
       << "a rank's child outlived the launcher";
+}
+
+// A rank that fails at once (here a manifest that does not exist) fails the same way again: the launcher stops
+// after that first repeat instead of using up its restarts.
+TEST(Launch, StopsRestartingARankThatFailsTheSameWayTwice) {
+  TempDir dir("ile-test-dist");
+  const auto command = run_ile("launch --nproc 2 --threads-per-rank 1 --max-restarts 3 --grace 2 -- ile run --quiet"
+                               " --data.source manifest --data.manifest " + (dir.path() / "missing.csv").string() +
+                               " --output.dir " + (dir.path() / "out").string());
+  EXPECT_NE(command.status, 0) << command.output;
+  EXPECT_NE(command.output.find("launch: restart 1/3: rank "), std::string::npos) << command.output;
+  EXPECT_TRUE(std::regex_search(command.output, std::regex("restart 1/3: rank [01] exited with status [0-9]+ before its first step")))
+      << command.output;
+  EXPECT_EQ(command.output.find("restart 2/3"), std::string::npos) << command.output;
+  EXPECT_NE(command.output.find("the attempt before failed the same way: not restarting"), std::string::npos)
+      << command.output;
+}
+
+// Two hosts' launchers (here both on 127.0.0.1) agree on restarts through host 0's store: a rank of host 1 dies,
+// and both hosts start their ranks again.
+TEST(Launch, LaunchersOfSeveralHostsRestartTogether) {
+  TempDir dir("ile-test-dist");
+  const fs::path script = dir.path() / "rank.sh";
+  std::ofstream(script) << "echo attempt $TORCHELASTIC_RESTART_COUNT run $TORCHELASTIC_RUN_ID\n"
+                           "if [ \"$RANK\" = 3 ] && [ \"$TORCHELASTIC_RESTART_COUNT\" = 0 ]; then sleep 1; kill -9 $$; fi\n"
+                           "sleep 3\n";
+  const int port = free_port();
+  const std::string common = "launch --nproc 2 --nnodes 2 --max-restarts 2 --grace 2 --timeout 30 --master_addr "
+                             "127.0.0.1 --master_port " + std::to_string(port);
+  const pid_t host0 = start_ile(common + " --node_rank 0 -- sh " + script.string(), dir.path() / "host0.log");
+  const pid_t host1 = start_ile(common + " --node_rank 1 -- sh " + script.string(), dir.path() / "host1.log");
+  const std::optional<int> status0 = wait_for(host0, std::chrono::seconds(90));
+  const std::optional<int> status1 = wait_for(host1, std::chrono::seconds(30));
+  const std::string log0 = read_text(dir.path() / "host0.log"), log1 = read_text(dir.path() / "host1.log");
+  ASSERT_TRUE(status0 && status1) << log0 << log1;
+  EXPECT_TRUE(WIFEXITED(*status0) && WEXITSTATUS(*status0) == 0) << log0;
+  EXPECT_TRUE(WIFEXITED(*status1) && WEXITSTATUS(*status1) == 0) << log1;
+  for (const std::string* log : {&log0, &log1}) {
+    EXPECT_NE(log->find("launch: restart 1/2: rank 3 killed by signal 9 (SIGKILL)"), std::string::npos) << *log;
+    EXPECT_NE(log->find("attempt 1 run "), std::string::npos) << *log;
+    EXPECT_EQ(log->find("restart 2/2"), std::string::npos) << *log;
+  }
+  // One launch, one id, on both hosts.
+  const std::smatch id0 = [&] { std::smatch m; std::regex_search(log0, m, std::regex("attempt 0 run ([0-9a-f]+)")); return m; }();
+  EXPECT_NE(log1.find("attempt 0 run " + id0[1].str()), std::string::npos) << log0 << log1;
+}
+
+// A host whose launcher is gone (kill -9 of it: its ranks die with it) is not restarted into: the other host's
+// launcher stops with an error naming it.
+TEST(Launch, AHostWhoseLauncherIsGoneStopsTheOthers) {
+  TempDir dir("ile-test-dist");
+  const fs::path go = dir.path() / "go";
+  const fs::path script = dir.path() / "rank.sh";
+  // Host 0's ranks fail once host 1 is gone, as a rank does when its peers vanish.
+  std::ofstream(script) << "while [ ! -e " << go.string() << " ]; do sleep 0.1; done\nexit 1\n";
+  const int port = free_port();
+  const std::string common = "launch --nproc 1 --nnodes 2 --max-restarts 3 --grace 2 --timeout 20 --master_addr "
+                             "127.0.0.1 --master_port " + std::to_string(port);
+  const pid_t host0 = start_ile(common + " --node_rank 0 -- sh " + script.string(), dir.path() / "host0.log");
+  const pid_t host1 = start_ile(common + " --node_rank 1 -- sleep 600", dir.path() / "host1.log");
+  ASSERT_TRUE(wait_for_log(dir.path() / "host1.log", [](const std::string& text) {
+    return text.find("ranks 1..1 of 2") != std::string::npos;
+  }, std::chrono::seconds(30))) << read_text(dir.path() / "host1.log");
+  std::this_thread::sleep_for(std::chrono::seconds(2));  // host 1 has beaten
+  kill(host1, SIGKILL);
+  waitpid(host1, nullptr, 0);
+  std::ofstream(go).flush();
+  const std::optional<int> status = wait_for(host0, std::chrono::seconds(60));
+  const std::string log = read_text(dir.path() / "host0.log");
+  ASSERT_TRUE(status.has_value()) << log;
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) != 0) << log;
+  EXPECT_NE(log.find("the launcher of host(s) 1 is gone"), std::string::npos) << log;
+  EXPECT_EQ(log.find("restart 1/"), std::string::npos) << log;
+  EXPECT_EQ(ile::testing::run_shell("pgrep -f 'sleep 60[0]' >/dev/null; echo $?").output, "1\n")
+      << "host 1's rank outlived its launcher";
 }
 
 TEST(Launch, RefusesAMissingCommandAndAMultiHostRunWithoutAPort) {
@@ -133,6 +222,14 @@ class VggRun : public ::testing::Test {
     }
   }
 
+  // The run on 2 ranks under a launcher that restarts it once, with a checkpoint after each batch.
+  static pid_t start_restartable_run(const fs::path& out, const fs::path& log,
+                                     const std::vector<std::string>& environment = {}) {
+    return start_ile("launch --nproc 2 --threads-per-rank 1 --max-restarts 1 --grace 5 -- ile " + kVggRun +
+                         " --checkpoint.every 1 --checkpoint.keep 2 --dist.timeout 20 --output.dir " + out.string(),
+                     log, environment);
+  }
+
   static inline const std::string kVggRun =
       "run --data.train_per_class 10 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
       " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 5 --memory.policy random"
@@ -187,6 +284,62 @@ TEST_F(VggRun, ARankKilledInPhaseTwoStopsItsPeerAndTheRunResumesOnOneRank) {
   EXPECT_NE(resumed.output.find("after 1 batches"), std::string::npos) << resumed.output;
   EXPECT_EQ(read_json(killed / "results.json")["runtime"]["ranks"], 1);
   expect_reference_numbers(killed);
+}
+
+// The self-healing launch (issue 27): kill -9 of rank 1 as rank 0 starts phase 2 of step 2. The launcher stops
+// rank 0, starts both again, and the run resumes from step 1's checkpoint to the uninterrupted run's numbers.
+TEST_F(VggRun, ALaunchRestartsTheWorldWhenARankIsKilledAndEndsWithTheSameNumbers) {
+  const fs::path out = dir_->path() / "restarted";
+  const fs::path log = dir_->path() / "restarted.log";
+  const pid_t launcher = start_restartable_run(out, log, {"SPDLOG_LEVEL=debug"});  // rank 0 logs each phase's start
+  ASSERT_TRUE(wait_for_log(log, [](const std::string& text) {
+    return text.find("[rank 0] ") != std::string::npos && text.find("step 2/2 phase 2 epoch 1/2: starts") != std::string::npos;
+  })) << read_text(log);
+  const pid_t rank1 = child_with(launcher, "RANK=1");
+  ASSERT_GT(rank1, 0);
+  kill(-rank1, SIGKILL);  // the rank's process group, as a dead host takes everything
+  const std::optional<int> status = wait_for(launcher, std::chrono::seconds(600));
+  ASSERT_TRUE(status.has_value()) << read_text(log);
+  const std::string text = read_text(log);
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << text;
+  EXPECT_NE(text.find("launch: restart 1/1: rank 1 killed by signal 9 (SIGKILL) in phase 2 of step 2/2"),
+            std::string::npos) << text;
+  EXPECT_EQ(text.find("restart 2/"), std::string::npos) << text;
+  EXPECT_NE(text.find("step-000001.h5 after 1 batches"), std::string::npos) << text;  // resumed, not started over
+  EXPECT_NE(text.find("after 1 restart(s)"), std::string::npos) << text;
+  EXPECT_EQ(read_json(out / "results.json")["runtime"]["ranks"], 2);
+  expect_reference_numbers(out);
+}
+
+// Killed while rank 0 writes step 2's checkpoint: checkpoints are written whole under a temporary name and
+// renamed, so the restart finds the temporary, removes it and resumes from step 1's.
+TEST_F(VggRun, ALaunchKilledDuringACheckpointWriteResumesFromTheCheckpointBefore) {
+  const fs::path out = dir_->path() / "killed-writing";
+  const fs::path log = dir_->path() / "killed-writing.log";
+  const pid_t launcher = start_restartable_run(out, log);
+  const fs::path checkpoints = out / "checkpoints";
+  const auto writing_step_two = [&] {
+    std::error_code error;
+    if (!fs::exists(checkpoints / "step-000001.h5", error)) return false;
+    for (const fs::directory_entry& entry : fs::directory_iterator(checkpoints, error))
+      if (entry.path().filename().string().find("step-000002.h5.tmp.") != std::string::npos) return true;
+    return false;
+  };
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+  while (!writing_step_two() && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  ASSERT_TRUE(writing_step_two()) << read_text(log);
+  const pid_t rank0 = child_with(launcher, "RANK=0");
+  ASSERT_GT(rank0, 0);
+  kill(-rank0, SIGKILL);
+  const std::optional<int> status = wait_for(launcher, std::chrono::seconds(600));
+  ASSERT_TRUE(status.has_value()) << read_text(log);
+  const std::string text = read_text(log);
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << text;
+  EXPECT_NE(text.find("launch: restart 1/1: rank 0 killed by signal 9 (SIGKILL) in the checkpoint of step 2/2"),
+            std::string::npos) << text;
+  EXPECT_NE(text.find("step-000001.h5 after 1 batches"), std::string::npos) << text;
+  expect_reference_numbers(out);
 }
 
 // Also the BatchNorm setting, a training key: two ranks that differed only in it used to abort in Gloo.

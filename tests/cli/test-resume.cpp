@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <functional>
 #include <cstdlib>
 #include <optional>
 #include <fstream>
@@ -29,16 +30,20 @@ using ile::TempDir;
 
 const std::string kRun = ile::testing::kSmallFinetuningRun + " --checkpoint.keep 3";
 
-// Polls every `interval` until `ready()`, then SIGKILLs `pid`; returns false if the process ended first.
-// Polling takes CPU from the run: short intervals only for short windows.
+// Polls every `interval` until `ready()`, then SIGKILLs `pid` (or calls `kill_instead`, and waits for `pid` to
+// end with exit status 0); returns false if the process ended first. Polling takes CPU from the run: short
+// intervals only for short windows.
 template <typename Ready>
-bool kill_when(pid_t pid, Ready&& ready, std::chrono::microseconds interval = std::chrono::milliseconds(5)) {
+bool kill_when(pid_t pid, Ready&& ready, std::chrono::microseconds interval = std::chrono::milliseconds(5),
+               const std::function<void()>& kill_instead = {}) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
   while (std::chrono::steady_clock::now() < deadline) {
     if (ready()) {
-      kill(pid, SIGKILL);
+      if (kill_instead) kill_instead();
+      else kill(pid, SIGKILL);
       int status = 0;
       waitpid(pid, &status, 0);
+      if (kill_instead) return WIFEXITED(status) && WEXITSTATUS(status) == 0;
       return WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL;
     }
     int status = 0;
@@ -185,6 +190,45 @@ TEST_F(Resume, AfterSigkillOfAResumedRun) {
       << read_text(log);
   const auto resumed = run_ile(kRun + " --resume " + dir_.path().string());
   ASSERT_EQ(resumed.status, 0) << resumed.output;
+  expect_like_reference(dir_.path());
+}
+
+// `ile run --max-restarts 1` runs its worker under a supervising parent: kill -9 of the worker after the second
+// checkpoint, and the parent starts it again, which resumes by itself to the uninterrupted numbers.
+TEST_F(Resume, ASupervisedRunResumesByItselfWhenItsWorkerIsKilled) {
+  const fs::path log = dir_.path() / "log.txt";
+  const pid_t parent = start_ile(kRun + " --max-restarts 1 --output.dir " + dir_.path().string(), log);
+  pid_t worker = -1;
+  ASSERT_TRUE(kill_when(parent, [&] {
+    if (read_text(log).find("step-000002.h5") == std::string::npos) return false;
+    worker = ile::testing::child_with(parent, "TORCHELASTIC_RESTART_COUNT=0");
+    return worker > 0;
+  }, std::chrono::milliseconds(5), [&] { kill(-worker, SIGKILL); })) << read_text(log);
+  const std::string text = read_text(log);
+  EXPECT_NE(text.find("launch: restart 1/1: rank 0 killed by signal 9 (SIGKILL) in "), std::string::npos) << text;
+  EXPECT_NE(text.find("resuming from"), std::string::npos) << text;
+  EXPECT_EQ(text.find("[rank 0]"), std::string::npos) << "one process: its lines are not prefixed\n" << text;
+  expect_like_reference(dir_.path());
+}
+
+// The variables torchrun's elastic agent sets, without a launcher: a worker restarted by the launch that started
+// the folder (TORCHELASTIC_RUN_ID, recorded in .ile-launch) resumes it by itself; one of another launch is refused
+// as any new run in an earlier run's folder is.
+TEST_F(Resume, ARestartedWorkerResumesOnlyWhatItsLaunchStarted) {
+  const fs::path log = dir_.path() / "log.txt";
+  const std::vector<std::string> first = {"TORCHELASTIC_RESTART_COUNT=0", "TORCHELASTIC_RUN_ID=launch-a"};
+  const pid_t pid = start_ile(kRun + " --output.dir " + dir_.path().string(), log, first);
+  ASSERT_TRUE(kill_when(pid, [&] { return read_text(log).find("step-000002.h5") != std::string::npos; }))
+      << read_text(log);
+  EXPECT_EQ(read_text(dir_.path() / ".ile-launch"), "launch-a\n");
+  const auto other = run_ile(kRun + " --output.dir " + dir_.path().string(),
+                             "TORCHELASTIC_RESTART_COUNT=1 TORCHELASTIC_RUN_ID=launch-b");
+  EXPECT_NE(other.status, 0) << other.output;
+  EXPECT_NE(other.output.find("holds an earlier run"), std::string::npos) << other.output;
+  const auto restarted = run_ile(kRun + " --output.dir " + dir_.path().string(),
+                                 "TORCHELASTIC_RESTART_COUNT=1 TORCHELASTIC_RUN_ID=launch-a");
+  ASSERT_EQ(restarted.status, 0) << restarted.output;
+  EXPECT_NE(restarted.output.find("resuming from"), std::string::npos) << restarted.output;
   expect_like_reference(dir_.path());
 }
 

@@ -1,5 +1,6 @@
 // End to end: the `ile` binary on a small generated manifest dataset.
 #include "cli/ile_command.h"
+#include "ile/runtime/threads.h"
 #include "ile/data/temp_dir.h"
 
 #include <gtest/gtest.h>
@@ -14,9 +15,17 @@
 #include <random>
 #include <sstream>
 #include <algorithm>
+#include <chrono>
+#include <thread>
+
+#include <signal.h>
+#include <sys/wait.h>
 
 namespace {
 
+namespace fs = std::filesystem;
+using ile::TempDir;
+using ile::testing::read_text;
 using ile::testing::Command;
 using ile::testing::read_json;
 using ile::testing::run_ile;
@@ -240,6 +249,31 @@ TEST(InfoCommand, ReportsThreadsAndTheLoadedBlas) {
   EXPECT_NE(command.output.find("blas /"), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("libtorch 1."), std::string::npos) << command.output;
   EXPECT_NE(command.output.find("onednn available, kernels for "), std::string::npos) << command.output;
+}
+
+// ile bounds OpenMP's spinning by itself (it starts itself again with GOMP_SPINCOUNT set, which libgomp reads as
+// it loads); a wait setting in the environment is the user's and is kept.
+TEST(InfoCommand, RunsUnderBoundedOpenMpSpinningUnlessTheUserSetsTheWait) {
+  const Command bounded = run_ile("info");
+  ASSERT_EQ(bounded.status, 0) << bounded.output;
+  EXPECT_NE(bounded.output.find("OpenMP wait GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount) + "\n"),
+            std::string::npos)
+      << bounded.output;
+  const Command passive = run_ile("info", "OMP_WAIT_POLICY=PASSIVE");
+  ASSERT_EQ(passive.status, 0) << passive.output;
+  EXPECT_NE(passive.output.find("OpenMP wait OMP_WAIT_POLICY=PASSIVE\n"), std::string::npos) << passive.output;
+  // What libgomp read: the environment the kernel gave the running process (a busy loop of the bench's).
+  TempDir dir("ile-test-run");
+  const pid_t pid = ile::testing::start_ile("bench contention --competitor spin", dir.path() / "log.txt");
+  std::string environment;
+  for (int look = 0; look < 100 && environment.find("GOMP_SPINCOUNT=") == std::string::npos; ++look) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    environment = read_text(fs::path("/proc") / std::to_string(pid) / "environ");
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+  EXPECT_NE(environment.find(std::string("GOMP_SPINCOUNT=") + std::to_string(ile::runtime::kSpinCount) + '\0'),
+            std::string::npos);
 }
 
 // oneDNN's kernels, and so the last bits of results, depend on the ISA: info and results.json name it, and

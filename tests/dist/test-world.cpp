@@ -1,4 +1,5 @@
 // Worlds of ranks on 127.0.0.1, each rank a thread with its own TCPStore client and Gloo group.
+#include "ile/dist/agent_store.h"
 #include "ile/dist/world.h"
 #include "ile/encoders/batch_norm.h"
 
@@ -279,6 +280,43 @@ TEST(World, ACollectiveAPeerNeverEntersFailsWithinTheTimeoutNamingIt) {
   EXPECT_NE(errors[0].find("dist: all_reduce of phase-2 gradients failed on rank 0 of 2"), std::string::npos)
       << errors[0];
   EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(30));
+}
+
+// torchrun's agent store: the launcher serves it, every rank (rank 0 too) is a client, and an attempt's keys sit
+// below /worker/attempt_N, so that the ranks of a restart never read what an earlier attempt left. The store
+// outlives the ranks.
+TEST(World, RanksOfAnAttemptMeetInTheLaunchersStoreBelowTheirOwnPrefix) {
+  const int port = free_port();
+  WorldConfig where = rank_config(0, 2, port, 30);
+  ile::dist::AgentStore store(where, true);
+  for (const int attempt : {0, 1}) {
+    std::vector<std::future<std::string>> ranks;
+    for (int rank = 0; rank < 2; ++rank)
+      ranks.push_back(std::async(std::launch::async, [=] {
+        try {
+          WorldConfig config = rank_config(rank, 2, port, 30);
+          config.agent_store = true;
+          config.attempt = attempt;
+          std::unique_ptr<World> world = ile::dist::connect(config);
+          std::vector<at::Tensor> values{at::full({3}, double(rank + 1))};
+          world->all_reduce_sum(values, "a test tensor");
+          if (values[0].sum().item<double>() != 9.0) return std::string("wrong sum");
+          return std::string();
+        } catch (const std::exception& e) {
+          return std::string(e.what());
+        }
+      }));
+    for (auto& rank : ranks) EXPECT_EQ(rank.get(), "") << "attempt " << attempt;
+    EXPECT_TRUE(store.get("/worker/attempt_" + std::to_string(attempt) + "/ile/joined").has_value()) << attempt;
+  }
+  EXPECT_FALSE(store.get("ile/joined").has_value());  // nothing outside the attempts' prefixes
+  setenv("TORCHELASTIC_USE_AGENT_STORE", "True", 1);
+  setenv("TORCHELASTIC_RESTART_COUNT", "2", 1);
+  const WorldConfig config = ile::dist::from_environment({});
+  EXPECT_TRUE(config.agent_store);
+  EXPECT_EQ(config.attempt, 2);
+  unsetenv("TORCHELASTIC_USE_AGENT_STORE");
+  unsetenv("TORCHELASTIC_RESTART_COUNT");
 }
 
 TEST(Environment, TorchrunVariablesOverrideDefaultsAndBadOnesAreNamed) {

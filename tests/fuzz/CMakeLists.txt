@@ -28,7 +28,7 @@ option(ILE_FUZZ_TOML_HEADER_ONLY
 
 # The main build's archives, as imported libraries. Checked at configure time and, through the dependency on the
 # files, again at each build.
-set(ILE_STAGES experiment runtime io eval learner train dist descriptors memory encoders vision data)
+set(ILE_STAGES experiment io eval learner train dist descriptors memory encoders vision data runtime)
 foreach(stage IN LISTS ILE_STAGES)
   set(archive "${ILE_BUILD_DIR}/libile_${stage}.a")
   if(NOT EXISTS "${archive}")

@@ -5,6 +5,8 @@
 #include "ile/data/temp_dir.h"
 #include "ile/encoders/encoder.h"
 
+#include "ile/runtime/threads.h"
+
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -75,16 +77,26 @@ TEST(BenchContention, MeasuresEverySubjectUnderEveryLoadWithTheThreadsItsPolicyG
       << command.output;
   const nlohmann::json figures = read_json(out);
   EXPECT_EQ(figures["bench"], "contention");
+  const std::string ile_default =
+      "ile, 2 threads (default: GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount) + ")";
   for (const char* load : {"alone", "busy-thread", "libtorch-job"})
-    for (const char* subject : {"ile, 2 threads", "ile, 2 threads, OMP_WAIT_POLICY=PASSIVE", "ile, threads auto"}) {
+    for (const std::string subject : {ile_default, std::string("ile, 2 threads, OMP_WAIT_POLICY=PASSIVE"),
+                                      std::string("ile, threads auto"), std::string("ile, 2 threads, GOMP_SPINCOUNT=0"),
+                                      std::string("ile, 2 threads, GOMP_SPINCOUNT=300000")}) {
       const nlohmann::json& r = figures["loads"][load][subject];
       const nlohmann::json& alone = figures["loads"]["alone"][subject];
       EXPECT_GT(r["describe"].get<double>(), 0) << load << ", " << subject;
       EXPECT_NEAR(r["describe_ratio"].get<double>(), r["describe"].get<double>() / alone["describe"].get<double>(),
                   1e-12);
       EXPECT_NEAR(r["step_ratio"].get<double>(), r["step"].get<double>() / alone["step"].get<double>(), 1e-12);
-      if (std::string(subject) != "ile, threads auto") EXPECT_EQ(r["threads_at_start"], 2) << load << ", " << subject;
+      if (subject != "ile, threads auto") EXPECT_EQ(r["threads_at_start"], 2) << load << ", " << subject;
     }
+  // Each subject ran under the OpenMP wait it is named after: ile bounds the spinning by itself (it starts itself
+  // again with GOMP_SPINCOUNT set), a setting given to it wins.
+  const nlohmann::json& alone = figures["loads"]["alone"];
+  EXPECT_EQ(alone[ile_default]["openmp_wait"], "GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount));
+  EXPECT_EQ(alone["ile, 2 threads, OMP_WAIT_POLICY=PASSIVE"]["openmp_wait"], "OMP_WAIT_POLICY=PASSIVE");
+  EXPECT_EQ(alone["ile, 2 threads, GOMP_SPINCOUNT=0"]["openmp_wait"], "GOMP_SPINCOUNT=0");
   const nlohmann::json& loads = figures["loads"];
   EXPECT_EQ(loads["alone"]["ile, threads auto"]["threads_at_start"], cores);
   EXPECT_EQ(loads["busy-thread"]["ile, threads auto"]["threads_at_start"], std::max(1, cores - 1));

@@ -39,7 +39,7 @@ class JobQueue {
   const World& world_;
   std::string queue_;
   std::vector<std::string> jobs_;
-  // With several ranks: a client of rank 0's store.
+  // With several ranks: a client of the world's store.
   std::unique_ptr<Store> store_;
   // With one rank: the next job and the results, here.
   std::size_t next_ = 0;

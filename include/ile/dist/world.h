@@ -20,14 +20,19 @@ struct WorldConfig {
   std::string master_addr = "127.0.0.1";
   int master_port = 29500;
   int timeout_seconds = 120;  // a collective or the rendezvous waiting longer than this fails
+  // torchrun's agent store: the launcher serves the store at master_addr:master_port, every rank is its client,
+  // each attempt (restart) under its own key prefix.
+  bool agent_store = false;
+  int attempt = 0;  // TORCHELASTIC_RESTART_COUNT
 };
 
 // What a failed c10d or Gloo call says, its first line only: c10::Error appends a LibTorch backtrace, which is
 // logged at debug level instead.
 std::string error_text(const std::exception& e);
 
-// torchrun's environment contract: WORLD_SIZE, RANK, MASTER_ADDR and MASTER_PORT, each where set, over
-// `defaults`. A value that is not a number in range throws std::invalid_argument naming the variable.
+// torchrun's environment contract: WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT, TORCHELASTIC_USE_AGENT_STORE
+// ("True") and TORCHELASTIC_RESTART_COUNT, each where set, over `defaults`. A value that is not a number in range
+// throws std::invalid_argument naming the variable.
 WorldConfig from_environment(WorldConfig defaults);
 
 // A port of 127.0.0.1 that nobody listens on now (the kernel's pick for port 0), as torchrun --standalone picks

@@ -110,7 +110,17 @@ struct RunOptions {
   // Start afresh in a dir that holds an earlier protocol's files, removing them (its reports at once, each
   // job's files as it starts to learn); without resume or overwrite an earlier protocol is refused.
   bool overwrite = false;
+  // An elastic restart (TORCHELASTIC_RESTART_COUNT > 0) of the launch `launch_id` (TORCHELASTIC_RUN_ID): where the
+  // dir records that launch (rank 0 writes kLaunchFile there), it is resumed, a job without a checkpoint starting
+  // afresh; otherwise it is treated as a new start, so a restart never resumes what another launch left.
+  bool restarted = false;
+  std::string launch_id;
 };
+
+// The file in a plan's dir that names the launch which started it (RunOptions::launch_id).
+inline constexpr const char* kLaunchFile = ".ile-launch";
+// The environment variable naming the file where a rank tells `ile launch` its position ("phase 2 of step 3/5").
+inline constexpr const char* kPositionFileVariable = "ILE_LAUNCH_POSITION_FILE";
 
 // What run_jobs refuses when a plan's dir holds an earlier protocol's files and neither resume nor overwrite is
 // asked: the command line names its own flags from it.

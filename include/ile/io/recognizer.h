@@ -1,4 +1,6 @@
 #pragma once
+#include "ile/runtime/threads.h"
+
 #include <opencv2/core/mat.hpp>
 
 #include <filesystem>
@@ -17,11 +19,19 @@ struct Recognition {
   bool unknown = false;  // nothing learned yet, or nearest centroid beyond the bundle's unknown threshold
 };
 
+struct RecognizerOptions {
+  // The process's compute threads (runtime::configure_threads, process-wide): by default `auto`, the cores that
+  // other processes leave idle, followed between calls, since a robot's CPU is always shared and a fixed count
+  // collapses beside other work. Embeddings then differ from a fixed count's only in the last bits.
+  int threads = runtime::kAutoThreads;
+};
+
 class Recognizer {
  public:
-  // Reads a bundle written by `ile export`; throws std::runtime_error naming a missing, foreign, damaged (size
-  // or SHA-256 not as the manifest records) or other-version file, or an invalid manifest key.
-  static Recognizer open(const std::filesystem::path& bundle);
+  // Reads a bundle written by `ile export` and applies `options`; throws std::runtime_error naming a missing,
+  // foreign, damaged (size or SHA-256 not as the manifest records) or other-version file, or an invalid manifest
+  // key.
+  static Recognizer open(const std::filesystem::path& bundle, const RecognizerOptions& options = {});
   Recognizer(Recognizer&&) noexcept;
   Recognizer& operator=(Recognizer&&) noexcept;
   ~Recognizer();

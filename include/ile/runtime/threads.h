@@ -22,6 +22,23 @@ std::string malloc_environment();
 void configure_numerics();
 bool flush_denormals();
 
+// OpenMP's wait. libgomp's threads spin up to GOMP_SPINCOUNT times (300000 by default, a few ms) before they
+// sleep, so beside another busy process a waiting thread burns the time slice its parked peer needs: a 2-thread
+// ile beside two busy threads described at 0.04x its solo speed. kSpinCount bounds the spinning (`ile bench
+// contention` measures each value alone and under load). libgomp reads the variable in its constructor, before
+// main, and the C library's environment is not set up before that either: call `bound_openmp_spinning` with the
+// process's argv and envp from the executable's .preinit_array, which runs before every library's constructor
+// (src/main.cpp does). Unless GOMP_SPINCOUNT or OMP_WAIT_POLICY is in envp already (the user's choice), it starts
+// the executable again with GOMP_SPINCOUNT set (an exec before any constructor ran: about 20 ms); if exec fails
+// the process goes on under libgomp's default. `restore_openmp_environment`, called in main, takes ILE's setting
+// out of the environment again, so that the programs ILE starts (PyTorch's side of a benchmark) keep their own.
+inline constexpr long kSpinCount = 2000;
+void bound_openmp_spinning(char** argv, char** envp);
+void restore_openmp_environment();
+// The OpenMP wait settings this process runs under ("GOMP_SPINCOUNT=2000", "OMP_WAIT_POLICY=PASSIVE") or
+// "libgomp's defaults".
+std::string openmp_wait_summary();
+
 // The thread count that means `auto`.
 inline constexpr int kAutoThreads = -1;
 inline constexpr const char* kThreadsHelp =
@@ -36,6 +53,8 @@ inline constexpr const char* kThreadsHelp =
 int configure_threads(int threads);
 // Whether configure_threads was given kAutoThreads.
 bool threads_follow_load();
+// "N thread(s)", with " (auto: following the load)" when they do: what a command logs of its threads.
+std::string threads_summary(int threads);
 // With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
 // idle since the last call (at least 1). OpenMP threads that outnumber the free cores spin waiting for peers
 // the scheduler parked (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call
