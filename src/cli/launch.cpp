@@ -354,7 +354,6 @@ class Launcher {
     } else {
       a.succeeded = true;
     }
-    if (a.interrupted && a.exit_code == 0) a.exit_code = 128 + SIGTERM;
     return a;
   }
 
