@@ -71,10 +71,12 @@ ile_add_stage(encoders
 target_include_directories(ile_encoders PRIVATE ${DNNL_INCLUDE_DIR})
 target_link_libraries(ile_encoders PRIVATE ${DNNL_LIBRARY})
 target_precompile_headers(ile_encoders PRIVATE <torch/torch.h>)
-# Torch's targets define USE_C10D_GLOO, which c10d's ProcessGroupGloo.hpp needs; Gloo is linked into libtorch.
+# Torch's targets define USE_C10D_GLOO, which c10d's ProcessGroupGloo.hpp needs; the small sums use Gloo's own
+# pairs too (libgloo, which Debian's libtorch links).
+find_library(GLOO_LIBRARY gloo REQUIRED)
 ile_add_stage(dist
   SOURCES src/dist/world.cpp src/dist/store.cpp src/dist/jobs.cpp
-  DEPS ${TORCH_LIBRARIES} spdlog::spdlog)
+  DEPS ${TORCH_LIBRARIES} ${GLOO_LIBRARY} spdlog::spdlog)
 ile_add_stage(descriptors
   SOURCES src/descriptors/raw.cpp src/descriptors/hc_rgb.cpp src/descriptors/hog.cpp
           src/descriptors/bow_orb.cpp src/descriptors/encoder_descriptor.cpp src/descriptors/factory.cpp
@@ -144,8 +146,8 @@ find_path(ILE_CORE50_METADATA NIC_v2_79/run0/train_batch_00_filelist.txt
 set(ILE_TEST_ENV "ILE_BINARY=$<TARGET_FILE:ile>;ILE_SOURCE_DIR=${PROJECT_SOURCE_DIR};ILE_PYTHON=${ILE_PYTHON};ILE_CORE50_METADATA=${ILE_CORE50_METADATA}")
 
 # Registers tests/<stage>/test-<name>.cpp as one CTest executable. AVX2_PASS runs it a second time on oneDNN's
-# AVX2 kernels (DNNL_MAX_CPU_ISA), which sum in another order than AVX-512's: an AVX-512 machine then also
-# checks what an AVX2-only one computes. SERIAL runs it alone: its ranks time each other out.
+# and ATen's AVX2 kernels (DNNL_MAX_CPU_ISA, ATEN_CPU_CAPABILITY), which sum in another order than AVX-512's:
+# an AVX-512 machine then also checks what an AVX2-only one computes. SERIAL runs it alone: its ranks time each other out.
 function(ile_add_test stage name)
   cmake_parse_arguments(TEST "AVX2_PASS;SERIAL;TORCH" "" "LIBS" ${ARGN})
   set(target test-${name})
@@ -167,7 +169,7 @@ function(ile_add_test stage name)
   set_tests_properties(${target} PROPERTIES ENVIRONMENT "${environment}")
   if(TEST_AVX2_PASS)
     add_test(NAME ${target}-avx2 COMMAND ${target})
-    set_tests_properties(${target}-avx2 PROPERTIES ENVIRONMENT "${environment};DNNL_MAX_CPU_ISA=AVX2")
+    set_tests_properties(${target}-avx2 PROPERTIES ENVIRONMENT "${environment};DNNL_MAX_CPU_ISA=AVX2;ATEN_CPU_CAPABILITY=avx2")
   endif()
 endfunction()
 
@@ -183,7 +185,7 @@ ile_add_test(encoders weights LIBS ile_encoders TORCH)
 ile_add_test(encoders parity LIBS ile_encoders TORCH AVX2_PASS)
 ile_add_test(encoders preprocess LIBS ile_encoders TORCH)
 ile_add_test(encoders batch-norm LIBS ile_encoders TORCH)
-ile_add_test(dist world LIBS ile_dist ile_encoders TORCH)
+ile_add_test(dist world LIBS ile_dist ile_encoders TORCH AVX2_PASS)
 ile_add_test(memory metric LIBS ile_memory)
 ile_add_test(memory cluster-memory LIBS ile_memory)
 ile_add_test(train finetuner LIBS ile_train ile_eval AVX2_PASS TORCH)

@@ -3,10 +3,13 @@
 #include "store.h"
 
 #include <ATen/ATen.h>
-#include <torch/csrc/autograd/custom_function.h>
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+
+#include <gloo/rendezvous/context.h>
+#include <gloo/transport/buffer.h>
+#include <gloo/transport/pair.h>
 
 #include <spdlog/spdlog.h>
 
@@ -21,9 +24,12 @@
 #include <atomic>
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <exception>
 #include <limits>
+#include <mutex>
 #include <optional>
 #include <stdexcept>
 #include <thread>
@@ -87,12 +93,132 @@ constexpr auto kSilence = std::chrono::seconds(3);
 
 std::string beat_key(int rank) { return "beat/" + std::to_string(rank); }
 
+// What this process's world was doing, for the error an exception escaping one of Gloo's or the store's threads
+// gives. Nothing catches there: std::terminate would abort the rank (SIGABRT) with only Gloo's text, such as
+// "op.preamble.length <= op.nbytes" when ranks send different sizes.
+struct Activity {
+  std::mutex mutex;
+  std::string collective;
+  int rank = 0, size = 1;
+};
+
+Activity& activity() {
+  static Activity current;
+  return current;
+}
+
+[[noreturn]] void exit_naming_the_collective() {
+  std::string cause = "std::terminate without an exception";
+  if (const std::exception_ptr failure = std::current_exception()) {
+    try {
+      std::rethrow_exception(failure);
+    } catch (const std::exception& e) {
+      cause = error_text(e);
+    } catch (...) {
+      cause = "an exception of unknown type";
+    }
+  }
+  Activity& a = activity();
+  const std::unique_lock lock(a.mutex, std::try_to_lock);  // the failing thread may hold it
+  const std::string collective = lock.owns_lock() && !a.collective.empty() ? a.collective : "the world's traffic";
+  std::fprintf(stderr, "dist: %s failed on rank %d of %d: a Gloo or store thread stopped: %s\n", collective.c_str(),
+               a.rank, a.size, cause.c_str());
+  std::fflush(stderr);
+  std::_Exit(1);
+}
+
+// Ranks that call one collective with different sizes: they all live, so their heartbeats say nothing.
+struct Disagreement : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Sums of small tensors (SyncBatchNorm's statistics: a few KB, twice per layer and SGD step) by a direct exchange:
+// every rank sends its tensor to every peer over Gloo pairs of its own in sync mode, where the calling thread
+// writes and reads the sockets itself, and adds the N tensors in rank order, so that every rank gets the same
+// bits. ProcessGroupGloo's ring hands each collective to its worker thread and takes 2 (N - 1) steps through the
+// transport's event loop: 300-400 us for 64 floats on loopback here, against 10-20 us this way.
+class DirectSums {
+ public:
+  // Every rank writes before it reads, so a message must fit the sockets' buffers (Linux: 128 KiB to receive).
+  static constexpr std::size_t kMaxBytes = 32 << 10;
+
+  DirectSums(const c10::intrusive_ptr<c10d::Store>& store, std::shared_ptr<gloo::transport::Device> device,
+             int rank, int size, std::chrono::milliseconds timeout)
+      : rank_(rank), context_(std::make_shared<gloo::rendezvous::Context>(rank, size)), mine_(kMaxBytes) {
+    context_->setTimeout(timeout);
+    c10d::ProcessGroupGloo::GlooStore gloo_store(store);
+    context_->connectFullMesh(gloo_store, device);
+    for (int peer = 0; peer < size; ++peer) {
+      theirs_.emplace_back(peer == rank ? 0 : kMaxBytes);
+      if (peer == rank) {
+        sends_.emplace_back();
+        receives_.emplace_back();
+        continue;
+      }
+      const std::unique_ptr<gloo::transport::Pair>& pair = context_->getPair(peer);
+      pair->setSync(true, /*busyPoll=*/false);  // a rank that waits leaves its core to the others
+      sends_.push_back(pair->createSendBuffer(kSlot, mine_.data(), kMaxBytes));
+      receives_.push_back(pair->createRecvBuffer(kSlot, theirs_.back().data(), kMaxBytes));
+    }
+  }
+
+  static bool fits(const at::Tensor& flat) {
+    return kHeader + static_cast<std::size_t>(flat.numel()) * flat.element_size() <= kMaxBytes;
+  }
+
+  // `flat`, contiguous and fitting, summed over the ranks in place. Each message starts with its length, so that
+  // ranks calling with different sizes fail naming both instead of adding mismatched bytes.
+  void sum(at::Tensor& flat) {
+    const std::uint64_t bytes = static_cast<std::uint64_t>(flat.numel()) * flat.element_size();
+    std::memcpy(mine_.data(), &bytes, kHeader);
+    std::memcpy(mine_.data() + kHeader, flat.data_ptr(), bytes);
+    const int size = static_cast<int>(sends_.size());
+    for (int peer = 0; peer < size; ++peer)
+      if (peer != rank_) sends_[peer]->send(0, kHeader + bytes);
+    for (int peer = 0; peer < size; ++peer)
+      if (peer != rank_) receives_[peer]->waitRecv();
+    for (int peer = 0; peer < size; ++peer)
+      if (peer != rank_) sends_[peer]->waitSend();
+    for (int peer = 0; peer < size; ++peer) {
+      std::uint64_t sent = bytes;
+      if (peer != rank_) std::memcpy(&sent, theirs_[peer].data(), kHeader);
+      if (sent != bytes)
+        throw Disagreement("rank " + std::to_string(peer) + " sent " + std::to_string(sent) +
+                                 " bytes where this rank sent " + std::to_string(bytes) +
+                                 ": the ranks do not run the same collectives (different settings?)");
+    }
+    for (int r = 0; r < size; ++r) {  // in rank order on every rank
+      const at::Tensor part =
+          at::from_blob((r == rank_ ? mine_ : theirs_[r]).data() + kHeader, flat.sizes(), flat.options());
+      if (r == 0)
+        flat.copy_(part);
+      else
+        flat.add_(part);
+    }
+  }
+
+ private:
+  static constexpr int kSlot = 1;
+  static constexpr std::size_t kHeader = sizeof(std::uint64_t);
+  int rank_;
+  std::shared_ptr<gloo::rendezvous::Context> context_;
+  std::vector<char> mine_;
+  std::vector<std::vector<char>> theirs_;
+  std::vector<std::unique_ptr<gloo::transport::Buffer>> sends_, receives_;
+};
+
 class GlooWorld final : public World {
  public:
   // Every wait of joining is bounded by one deadline, dist.timeout from now: c10d 1.13's store client reads
   // without a timeout until its first wait(), and its wait for the workers gives up silently, so ILE pings the
   // store and keeps its own roll call (which also refuses a rank number taken twice).
   explicit GlooWorld(const WorldConfig& config) : World(config) {
+    {
+      const std::lock_guard lock(activity().mutex);
+      activity().rank = config.rank;
+      activity().size = config.world_size;
+    }
+    previous_terminate_ = std::set_terminate(exit_naming_the_collective);
     const std::string where = config.master_addr + ":" + std::to_string(config.master_port);
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(config.timeout_seconds);
     const auto remaining = [deadline] {
@@ -144,6 +270,9 @@ class GlooWorld final : public World {
       gloo_options->threads = 1;
       group_ = c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("gloo", store_),
                                                            config.rank, config.world_size, gloo_options);
+      direct_sums_ = std::make_unique<DirectSums>(c10::make_intrusive<c10d::PrefixStore>("gloo-direct", store_),
+                                                  gloo_options->devices[0], config.rank, config.world_size,
+                                                  std::chrono::seconds(config.timeout_seconds));
       store_->setTimeout(std::chrono::seconds(config.timeout_seconds));
       beat_store_ = store_client(config);
       beat_ = std::thread([this] { beat(); });
@@ -160,6 +289,7 @@ class GlooWorld final : public World {
   ~GlooWorld() override {
     stop_ = true;
     if (beat_.joinable()) beat_.join();
+    std::set_terminate(previous_terminate_);
   }
   GlooWorld(const GlooWorld&) = delete;
   GlooWorld& operator=(const GlooWorld&) = delete;
@@ -174,7 +304,10 @@ class GlooWorld final : public World {
     run("all_reduce of " + what, [&] {
       std::vector<at::Tensor> flat{tensors.size() == 1 && tensors[0].is_contiguous() ? tensors[0]
                                                                                      : flatten(tensors)};
-      group_->allreduce(flat)->wait();
+      if (DirectSums::fits(flat[0]))
+        direct_sums_->sum(flat[0]);
+      else
+        group_->allreduce(flat)->wait();
       if (!flat[0].is_same(tensors[0])) unflatten_into(flat[0], tensors);
     });
   }
@@ -232,9 +365,21 @@ class GlooWorld final : public World {
  private:
   template <typename Body>
   void run(const std::string& what, Body body) {
+    Activity& a = activity();
+    const auto doing = [&a](const std::string& collective) {
+      const std::lock_guard lock(a.mutex);
+      a.collective = collective;
+    };
+    doing(what);
     try {
       body();
+      doing("");
+    } catch (const Disagreement& e) {
+      doing("");
+      throw std::runtime_error("dist: " + what + " failed on rank " + std::to_string(rank()) + " of " +
+                               std::to_string(size()) + ": " + e.what());
     } catch (const std::exception& e) {
+      doing("");
       throw std::runtime_error("dist: " + what + " failed on rank " + std::to_string(rank()) + " of " +
                                std::to_string(size()) + ": " + stopped_peers() + ": " + error_text(e));
     }
@@ -289,27 +434,11 @@ class GlooWorld final : public World {
 
   c10::intrusive_ptr<c10d::Store> store_;
   c10::intrusive_ptr<c10d::ProcessGroupGloo> group_;
+  std::unique_ptr<DirectSums> direct_sums_;
+  std::terminate_handler previous_terminate_ = nullptr;
   c10::intrusive_ptr<c10d::Store> beat_store_;
   std::atomic<bool> stop_{false};
   std::thread beat_;
-};
-
-struct DifferentiableSum : torch::autograd::Function<DifferentiableSum> {
-  static at::Tensor forward(torch::autograd::AutogradContext* context, const at::Tensor& local, World* world,
-                            const std::string& what) {
-    context->saved_data["world"] = reinterpret_cast<int64_t>(world);
-    context->saved_data["what"] = what;
-    std::vector<at::Tensor> sum{local.contiguous().clone()};
-    world->all_reduce_sum(sum, what);
-    return sum[0];
-  }
-  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* context,
-                                                 torch::autograd::variable_list gradients) {
-    auto* world = reinterpret_cast<World*>(context->saved_data["world"].toInt());
-    std::vector<at::Tensor> sum{gradients[0].contiguous().clone()};
-    world->all_reduce_sum(sum, "the gradients of " + context->saved_data["what"].toStringRef());
-    return {sum[0], at::Tensor(), at::Tensor()};
-  }
 };
 
 }  // namespace
@@ -364,10 +493,6 @@ std::unique_ptr<World> connect(const WorldConfig& config) {
                                 std::to_string(config.world_size));
   if (config.world_size == 1) return std::make_unique<SoloWorld>();
   return std::make_unique<GlooWorld>(config);
-}
-
-at::Tensor differentiable_sum(World& world, const at::Tensor& local, const std::string& what) {
-  return DifferentiableSum::apply(local, &world, what);
 }
 
 at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count, const std::string& what) {

@@ -1,7 +1,8 @@
 // `ile bench dist`: what data parallelism costs and gains here. Gloo's all-reduce of whole networks' gradients
 // on loopback; phase 2 on 1 rank x 2 threads against 2 ranks x 1 thread (same run, alternating) and what
-// SyncBatchNorm adds; phase-2 steps on the smaller slices that more machines give each rank; and from those,
-// with a stated network model, the faithful CORe50 run's hours on N machines.
+// SyncBatchNorm adds, broken down into its compute on one rank, the latency of its small all-reduces and the
+// time they wait inside phase 2; phase-2 steps on the smaller slices that more machines give each rank; and from
+// those, with a stated network model, the faithful CORe50 run's hours on N machines.
 #include "bench_commands.h"
 #include "bench_support.h"
 #include "cli/distributed.h"
@@ -50,6 +51,8 @@ struct DistBench {
   int train_batch = 32;     // views per SGD step
   int repeats = 2;          // rounds of the phase-2 measurements, alternating their order
   int allreduce_repeats = 5;
+  int small_repeats = 500;   // all-reduces of SyncBatchNorm's size in the tight loop
+  int compute_repeats = 10;  // SyncBatchNorm's compute against BatchNorm2d's, alternating
   fs::path projection;      // `ile bench project-core50 --out` JSON of the run to project onto N machines
   double latency_us = 100;  // per message, in the network model of the projection
   int classes = 50;         // head size of the projected run's network (CORe50: 50)
@@ -73,11 +76,12 @@ int64_t parameter_count(const std::string& arch, int64_t classes) {
   return count;
 }
 
-int64_t batch_norm_layers(const std::string& arch) {
-  int64_t count = 0;
+// How many BatchNorm layers `arch` has, and their channels in all.
+std::pair<int64_t, int64_t> batch_norm_layers(const std::string& arch) {
+  int64_t layers = 0, channels = 0;
   for (const auto& module : encoders::make_encoder(arch)->modules(false))
-    if (module->as<encoders::SyncableBatchNorm2dImpl>() != nullptr) ++count;
-  return count;
+    if (const auto* norm = module->as<encoders::SyncableBatchNorm2dImpl>()) ++layers, channels += norm->features;
+  return {layers, channels};
 }
 
 // Median seconds of one all-reduce of `floats` floats between two ranks (threads of this process) on loopback.
@@ -105,6 +109,39 @@ double allreduce_seconds(int64_t floats, int repeats) {
   return mine;
 }
 
+// Median seconds of one forward and backward of `b.arch` in training on `views` views at 1 thread (one rank's
+// share), with SyncBatchNorm's autograd function over a world of one (no communication: its compute alone) and
+// with BatchNorm2d's kernel, alternating.
+std::pair<double, double> batch_norm_compute_seconds(const DistBench& b, int64_t views, int repeats) {
+  encoders::EncoderOptions options;
+  options.num_classes = 4;
+  const encoders::Encoder encoder = encoders::make_encoder(b.arch, options);
+  encoder->train();
+  const at::Tensor input = torch::randn({views, 3, b.size, b.size}).contiguous(at::MemoryFormat::ChannelsLast);
+  const encoders::StatisticsReducer one_rank = [](at::Tensor&) {};
+  const auto step = [&](const encoders::StatisticsReducer* reducer) {
+    encoder->set_batch_norm_reducer(reducer);
+    encoder->zero_grad();
+    const auto start = std::chrono::steady_clock::now();
+    encoder->forward(input).sum().backward();
+    return seconds_since(start);
+  };
+  std::vector<double> synced, plain;
+  for (int i = 0; i <= repeats; ++i) {  // the first round is a warm-up
+    double s = 0, p = 0;
+    if (i % 2 == 0) {
+      s = step(&one_rank);
+      p = step(nullptr);
+    } else {
+      p = step(nullptr);
+      s = step(&one_rank);
+    }
+    if (i > 0) synced.push_back(s), plain.push_back(p);
+  }
+  encoder->set_batch_norm_reducer(nullptr);
+  return {median(synced), median(plain)};
+}
+
 void phase2_worker(const DistBench& b) {
   const std::unique_ptr<dist::World> world = dist::connect(dist::from_environment({}));
   const int threads = runtime::configure_threads(b.threads);
@@ -130,13 +167,16 @@ void phase2_worker(const DistBench& b) {
   const auto start = std::chrono::steady_clock::now();
   finetuner.train_all(inputs, targets);
   const double seconds = seconds_since(start);
+  const train::FinetuneTimings& timings = finetuner.last_timings();
   if (!world->is_root()) return;
   const int64_t steps = b.epochs * static_cast<int64_t>(finetuner.epoch_batches(b.views).size());
   const nlohmann::json result = {{"ranks", world->size()}, {"threads", threads},
                                  {"train_batch", b.train_batch}, {"sync_batchnorm", b.sync_batchnorm},
                                  {"views", b.views},             {"epochs", b.epochs},
                                  {"seconds", seconds},           {"steps", steps},
-                                 {"images_per_second", b.views * b.epochs / seconds}};
+                                 {"images_per_second", b.views * b.epochs / seconds},
+                                 {"batch_norm_sync_seconds", timings.batch_norm_sync},
+                                 {"batch_norm_syncs", timings.batch_norm_syncs}};
   std::printf("%s\n", result.dump().c_str());
 }
 
@@ -166,7 +206,8 @@ nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_
 void bench_dist(const DistBench& b) {
   b.out.stage();
   runtime::configure_threads(0);
-  nlohmann::json out = {{"arch", b.arch}, {"size", b.size}, {"views", b.views}, {"epochs", b.epochs}};
+  nlohmann::json out = {{"arch", b.arch},   {"size", b.size},   {"views", b.views},
+                        {"epochs", b.epochs}, {"train_batch", b.train_batch}};
 
   std::printf("Gloo all-reduce of a network's gradients, 2 ranks on 127.0.0.1 (median of %d)\n",
               b.allreduce_repeats);
@@ -184,6 +225,7 @@ void bench_dist(const DistBench& b) {
   spdlog::info("phase 2: {} views at {} px, {} epochs, {} round(s) alternating", b.views, b.size, b.epochs,
                b.repeats);
   std::map<std::string, std::vector<double>> rates, step_seconds;
+  std::vector<double> sync_wait_seconds;  // per BatchNorm all-reduce inside phase 2, rank 0's
   const std::vector<int> slices = {b.train_batch / 2, b.train_batch / 4, b.train_batch / 8};
   for (int round = 0; round < b.repeats; ++round) {
     std::vector<std::pair<std::string, std::function<nlohmann::json()>>> runs = {
@@ -198,6 +240,8 @@ void bench_dist(const DistBench& b) {
       const nlohmann::json r = run();
       rates[name].push_back(r["images_per_second"].get<double>());
       step_seconds[name].push_back(r["seconds"].get<double>() / r["steps"].get<double>());
+      if (r["batch_norm_syncs"].get<int64_t>() > 0)
+        sync_wait_seconds.push_back(r["batch_norm_sync_seconds"].get<double>() / r["batch_norm_syncs"].get<double>());
       spdlog::info("round {}: {}: {:.1f} img/s", round + 1, name, rates[name].back());
     }
   }
@@ -211,18 +255,47 @@ void bench_dist(const DistBench& b) {
   std::printf("| 2 ranks x 1 thread, SyncBatchNorm | %.1f | %.2f |\n", synced, synced / one);
   std::printf("| 2 ranks x 1 thread, per-rank BatchNorm | %.1f | %.2f |\n", unsynced, unsynced / one);
   const double sync_cost = unsynced / synced - 1;
-  const int64_t bn_layers = batch_norm_layers(b.arch);
-  // Its extra time per SGD step, over the 2 small all-reduces (forward and backward) of every BatchNorm layer.
+  const auto [bn_layers, bn_channels] = batch_norm_layers(b.arch);
   const double sync_step_seconds = b.train_batch / synced - b.train_batch / unsynced;
-  const double sync_collective_us = 1e6 * sync_step_seconds / (2.0 * static_cast<double>(bn_layers));
-  std::printf("SyncBatchNorm costs %.1f%% of phase 2's time on 2 ranks here: %.0f ms per step, %.0f us per small "
-              "all-reduce (%lld layers, forward and backward)\n",
-              100 * sync_cost, 1e3 * sync_step_seconds, sync_collective_us, static_cast<long long>(bn_layers));
+  const double step_unsynced = b.train_batch / unsynced;
+  const auto [compute_synced, compute_plain] = batch_norm_compute_seconds(b, b.train_batch / 2, b.compute_repeats);
+  const double compute = compute_synced - compute_plain;
+  const double inside = median(sync_wait_seconds);
+  const double reductions = 2.0 * static_cast<double>(bn_layers) * inside;
+  std::printf("SyncBatchNorm costs %.1f%% of phase 2's time on 2 ranks here: %.1f ms per step of %.1f ms, of which\n",
+              100 * sync_cost, 1e3 * sync_step_seconds, 1e3 * step_unsynced);
+  std::printf("| part | ms per step | share of the step without it |\n|---|---:|---:|\n");
+  std::printf("| its compute: forward and backward of one rank's %d views, SyncBatchNorm's function with no "
+              "communication against BatchNorm2d (1 thread, median of %d) | %.1f | %.1f %% |\n",
+              b.train_batch / 2, b.compute_repeats, 1e3 * compute, 100 * compute / step_unsynced);
+  std::printf("| its %lld small all-reduces (%lld layers, forward and backward), %.0f us each inside phase 2: "
+              "latency and the wait for the other rank | %.1f | %.1f %% |\n",
+              static_cast<long long>(2 * bn_layers), static_cast<long long>(bn_layers), 1e6 * inside,
+              1e3 * reductions, 100 * reductions / step_unsynced);
+  std::printf("| the rest: the difference of the two measured runs beyond those parts | %.1f | %.1f %% |\n",
+              1e3 * (sync_step_seconds - compute - reductions),
+              100 * (sync_step_seconds - compute - reductions) / step_unsynced);
   out["phase2"] = {{"one_rank_two_threads", one},
                    {"two_ranks_sync_batchnorm", synced},
                    {"two_ranks_per_rank_batchnorm", unsynced},
                    {"sync_batchnorm_cost", sync_cost},
-                   {"sync_batchnorm_us_per_allreduce", sync_collective_us}};
+                   {"step_seconds_per_rank_batchnorm", step_unsynced},
+                   {"sync_batchnorm_step_seconds", sync_step_seconds},
+                   {"batch_norm_layers", bn_layers},
+                   {"sync_batchnorm_compute_seconds", compute},
+                   {"sync_batchnorm_us_per_allreduce", 1e6 * inside}};
+
+  // The latency those small all-reduces have alone, in a tight loop: the direct exchange over Gloo pairs in sync
+  // mode that World::all_reduce_sum uses for them (ProcessGroupGloo's ring took 300-400 us each here).
+  std::printf("all-reduce of SyncBatchNorm's 2C floats in a tight loop (direct exchange over Gloo pairs in sync "
+              "mode), 2 ranks on 127.0.0.1 (median of %d)\n",
+              b.small_repeats);
+  std::printf("| channels C | us |\n|---:|---:|\n");
+  for (const int64_t channels : {32, 96, 320, 1280}) {
+    const double seconds = allreduce_seconds(2 * channels, b.small_repeats);
+    std::printf("| %lld | %.0f |\n", static_cast<long long>(channels), 1e6 * seconds);
+    out["small_allreduce_us"][std::to_string(channels)] = 1e6 * seconds;
+  }
 
   // Seconds of one SGD step on a slice of the minibatch, relative to the whole minibatch (1 rank x 2 threads).
   const double whole_step = median(step_seconds["1 rank x 2 threads"]);
@@ -254,6 +327,9 @@ void bench_dist(const DistBench& b) {
     for (std::size_t n : stored) sgd_steps += epochs_all * std::ceil(static_cast<double>(n) / b.train_batch);
     const double bytes = 4.0 * static_cast<double>(parameter_count(b.arch, b.classes));
     const double bn_count = static_cast<double>(bn_layers);
+    // SyncBatchNorm's bytes per step and rank: 2C + 1 doubles forward, 2C floats backward, for every layer.
+    const double channels = static_cast<double>(bn_channels);
+    const double sync_bytes = 8.0 * (2.0 * channels + bn_count) + 4.0 * 2.0 * channels;
     const double latency = b.latency_us * 1e-6;
     std::printf("projection of %s (%s, %.0f SGD steps of %d views; 1 machine: %.2f h)\n", b.projection.string().c_str(),
                 p.value("scenario", "?").c_str(), sgd_steps, b.train_batch,
@@ -261,9 +337,9 @@ void bench_dist(const DistBench& b) {
     std::printf("model: N machines x 2 cores, 1 rank x 2 threads each; describe, phase-1 features, re-embedding "
                 "and test description split N ways; phase 2 per step = the measured step on a 1/N slice + a ring "
                 "all-reduce of the %.0f MB of gradients (2 (N-1)/N x bytes / bandwidth + 2 (N-1) x %.0f us) + "
-                "with SyncBatchNorm its %.0f small all-reduces each way (2 (N-1) x %.0f us each); the rest as on 1 "
-                "machine\n",
-                bytes / 1e6, b.latency_us, bn_count, b.latency_us);
+                "with SyncBatchNorm its %.0f small all-reduces each way, direct exchanges (%.0f us each + (N-1) x "
+                "their %.0f KB per step / bandwidth); the rest as on 1 machine\n",
+                bytes / 1e6, b.latency_us, bn_count, b.latency_us, sync_bytes / 1e3);
     std::printf("| machines | 1 Gbit/s h | 10 Gbit/s h | 1 Gbit/s h, SyncBatchNorm | 10 Gbit/s h, SyncBatchNorm |\n"
                 "|---:|---:|---:|---:|---:|\n");
     for (int machines : {1, 2, 4, 8}) {
@@ -279,7 +355,9 @@ void bench_dist(const DistBench& b) {
             const double ratio = slice_ratio.count(machines) ? slice_ratio[machines] : 1.0 / n;  // unmeasured: ideal
             const double allreduce =
                 machines == 1 ? 0.0 : 2 * (n - 1) / n * bytes / (gbit * 1e9 / 8) + 2 * (n - 1) * latency;
-            const double sync = machines == 1 || !synced_norm ? 0.0 : 2 * bn_count * 2 * (n - 1) * latency;
+            const double sync = machines == 1 || !synced_norm
+                                    ? 0.0
+                                    : 2 * bn_count * latency + (n - 1) * sync_bytes / (gbit * 1e9 / 8);
             total += seconds * ratio + sgd_steps * (allreduce + sync);
           } else {
             total += split ? seconds / n : seconds;
@@ -315,6 +393,13 @@ void add_dist_benchmark(CLI::App& bench) {
       ->check(count_within(1, 100))
       ->capture_default_str();
   command->add_option("--allreduce-repeats", b->allreduce_repeats, "timed all-reduces per network (median)")
+      ->check(count_within(1, 1000))
+      ->capture_default_str();
+  command->add_option("--small-repeats", b->small_repeats, "timed all-reduces of SyncBatchNorm's size (median)")
+      ->check(count_within(1, 100000))
+      ->capture_default_str();
+  command->add_option("--compute-repeats", b->compute_repeats,
+                      "timed forward and backward passes of SyncBatchNorm's compute against BatchNorm2d (median)")
       ->check(count_within(1, 1000))
       ->capture_default_str();
   command->add_option("--projection", b->projection,

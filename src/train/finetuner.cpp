@@ -20,12 +20,17 @@ torch::optim::SGD make_sgd(std::vector<at::Tensor> parameters, double lr, const 
                            torch::optim::SGDOptions(lr).momentum(config.momentum).weight_decay(config.weight_decay));
 }
 
-// Phase 2 on several ranks of `world` uses SyncBatchNorm while it lives, when `on` (train.sync_batchnorm).
+// Phase 2 on several ranks of `world` uses SyncBatchNorm while it lives, when `on` (train.sync_batchnorm), and
+// counts the time its reductions take (their latency and the wait for slower ranks) into `timings`.
 class BatchNormSync {
  public:
-  BatchNormSync(encoders::EncoderImpl& encoder, dist::World& world, bool on)
-      : encoder_(encoder), reducer_([&world](const at::Tensor& local) {
-          return dist::differentiable_sum(world, local, "BatchNorm statistics");
+  BatchNormSync(encoders::EncoderImpl& encoder, dist::World& world, bool on, FinetuneTimings& timings)
+      : encoder_(encoder), reducer_([&world, &timings](at::Tensor& statistics) {
+          const auto start = std::chrono::steady_clock::now();
+          std::vector<at::Tensor> tensors{statistics};
+          world.all_reduce_sum(tensors, "BatchNorm statistics");
+          timings.batch_norm_sync += seconds_since(start);
+          ++timings.batch_norm_syncs;
         }) {
     if (world.size() > 1 && on) encoder_.set_batch_norm_reducer(&reducer_);
   }
@@ -189,7 +194,7 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
   const auto start = std::chrono::steady_clock::now();
   encoder.train();
   dist::World& world = world_;
-  const BatchNormSync batch_norm_sync(encoder, world, config_.sync_batchnorm);
+  const BatchNormSync batch_norm_sync(encoder, world, config_.sync_batchnorm, timings_);
   torch::optim::SGD optimizer = make_sgd(encoder.parameters(), config_.all_lr, config_);
   const std::size_t total = static_cast<std::size_t>(inputs.size(0)) * config_.all_epochs;
   std::size_t done = 0;

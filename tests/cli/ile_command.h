@@ -107,6 +107,14 @@ inline pid_t child_with(pid_t parent, const std::string& entry) {
   return -1;
 }
 
+// The value of `name` in the environment process `pid` started with ("" when it has none).
+inline std::string environment_of(pid_t pid, const std::string& name) {
+  std::ifstream environment("/proc/" + std::to_string(pid) + "/environ", std::ios::binary);
+  for (std::string variable; std::getline(environment, variable, '\0');)
+    if (variable.rfind(name + "=", 0) == 0) return variable.substr(name.size() + 1);
+  return "";
+}
+
 // A small CNN run that finetunes after every batch (random flips, the random memory policy), so that every kind
 // of state is in play: 5 batches of Fashion-MNIST, MobileNetV2 at 32 px.
 inline const std::string kSmallFinetuningRun =

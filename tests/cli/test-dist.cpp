@@ -28,6 +28,7 @@ using ile::testing::read_json;
 using ile::testing::read_text;
 using ile::testing::run_ile;
 using ile::testing::child_with;
+using ile::testing::environment_of;
 using ile::testing::start_ile;
 using ile::TempDir;
 
@@ -233,7 +234,7 @@ class VggRun : public ::testing::Test {
   static inline const std::string kVggRun =
       "run --data.train_per_class 10 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
       " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 5 --memory.policy random"
-      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --train.sync_batchnorm true --quiet";
+      " --train.head_epochs 1 --train.all_epochs 2 --train.augment true --quiet";
   static inline TempDir* dir_ = nullptr;
 };
 
@@ -297,6 +298,12 @@ TEST_F(VggRun, ALaunchRestartsTheWorldWhenARankIsKilledAndEndsWithTheSameNumbers
   })) << read_text(log);
   const pid_t rank1 = child_with(launcher, "RANK=1");
   ASSERT_GT(rank1, 0);
+  // Rank 1 may reach phase 2 a moment after rank 0: kill it once its own position says so.
+  const fs::path position = environment_of(rank1, "ILE_LAUNCH_POSITION_FILE");
+  ASSERT_FALSE(position.empty());
+  ASSERT_TRUE(wait_for_log(position, [](const std::string& text) {
+    return text.find("phase 2 of step 2/2") != std::string::npos;
+  })) << read_text(position);
   kill(-rank1, SIGKILL);  // the rank's process group, as a dead host takes everything
   const std::optional<int> status = wait_for(launcher, std::chrono::seconds(600));
   ASSERT_TRUE(status.has_value()) << read_text(log);
@@ -348,7 +355,7 @@ TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKeys) {
   const int port = free_port();
   const std::string run = kRun + " --dist.timeout 60 --output.dir " + dir.path().string();
   const pid_t rank0 = start_ile(run, dir.path() / "rank0.log", rank_environment(0, port));
-  std::string other = run + " --train.sync_batchnorm true";
+  std::string other = run + " --train.sync_batchnorm false";
   other.replace(other.find("--memory.cap 10"), 15, "--memory.cap 9");
   const pid_t rank1 = start_ile(other, dir.path() / "rank1.log", rank_environment(1, port));
   for (const pid_t pid : {rank0, rank1}) {
@@ -360,7 +367,7 @@ TEST(DataParallel, ARankWithAnotherConfigIsRefusedOnEveryRankNamingTheKeys) {
     const std::string text = read_text(dir.path() / log);
     EXPECT_NE(text.find("rank 1:"), std::string::npos) << text;
     EXPECT_NE(text.find("memory.cap: 10 -> 9"), std::string::npos) << text;
-    EXPECT_NE(text.find("train.sync_batchnorm: false -> true"), std::string::npos) << text;
+    EXPECT_NE(text.find("train.sync_batchnorm: true -> false"), std::string::npos) << text;
   }
   EXPECT_FALSE(fs::exists(dir.path() / "results.json"));
 }
@@ -378,6 +385,58 @@ TEST(DataParallel, ATwoRankRunWhoseLastMinibatchIsSmallStaysFinite) {
                                (dir.path() / "run").string());
   ASSERT_EQ(command.status, 0) << command.output;
   EXPECT_EQ(read_json(dir.path() / "run" / "results.json")["steps"].size(), 2u);
+}
+
+// How far `other`'s encoder is from `reference`'s, relative to how far `reference` moved from `start` in training:
+// the root of the summed squared differences of every floating-point tensor but the head's, over the same sum of
+// the training update.
+double difference_relative_to_update(const fs::path& reference, const fs::path& other, const fs::path& start) {
+  const ile::io::Checkpoint x = ile::io::read_checkpoint(reference), y = ile::io::read_checkpoint(other),
+                            x0 = ile::io::read_checkpoint(start);
+  EXPECT_EQ(x.encoder_tensors.size(), y.encoder_tensors.size());
+  EXPECT_EQ(x.encoder_tensors.size(), x0.encoder_tensors.size());
+  double difference = 0, update = 0;
+  for (std::size_t i = 0; i < x.encoder_tensors.size(); ++i) {
+    const auto& [name, p] = x.encoder_tensors[i];
+    if (!p.is_floating_point() || name.rfind("classifier", 0) == 0) continue;
+    difference += (y.encoder_tensors[i].second - p).pow(2).sum().item<double>();
+    update += (p - x0.encoder_tensors[i].second).pow(2).sum().item<double>();
+  }
+  return std::sqrt(difference / update);
+}
+
+// MobileNetV2 at 64 px with the default settings (SyncBatchNorm on): 2 ranks x 1 thread train as 1 rank x 1 thread,
+// compared after the first phase-2 epoch (one SGD step on a 55-view batch, uneven slices of 28 and 27). A randomly
+// initialised network with BatchNorm in training turns float rounding into large differences at once: 1 rank on
+// 2 threads instead of 1 already moves the encoder by about 3e-4 of that step's update (more after a head epoch or
+// a second step). That is the yardstick: 2 ranks differ from 1 rank no more than 2 threads do (with a margin of 3),
+// and per-rank BatchNorm, another computation, differs far more (it measured about 0.1).
+TEST(DataParallel, MobileNetV2OnTwoRanksTrainsItsFirstEpochAsOneRankByDefault) {
+  TempDir dir("ile-test-dist");
+  const std::string run = "run --data.train_per_class 11 --data.test_per_class 5 --data.classes_per_batch 5"
+                          " --descriptor.kind mobilenet_v2 --encoder.input_size 64 --memory.cap 11"
+                          " --train.head_epochs 0 --train.all_epochs 1 --train.batch_size 64 --checkpoint.every 1"
+                          " --checkpoint.keep 2 --quiet";
+  const std::string launch = "launch --nproc 2 --threads-per-rank 1 -- " + ile::testing::ile_binary() + " ";
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"start", run + " --learner.variant inc+d --run.threads 1"},  // the same initial encoder, not trained
+      {"one", run + " --learner.variant inc+d+r --run.threads 1"},
+      {"threads", run + " --learner.variant inc+d+r --run.threads 2"},
+      {"two", launch + run + " --learner.variant inc+d+r"},
+      {"per_rank", launch + run + " --learner.variant inc+d+r --train.sync_batchnorm false"}};
+  for (const auto& [name, command] : runs) {
+    const auto ran = run_ile(command + " --output.dir " + (dir.path() / name).string());
+    ASSERT_EQ(ran.status, 0) << name << ": " << ran.output;
+  }
+  const auto first_step = [&](const std::string& name) { return dir.path() / name / "checkpoints" / "step-000001.h5"; };
+  const double threads = difference_relative_to_update(first_step("one"), first_step("threads"), first_step("start"));
+  const double two = difference_relative_to_update(first_step("one"), first_step("two"), first_step("start"));
+  const double per_rank = difference_relative_to_update(first_step("one"), first_step("per_rank"), first_step("start"));
+  std::printf("difference from 1 rank x 1 thread, relative to its update: 2 threads %.2g, 2 ranks %.2g, 2 ranks with "
+              "per-rank BatchNorm %.2g\n", threads, two, per_rank);
+  EXPECT_LT(threads, 1e-2) << "the yardstick itself";
+  EXPECT_LT(two, 3 * threads);
+  EXPECT_GT(per_rank, 30 * threads);
 }
 
 // A small ablation; its +r jobs take a few seconds on one thread with `kAblationEpochs`.

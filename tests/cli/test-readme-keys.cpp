@@ -24,7 +24,7 @@ TEST(ReadmeKeyTable, IsWhatTheKeyListSays) {
   const auto generated = run_ile("run --help-keys markdown", "", "/dev/null");
   ASSERT_EQ(generated.status, 0) << generated.output;
   EXPECT_EQ(table, generated.output) << "README.md's key table is stale: run scripts/readme_keys.sh";
-  EXPECT_NE(table.find("| `train.sync_batchnorm` | false | true, false | results |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| `train.sync_batchnorm` | true | true, false | results |"), std::string::npos) << table;
   EXPECT_NE(table.find("| `run.seed` | 0 | [0, 4294967295] | results (a seed) |"), std::string::npos) << table;
 }
 

@@ -117,11 +117,23 @@ TEST(World, GradientsOfParametersWithoutOneCountAsZeros) {
 }
 
 // Each rank normalises its slice with the whole minibatch's statistics, and the gradients that reach each slice
-// are those of BatchNorm2d over the whole minibatch (uneven slices: 4 and 3 views).
-TEST(World, SyncBatchNormOverTwoRanksTrainsAsBatchNorm2dOnTheWholeMinibatch) {
+// are those of BatchNorm2d over the whole minibatch: outputs, input, weight and bias gradients and running
+// statistics, on uneven slices and in channels_last. The test also runs on ATen's and oneDNN's AVX2 kernels.
+struct SyncBatchNormCase {
+  int ranks;
+  int64_t views;
+  bool channels_last;
+};
+
+class SyncBatchNorm : public ::testing::TestWithParam<SyncBatchNormCase> {};
+
+TEST_P(SyncBatchNorm, OverRanksTrainsAsBatchNorm2dOnTheWholeMinibatch) {
+  const SyncBatchNormCase c = GetParam();
+  const auto format = c.channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
   torch::manual_seed(5);
-  const at::Tensor input = torch::randn({7, 4, 5, 5}) * 2 + 1, upstream = torch::randn({7, 4, 5, 5});
-  torch::nn::BatchNorm2d plain(4);
+  const at::Tensor input = (torch::randn({c.views, 6, 5, 5}) * 2 + 1).contiguous(format);
+  const at::Tensor upstream = torch::randn({c.views, 6, 5, 5});
+  torch::nn::BatchNorm2d plain(6);
   {
     torch::NoGradGuard no_grad;
     plain->weight.uniform_(0.5, 1.5);
@@ -131,20 +143,22 @@ TEST(World, SyncBatchNormOverTwoRanksTrainsAsBatchNorm2dOnTheWholeMinibatch) {
   const at::Tensor expected = plain(whole);
   (expected * upstream).sum().backward();
 
-  const auto errors = on_ranks(2, [&](World& world) {
-    ile::encoders::SyncableBatchNorm2d synced(4);
+  const auto errors = on_ranks(c.ranks, [&](World& world) {
+    ile::encoders::SyncableBatchNorm2d synced(6);
     {
       torch::NoGradGuard no_grad;
       synced->weight.copy_(plain->weight);
       synced->bias.copy_(plain->bias);
     }
-    const ile::encoders::StatisticsReducer reducer = [&](const at::Tensor& local) {
-      return ile::dist::differentiable_sum(world, local, "test statistics");
+    const ile::encoders::StatisticsReducer reducer = [&](at::Tensor& statistics) {
+      std::vector<at::Tensor> tensors{statistics};
+      world.all_reduce_sum(tensors, "test statistics");
     };
     synced->set_reducer(&reducer);
-    const auto [begin, end] = ile::dist::shard(7, world.rank(), 2);
-    const at::Tensor x = input.slice(0, begin, end).clone().requires_grad_();
+    const auto [begin, end] = ile::dist::shard(c.views, world.rank(), world.size());
+    const at::Tensor x = input.slice(0, begin, end).contiguous(format).requires_grad_();
     const at::Tensor y = synced(x);
+    EXPECT_TRUE(y.is_contiguous(format));
     EXPECT_TRUE(torch::allclose(y, expected.slice(0, begin, end), 1e-5, 1e-5));
     (y * upstream.slice(0, begin, end)).sum().backward();
     EXPECT_TRUE(torch::allclose(x.grad(), whole.grad().slice(0, begin, end), 1e-4, 1e-5))
@@ -155,9 +169,14 @@ TEST(World, SyncBatchNormOverTwoRanksTrainsAsBatchNorm2dOnTheWholeMinibatch) {
     EXPECT_TRUE(torch::allclose(summed[1], plain->bias.grad(), 1e-4, 1e-4));
     EXPECT_TRUE(torch::allclose(synced->running_mean, plain->running_mean, 1e-5, 1e-6));
     EXPECT_TRUE(torch::allclose(synced->running_var, plain->running_var, 1e-5, 1e-6));
+    EXPECT_EQ(synced->num_batches_tracked.item<int64_t>(), 1);
   });
   for (const std::string& error : errors) EXPECT_EQ(error, "");
 }
+
+INSTANTIATE_TEST_SUITE_P(World, SyncBatchNorm,
+                         ::testing::Values(SyncBatchNormCase{2, 7, false}, SyncBatchNormCase{2, 7, true},
+                                           SyncBatchNormCase{3, 11, false}, SyncBatchNormCase{3, 10, true}));
 
 // What connect() throws, and how long it took.
 std::pair<std::string, double> failed_join(const WorldConfig& config) {
@@ -280,6 +299,46 @@ TEST(World, ACollectiveAPeerNeverEntersFailsWithinTheTimeoutNamingIt) {
   EXPECT_NE(errors[0].find("dist: all_reduce of phase-2 gradients failed on rank 0 of 2"), std::string::npos)
       << errors[0];
   EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(30));
+}
+
+// The direct exchange that sums small tensors checks that every rank sent as many bytes as it did.
+TEST(World, RanksThatSumSmallTensorsOfDifferentSizesFailNamingBoth) {
+  const auto errors = on_ranks(2, [](World& world) {
+    std::vector<at::Tensor> tensors{torch::ones({world.rank() == 0 ? 8 : 16})};
+    world.all_reduce_sum(tensors, "BatchNorm statistics");
+  }, 10);
+  EXPECT_NE(errors[0].find("dist: all_reduce of BatchNorm statistics failed on rank 0 of 2"), std::string::npos)
+      << errors[0];
+  EXPECT_NE(errors[0].find("rank 1 sent 64 bytes where this rank sent 32: the ranks do not run the same collectives"), std::string::npos) << errors[0];
+  EXPECT_NE(errors[1].find("rank 0 sent 32 bytes where this rank sent 64"), std::string::npos) << errors[1];
+}
+
+// A peer that leaves during the direct exchange (its connections close) fails the rank at once, naming it, well
+// before the timeout.
+TEST(World, APeerThatLeavesDuringASmallAllReduceIsNamedBeforeTheTimeout) {
+  const auto start = std::chrono::steady_clock::now();
+  const auto errors = on_ranks(2, [](World& world) {
+    if (world.rank() == 1) return;  // its world closes its connections
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    std::vector<at::Tensor> tensors{torch::ones({8})};
+    world.all_reduce_sum(tensors, "BatchNorm statistics");
+  }, 60);
+  EXPECT_NE(errors[0].find("dist: all_reduce of BatchNorm statistics failed on rank 0 of 2: rank 1 stopped"),
+            std::string::npos)
+      << errors[0];
+  EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(20));
+}
+
+// An exception in one of Gloo's own threads (its transport's, when ranks send a large collective of different
+// sizes) ends the rank with the named error and exit status 1 instead of an abort.
+TEST(WorldDeathTest, AGlooThreadThatFailsEndsTheRankNamingTheCollectiveNotByASignal) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_EXIT(on_ranks(2, [](World& world) {
+                std::vector<at::Tensor> tensors{torch::ones({world.rank() == 0 ? 100000 : 1000000})};
+                world.all_reduce_sum(tensors, "mismatched gradients");
+              }, 10),
+              ::testing::ExitedWithCode(1),
+              "dist: all_reduce of mismatched gradients failed on rank [01] of 2: a Gloo or store thread stopped");
 }
 
 // torchrun's agent store: the launcher serves it, every rank (rank 0 too) is a client, and an attempt's keys sit

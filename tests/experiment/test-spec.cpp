@@ -225,17 +225,21 @@ TEST(ConfigDifferences, CompareWhatTheKeyListSaysChangesResults) {
   EXPECT_EQ(config_differences(stored, nlohmann::json(repeated), Compared::between_ranks),
             (std::vector<std::string>{"train.seed: 0 -> 1", "run.seed: 0 -> 1", "dist.mode: \"data\" -> \"jobs\""}));
 
-  // SyncBatchNorm changes results: a training key now, dist.sync_batchnorm before, off where not recorded.
-  ExperimentSpec synced = spec;
-  synced.train.finetune.sync_batchnorm = true;
-  EXPECT_EQ(config_differences(stored, nlohmann::json(synced), Compared::between_ranks),
-            (std::vector<std::string>{"train.sync_batchnorm: false -> true"}));
+  // SyncBatchNorm changes results: a training key now, on by default, dist.sync_batchnorm before, off where
+  // not recorded (it was off by default then).
+  EXPECT_TRUE(spec.train.finetune.sync_batchnorm);
+  ExperimentSpec unsynced = spec;
+  unsynced.train.finetune.sync_batchnorm = false;
+  EXPECT_EQ(config_differences(stored, nlohmann::json(unsynced), Compared::between_ranks),
+            (std::vector<std::string>{"train.sync_batchnorm: true -> false"}));
   nlohmann::json earlier = stored;
   earlier["train"].erase("sync_batchnorm");
-  EXPECT_TRUE(config_differences(earlier, stored, Compared::results).empty()) << "not recorded: it was off";
-  earlier["dist"]["sync_batchnorm"] = true;
   EXPECT_EQ(config_differences(earlier, stored, Compared::results),
-            (std::vector<std::string>{"train.sync_batchnorm: true -> false"}));
+            (std::vector<std::string>{"train.sync_batchnorm: false -> true"}))
+      << "not recorded: it was off";
+  EXPECT_TRUE(config_differences(earlier, nlohmann::json(unsynced), Compared::results).empty());
+  earlier["dist"]["sync_batchnorm"] = true;
+  EXPECT_TRUE(config_differences(earlier, stored, Compared::results).empty());
   ExperimentSpec read;
   ile::experiment::from_json(earlier, read);
   EXPECT_TRUE(read.train.finetune.sync_batchnorm);

@@ -52,6 +52,7 @@ find_package(spdlog REQUIRED)
 find_package(Torch REQUIRED)
 find_path(DNNL_INCLUDE_DIR dnnl.hpp REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)
+find_library(GLOO_LIBRARY gloo REQUIRED)  # libile_dist.a's small sums call Gloo's pairs directly
 # libile_memory.a is built with g++'s -fopenmp: its GOMP_* calls need GCC's libgomp (clang's OpenMP is libomp).
 find_library(GOMP_LIBRARY NAMES gomp libgomp.so.1 REQUIRED
              PATHS /usr/lib/gcc/x86_64-linux-gnu/12 /usr/lib/x86_64-linux-gnu)
@@ -72,7 +73,7 @@ set(ILE_SANITIZERS -fsanitize=address,undefined -fno-sanitize-recover=undefined 
 # What the data stage's sources need, and what the stages above need on top.
 set(ILE_DATA_DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5 OpenSSL::Crypto)
 set(ILE_ALL_DEPS ${ILE_DATA_DEPS} opencv_features2d opencv_objdetect Eigen3::Eigen ${BLAS_LIBRARIES} ${GOMP_LIBRARY}
-    ${TORCH_LIBRARIES} ${DNNL_LIBRARY} nlohmann_json::nlohmann_json CLI11::CLI11 spdlog::spdlog)
+    ${TORCH_LIBRARIES} ${GLOO_LIBRARY} ${DNNL_LIBRARY} nlohmann_json::nlohmann_json CLI11::CLI11 spdlog::spdlog)
 
 # ile_fuzz_target(NAME SOURCES <ILE sources under test> STAGES <archives> DEPS <packages> [DEFINITIONS ...])
 # builds fuzz-NAME from fuzz-NAME.cpp.

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <cstdio>
 #include <string>
 #include <thread>
@@ -31,8 +32,8 @@ std::string one_decimal(double value) {
 TEST(BenchDist, AllReducesEachNetworksGradientsAndTablesItsJson) {
   TempDir dir("ile-test-bench-dist");
   const fs::path out = dir.path() / "dist.json";
-  const auto command = run_ile("bench dist --size 32 --views 32 --epochs 1 --repeats 1 --allreduce-repeats 1 --out " +
-                               out.string());
+  const auto command = run_ile("bench dist --size 32 --views 32 --epochs 1 --repeats 1 --allreduce-repeats 1"
+                               " --small-repeats 5 --compute-repeats 1 --out " + out.string());
   ASSERT_EQ(command.status, 0) << command.output;
   const nlohmann::json figures = read_json(out);
   EXPECT_EQ(figures["bench"], "dist");
@@ -62,6 +63,16 @@ TEST(BenchDist, AllReducesEachNetworksGradientsAndTablesItsJson) {
             std::string::npos)
       << command.output;
   EXPECT_NE(command.output.find("| views per rank and step |"), std::string::npos) << command.output;
+  // SyncBatchNorm's cost broken down: the small all-reduces inside phase 2 were timed (every layer, both ways),
+  // and alone in a tight loop for each channel count.
+  EXPECT_GT(phase2["sync_batchnorm_us_per_allreduce"].get<double>(), 0);
+  EXPECT_NE(command.output.find("| its 104 small all-reduces (52 layers, forward and backward), " +
+                                std::to_string(static_cast<int>(std::lround(phase2["sync_batchnorm_us_per_allreduce"].get<double>()))) +
+                                " us each inside phase 2"),
+            std::string::npos)
+      << command.output;
+  for (const char* channels : {"32", "96", "320", "1280"})
+    EXPECT_GT(figures["small_allreduce_us"][channels].get<double>(), 0) << channels;
 }
 
 // Every load and subject measured, each subject's threads as its policy says (a fixed count is kept, `auto`

@@ -87,8 +87,4 @@ at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count
 // collective per bucket, as DDP's default); a parameter without a gradient on this rank counts as zeros.
 void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameters);
 
-// `local` summed over the ranks of `world`, differentiably: the backward sums the gradients over ranks too
-// (SyncBatchNorm's statistics). Every rank must call it, and its backward, in the same order.
-at::Tensor differentiable_sum(World& world, const at::Tensor& local, const std::string& what);
-
 }  // namespace ile::dist

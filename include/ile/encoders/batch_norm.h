@@ -7,13 +7,15 @@
 
 namespace ile::encoders {
 
-// Sums a tensor over the ranks that share a minibatch, differentiably (its backward sums the gradients too).
-using StatisticsReducer = std::function<torch::Tensor(const torch::Tensor&)>;
+// Sums a small tensor of per-channel statistics over the ranks that share a minibatch, in place; every rank
+// calls it in the same order (one call per layer in forward, one in backward).
+using StatisticsReducer = std::function<void(torch::Tensor&)>;
 
 // torch::nn::BatchNorm2d's computation, parameters, buffers and names (affine, tracking running statistics,
 // momentum 0.1, eps 1e-5, as torchvision builds it), which in training, while a reducer is set, normalises with
 // the statistics of the whole minibatch that ranks split: SyncBatchNorm. Per-rank statistics would make a run's
-// results depend on the number of ranks. Without a reducer it computes exactly what BatchNorm2d computes.
+// results depend on the number of ranks. Without a reducer it computes exactly what BatchNorm2d computes; with
+// one, forward and backward each run LibTorch's fused batch-norm kernels and one reduction of 2C+1 or 2C values.
 class SyncableBatchNorm2dImpl : public torch::nn::Cloneable<SyncableBatchNorm2dImpl> {
  public:
   explicit SyncableBatchNorm2dImpl(int64_t features);

@@ -218,7 +218,8 @@ void for_each_key(Spec& s, Visit&& visit) {
   visit(Key{"train", "augment", "random horizontal flips in phase 2"}, f.augment);
   visit(Key{"train", "sync_batchnorm",
             "on several ranks, phase 2 normalises with the BatchNorm statistics of the whole minibatch, as one rank "
-            "would (SyncBatchNorm; costly here, see `ile bench dist`); false: each rank with its slice's"}
+            "would (SyncBatchNorm; its cost: `ile bench dist`); false: each rank with its slice's, so that results "
+            "depend on the number of ranks"}
             .recorded_since("false", "dist.sync_batchnorm"),
         f.sync_batchnorm);
   visit(Key{"memory", "cap", "clusters kept per label, S, for the +d variants (0 = unlimited)", {0, 1e7}},

@@ -29,7 +29,8 @@ bool flush_denormals();
 // main, and the C library's environment is not set up before that either: call `bound_openmp_spinning` with the
 // process's argv and envp from the executable's .preinit_array, which runs before every library's constructor
 // (src/main.cpp does). Unless GOMP_SPINCOUNT or OMP_WAIT_POLICY is in envp already (the user's choice), it starts
-// the executable again with GOMP_SPINCOUNT set (an exec before any constructor ran: about 20 ms); if exec fails
+// the executable again with GOMP_SPINCOUNT set (an exec before any constructor ran, but after the loader mapped
+// LibTorch: about 0.2 s per start, measured on `ile --version`); if exec fails
 // the process goes on under libgomp's default. `restore_openmp_environment`, called in main, takes ILE's setting
 // out of the environment again, so that the programs ILE starts (PyTorch's side of a benchmark) keep their own.
 inline constexpr long kSpinCount = 2000;

@@ -28,9 +28,8 @@ struct FinetuneConfig {
   std::uint64_t seed = 0;  // minibatch order (and flips with augment)
   bool augment = false;    // random horizontal flips in phase 2
   // On several ranks, phase 2 normalises with the BatchNorm statistics of the whole minibatch (SyncBatchNorm),
-  // as one rank would; off, each rank with its slice's. Off by default: `ile bench dist` measured it costing
-  // 89 % of phase 2's time on 2 ranks here (README).
-  bool sync_batchnorm = false;
+  // as one rank would, so that N ranks run the 1-rank experiment; off, each rank with its slice's.
+  bool sync_batchnorm = true;
 };
 
 // The fewest views a BatchNorm layer normalises over in training, on any number of ranks. Over two views every
@@ -53,6 +52,10 @@ struct FinetuneTimings {
   double features = 0;    // phase 1: the frozen backbone's features, once
   double head = 0;        // phase 1 epochs
   double all = 0;         // phase 2 epochs
+  // Of phase 2 on several ranks: the BatchNorm statistics' reductions (SyncBatchNorm), each a small all-reduce
+  // whose time is its latency plus the wait for the slowest rank.
+  double batch_norm_sync = 0;
+  int64_t batch_norm_syncs = 0;
 };
 
 // What an update reports while it runs: phase 1's frozen features (views), its head epochs and phase 2
