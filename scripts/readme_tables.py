@@ -172,9 +172,11 @@ def data_parallel(runs):
              f"{100 * compute / step:.1f} |",
              f"| its {2 * phase2['batch_norm_layers']} small all-reduces, {each:.0f} µs each inside phase 2 (latency and "
              f"the wait for the other rank) | {1e3 * reductions:.1f} | {100 * reductions / step:.1f} |",
-             f"| the rest (run-to-run difference) | {1e3 * rest:.1f} | {100 * rest / step:.1f} |",
+             f"| the rest: below zero when the small all-reduces waited for a rank that per-rank BatchNorm waits for "
+             f"at the gradient all-reduce instead | {1e3 * rest:.1f} | {100 * rest / step:.1f} |",
              "", "| BatchNorm channels C | all-reduce of 2C floats alone, µs |", "|---:|---:|"]
-    rows += [f"| {channels} | {us:.0f} |" for channels, us in dist["small_allreduce_us"].items()]
+    rows += [f"| {channels} | {us:.0f} |"
+             for channels, us in sorted(dist["small_allreduce_us"].items(), key=lambda item: int(item[0]))]
     rows += ["", "| machines | 1 Gbit/s h | 10 Gbit/s h | 1 Gbit/s h, SyncBatchNorm | 10 Gbit/s h, SyncBatchNorm |",
              "|---:|---:|---:|---:|---:|"]
     for machines, hours in dist["projection"].items():

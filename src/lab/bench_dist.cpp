@@ -272,7 +272,8 @@ void bench_dist(const DistBench& b) {
               "latency and the wait for the other rank | %.1f | %.1f %% |\n",
               static_cast<long long>(2 * bn_layers), static_cast<long long>(bn_layers), 1e6 * inside,
               1e3 * reductions, 100 * reductions / step_unsynced);
-  std::printf("| the rest: the difference of the two measured runs beyond those parts | %.1f | %.1f %% |\n",
+  std::printf("| the rest: below zero when the small all-reduces waited for a rank that per-rank BatchNorm waits "
+              "for at the gradient all-reduce instead | %.1f | %.1f %% |\n",
               1e3 * (sync_step_seconds - compute - reductions),
               100 * (sync_step_seconds - compute - reductions) / step_unsynced);
   out["phase2"] = {{"one_rank_two_threads", one},
