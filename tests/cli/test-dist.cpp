@@ -231,6 +231,21 @@ class VggRun : public ::testing::Test {
                      log, environment);
   }
 
+  // The launcher of start_restartable_run, after one of its ranks was killed: it restarts once for `cause`, the
+  // restart resumes from step 1's checkpoint, and the run ends with the reference's numbers on 2 ranks.
+  static void expect_one_restart(pid_t launcher, const fs::path& log, const fs::path& out, const std::string& cause) {
+    const std::optional<int> status = wait_for(launcher, std::chrono::seconds(600));
+    ASSERT_TRUE(status.has_value()) << read_text(log);
+    const std::string text = read_text(log);
+    EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << text;
+    EXPECT_NE(text.find("launch: restart 1/1: " + cause), std::string::npos) << text;
+    EXPECT_EQ(text.find("restart 2/"), std::string::npos) << text;
+    EXPECT_NE(text.find("step-000001.h5 after 1 batches"), std::string::npos) << text;  // resumed, not started over
+    EXPECT_NE(text.find("after 1 restart(s)"), std::string::npos) << text;
+    EXPECT_EQ(read_json(out / "results.json")["runtime"]["ranks"], 2);
+    expect_reference_numbers(out);
+  }
+
   static inline const std::string kVggRun =
       "run --data.train_per_class 10 --data.test_per_class 10 --data.classes_per_batch 5 --descriptor.kind vgg16"
       " --encoder.input_size 32 --learner.variant inc+d+r --memory.cap 5 --memory.policy random"
@@ -305,17 +320,7 @@ TEST_F(VggRun, ALaunchRestartsTheWorldWhenARankIsKilledAndEndsWithTheSameNumbers
     return text.find("phase 2 of step 2/2") != std::string::npos;
   })) << read_text(position);
   kill(-rank1, SIGKILL);  // the rank's process group, as a dead host takes everything
-  const std::optional<int> status = wait_for(launcher, std::chrono::seconds(600));
-  ASSERT_TRUE(status.has_value()) << read_text(log);
-  const std::string text = read_text(log);
-  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << text;
-  EXPECT_NE(text.find("launch: restart 1/1: rank 1 killed by signal 9 (SIGKILL) in phase 2 of step 2/2"),
-            std::string::npos) << text;
-  EXPECT_EQ(text.find("restart 2/"), std::string::npos) << text;
-  EXPECT_NE(text.find("step-000001.h5 after 1 batches"), std::string::npos) << text;  // resumed, not started over
-  EXPECT_NE(text.find("after 1 restart(s)"), std::string::npos) << text;
-  EXPECT_EQ(read_json(out / "results.json")["runtime"]["ranks"], 2);
-  expect_reference_numbers(out);
+  expect_one_restart(launcher, log, out, "rank 1 killed by signal 9 (SIGKILL) in phase 2 of step 2/2");
 }
 
 // Killed while rank 0 writes step 2's checkpoint: checkpoints are written whole under a temporary name and
@@ -339,14 +344,7 @@ TEST_F(VggRun, ALaunchKilledDuringACheckpointWriteResumesFromTheCheckpointBefore
   const pid_t rank0 = child_with(launcher, "RANK=0");
   ASSERT_GT(rank0, 0);
   kill(-rank0, SIGKILL);
-  const std::optional<int> status = wait_for(launcher, std::chrono::seconds(600));
-  ASSERT_TRUE(status.has_value()) << read_text(log);
-  const std::string text = read_text(log);
-  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << text;
-  EXPECT_NE(text.find("launch: restart 1/1: rank 0 killed by signal 9 (SIGKILL) in the checkpoint of step 2/2"),
-            std::string::npos) << text;
-  EXPECT_NE(text.find("step-000001.h5 after 1 batches"), std::string::npos) << text;
-  expect_reference_numbers(out);
+  expect_one_restart(launcher, log, out, "rank 0 killed by signal 9 (SIGKILL) in the checkpoint of step 2/2");
 }
 
 // Also the BatchNorm setting, a training key: two ranks that differed only in it used to abort in Gloo.
