@@ -68,12 +68,19 @@ void unflatten_into(const at::Tensor& flat, std::vector<at::Tensor>& tensors) {
   }
 }
 
+struct Done final : PendingCollective {
+  void wait() override {}
+};
+
 class SoloWorld final : public World {
  public:
   SoloWorld() : World(WorldConfig{}) {}
   int rank() const override { return 0; }
   int size() const override { return 1; }
   void all_reduce_sum(std::vector<at::Tensor>&, const std::string&) override {}
+  std::unique_ptr<PendingCollective> start_all_reduce_sum(at::Tensor, const std::string&) override {
+    return std::make_unique<Done>();
+  }
   void all_reduce_max(at::Tensor&, const std::string&) override {}
   void broadcast_from_root(std::vector<at::Tensor>&, const std::string&) override {}
   at::Tensor all_gather_rows(const at::Tensor& part, const std::vector<int64_t>&, const std::string&) override {
@@ -312,6 +319,20 @@ class GlooWorld final : public World {
     });
   }
 
+  std::unique_ptr<PendingCollective> start_all_reduce_sum(at::Tensor flat, const std::string& what) override {
+    const std::string collective = "all_reduce of " + what;
+    if (DirectSums::fits(flat)) {  // small: done at once by this thread
+      run(collective, [&] { direct_sums_->sum(flat); });
+      return std::make_unique<Done>();
+    }
+    c10::intrusive_ptr<c10d::Work> work;
+    run(collective, [&] {
+      std::vector<at::Tensor> one{flat};
+      work = group_->allreduce(one);
+    });
+    return std::make_unique<Started>(*this, collective, std::move(work));
+  }
+
   void all_reduce_max(at::Tensor& tensor, const std::string& what) override {
     run("all_reduce (max) of " + what, [&] {
       std::vector<at::Tensor> one{tensor};
@@ -363,6 +384,21 @@ class GlooWorld final : public World {
   }
 
  private:
+  // A collective ProcessGroupGloo's thread runs: its failure is named as the blocking call's is.
+  class Started final : public PendingCollective {
+   public:
+    Started(GlooWorld& world, std::string what, c10::intrusive_ptr<c10d::Work> work)
+        : world_(world), what_(std::move(what)), work_(std::move(work)) {}
+    void wait() override {
+      world_.run(what_, [this] { work_->wait(); });
+    }
+
+   private:
+    GlooWorld& world_;
+    std::string what_;
+    c10::intrusive_ptr<c10d::Work> work_;
+  };
+
   template <typename Body>
   void run(const std::string& what, Body body) {
     Activity& a = activity();
@@ -504,25 +540,104 @@ at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count
   return world.all_gather_rows(part, rows, what);
 }
 
-void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameters) {
+GradientReducer::GradientReducer(World& world, const std::vector<at::Tensor>& parameters, bool overlap)
+    : world_(world) {
   if (world.size() == 1) return;
-  constexpr int64_t kBucketBytes = 25 << 20;
-  std::vector<at::Tensor> bucket;
   int64_t bytes = 0;
-  const auto reduce = [&] {
-    world.all_reduce_sum(bucket, "gradients");
-    bucket.clear();
-    bytes = 0;
-  };
-  for (at::Tensor parameter : parameters) {
-    if (!parameter.requires_grad()) continue;
-    at::Tensor& grad = parameter.mutable_grad();
-    if (!grad.defined()) grad = at::zeros_like(parameter);
-    bucket.push_back(grad);
-    bytes += grad.numel() * static_cast<int64_t>(grad.element_size());
-    if (bytes >= kBucketBytes) reduce();
+  for (auto p = parameters.rbegin(); p != parameters.rend(); ++p) {
+    if (!p->requires_grad()) continue;
+    const int64_t cap = buckets_.size() <= 1 ? kFirstBucketBytes : kGradientBucketBytes;
+    if (buckets_.empty() || bytes >= cap) {
+      buckets_.emplace_back();
+      bytes = 0;
+    }
+    Bucket& bucket = buckets_.back();
+    bucket.offsets.push_back(bucket.parameters.empty() ? 0 : bucket.offsets.back() + bucket.parameters.back().numel());
+    bucket.parameters.push_back(*p);
+    bytes += p->numel() * static_cast<int64_t>(p->element_size());
   }
-  if (!bucket.empty()) reduce();
+  for (std::size_t b = 0; b < buckets_.size(); ++b) {
+    Bucket& bucket = buckets_[b];
+    bucket.flat = at::empty({bucket.offsets.back() + bucket.parameters.back().numel()}, bucket.parameters[0].options()
+                                                                                            .requires_grad(false));
+    bucket.has.assign(bucket.parameters.size(), false);
+    if (!overlap) continue;
+    // CPU backward runs the hooks on the thread that called it, one at a time.
+    for (std::size_t i = 0; i < bucket.parameters.size(); ++i)
+      hooks_.emplace_back(bucket.parameters[i],
+                          bucket.parameters[i].register_hook([this, b, i](const at::Tensor& gradient) {
+                            arrive(b, i, gradient);
+                          }));
+  }
+}
+
+GradientReducer::~GradientReducer() {
+  for (Bucket& bucket : buckets_) {
+    if (!bucket.pending) continue;
+    try {
+      bucket.pending->wait();  // Gloo still writes into `flat`
+    } catch (const std::exception&) {
+      // The step that failed reported it.
+    }
+  }
+  for (auto& [parameter, hook] : hooks_) parameter.remove_hook(hook);
+}
+
+at::Tensor GradientReducer::slice(const Bucket& bucket, std::size_t index) {
+  const at::Tensor& parameter = bucket.parameters[index];
+  return bucket.flat.slice(0, bucket.offsets[index], bucket.offsets[index] + parameter.numel()).view(parameter.sizes());
+}
+
+void GradientReducer::arrive(std::size_t b, std::size_t index, const at::Tensor& gradient) {
+  Bucket& bucket = buckets_[b];
+  if (bucket.has[index]) {  // a second backward through the graph before finish(): its gradients add up
+    slice(bucket, index).add_(gradient);
+    return;
+  }
+  slice(bucket, index).copy_(gradient);
+  bucket.has[index] = true;
+  if (++bucket.arrived < bucket.parameters.size()) return;
+  while (next_ < buckets_.size() && buckets_[next_].arrived == buckets_[next_].parameters.size()) {
+    start(buckets_[next_++]);
+    ++started_during_backward_;
+  }
+}
+
+void GradientReducer::start(Bucket& bucket) {
+  bucket.pending = world_.start_all_reduce_sum(bucket.flat, "gradients");
+}
+
+double GradientReducer::finish() {
+  const auto begin = std::chrono::steady_clock::now();
+  for (; next_ < buckets_.size(); ++next_) {
+    Bucket& bucket = buckets_[next_];
+    for (std::size_t i = 0; i < bucket.parameters.size(); ++i) {
+      if (bucket.has[i]) continue;
+      const at::Tensor& gradient = bucket.parameters[i].grad();
+      if (gradient.defined())
+        slice(bucket, i).copy_(gradient);
+      else
+        slice(bucket, i).zero_();
+    }
+    start(bucket);
+  }
+  for (Bucket& bucket : buckets_) {
+    const std::unique_ptr<PendingCollective> pending = std::move(bucket.pending);
+    pending->wait();
+    for (std::size_t i = 0; i < bucket.parameters.size(); ++i) {
+      at::Tensor& gradient = bucket.parameters[i].mutable_grad();
+      if (gradient.defined())
+        gradient.copy_(slice(bucket, i));
+      else
+        gradient = slice(bucket, i).clone();
+    }
+    bucket.has.assign(bucket.parameters.size(), false);
+    bucket.arrived = 0;
+  }
+  next_ = 0;
+  last_started_during_backward_ = started_during_backward_;
+  started_during_backward_ = 0;
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - begin).count();
 }
 
 }  // namespace ile::dist

@@ -60,6 +60,7 @@ struct DistBench {
   // --worker: one measurement of phase 2 on the world from the environment; rank 0 prints it as JSON.
   bool worker = false;
   bool sync_batchnorm = true;
+  bool overlap_gradients = true;
   int threads = 0;
 };
 
@@ -163,6 +164,7 @@ void phase2_worker(const DistBench& b) {
   finetune.all_epochs = b.epochs;
   finetune.batch_size = b.train_batch;
   finetune.sync_batchnorm = b.sync_batchnorm;
+  finetune.overlap_gradients = b.overlap_gradients;
   train::TwoPhaseFinetuner finetuner(descriptor, finetune, *world);
   const auto start = std::chrono::steady_clock::now();
   finetuner.train_all(inputs, targets);
@@ -176,17 +178,21 @@ void phase2_worker(const DistBench& b) {
                                  {"seconds", seconds},           {"steps", steps},
                                  {"images_per_second", b.views * b.epochs / seconds},
                                  {"batch_norm_sync_seconds", timings.batch_norm_sync},
-                                 {"batch_norm_syncs", timings.batch_norm_syncs}};
+                                 {"batch_norm_syncs", timings.batch_norm_syncs},
+                                 {"overlap_gradients", b.overlap_gradients},
+                                 {"gradient_sync_seconds", timings.gradient_sync},
+                                 {"gradient_syncs", timings.gradient_syncs}};
   std::printf("%s\n", result.dump().c_str());
 }
 
 // Runs one worker (through `ile launch` for several ranks) and returns rank 0's JSON.
-nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_batch, bool sync) {
+nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_batch, bool sync,
+                          bool overlap = true) {
   const std::string self = fs::read_symlink("/proc/self/exe").string();
   const std::string worker = self + " bench dist --worker --arch " + b.arch + " --size " + std::to_string(b.size) +
                              " --views " + std::to_string(b.views) + " --epochs " + std::to_string(b.epochs) +
                              " --train-batch " + std::to_string(train_batch) + " --sync-batchnorm " +
-                             (sync ? "true" : "false");
+                             (sync ? "true" : "false") + " --overlap-gradients " + (overlap ? "true" : "false");
   const std::string command =
       ranks == 1 ? worker + " --threads " + std::to_string(threads)
                  : self + " launch --nproc " + std::to_string(ranks) + " --threads-per-rank " +
@@ -226,12 +232,15 @@ void bench_dist(const DistBench& b) {
                b.repeats);
   std::map<std::string, std::vector<double>> rates, step_seconds;
   std::vector<double> sync_wait_seconds;  // per BatchNorm all-reduce inside phase 2, rank 0's
+  std::map<std::string, std::vector<double>> exposed_seconds;  // of the gradient all-reduce per step, rank 0's
   const std::vector<int> slices = {b.train_batch / 2, b.train_batch / 4, b.train_batch / 8};
   for (int round = 0; round < b.repeats; ++round) {
     std::vector<std::pair<std::string, std::function<nlohmann::json()>>> runs = {
         {"1 rank x 2 threads", [&] { return run_worker(b, 1, 2, b.train_batch, true); }},
         {"2 ranks x 1 thread, SyncBatchNorm", [&] { return run_worker(b, 2, 1, b.train_batch, true); }},
-        {"2 ranks x 1 thread, per-rank BatchNorm", [&] { return run_worker(b, 2, 1, b.train_batch, false); }}};
+        {"2 ranks x 1 thread, per-rank BatchNorm", [&] { return run_worker(b, 2, 1, b.train_batch, false); }},
+        {"2 ranks x 1 thread, SyncBatchNorm, gradients after backward",
+         [&] { return run_worker(b, 2, 1, b.train_batch, true, false); }}};
     for (int slice : slices)
       if (slice >= 2)
         runs.push_back({"slice " + std::to_string(slice), [&, slice] { return run_worker(b, 1, 2, slice, true); }});
@@ -240,7 +249,9 @@ void bench_dist(const DistBench& b) {
       const nlohmann::json r = run();
       rates[name].push_back(r["images_per_second"].get<double>());
       step_seconds[name].push_back(r["seconds"].get<double>() / r["steps"].get<double>());
-      if (r["batch_norm_syncs"].get<int64_t>() > 0)
+      if (r["gradient_syncs"].get<int64_t>() > 0)
+        exposed_seconds[name].push_back(r["gradient_sync_seconds"].get<double>() / r["gradient_syncs"].get<double>());
+      if (r["batch_norm_syncs"].get<int64_t>() > 0 && r["overlap_gradients"].get<bool>())
         sync_wait_seconds.push_back(r["batch_norm_sync_seconds"].get<double>() / r["batch_norm_syncs"].get<double>());
       spdlog::info("round {}: {}: {:.1f} img/s", round + 1, name, rates[name].back());
     }
@@ -254,6 +265,18 @@ void bench_dist(const DistBench& b) {
   std::printf("| 1 rank x 2 threads | %.1f | 1.00 |\n", one);
   std::printf("| 2 ranks x 1 thread, SyncBatchNorm | %.1f | %.2f |\n", synced, synced / one);
   std::printf("| 2 ranks x 1 thread, per-rank BatchNorm | %.1f | %.2f |\n", unsynced, unsynced / one);
+  const double after_backward = median(rates["2 ranks x 1 thread, SyncBatchNorm, gradients after backward"]);
+  const double exposed_overlapped = median(exposed_seconds["2 ranks x 1 thread, SyncBatchNorm"]);
+  const double exposed_after = median(exposed_seconds["2 ranks x 1 thread, SyncBatchNorm, gradients after backward"]);
+  std::printf("the gradient all-reduce on 2 ranks x 1 thread, SyncBatchNorm (buckets of %lld MiB, the first %lld)\n",
+              static_cast<long long>(dist::GradientReducer::kGradientBucketBytes >> 20),
+              static_cast<long long>(dist::GradientReducer::kFirstBucketBytes >> 20));
+  std::printf("| started | img/s | exposed communication, ms per step |\n|---|---:|---:|\n");
+  std::printf("| during backward, bucket by bucket (default) | %.1f | %.1f |\n", synced, 1e3 * exposed_overlapped);
+  std::printf("| after backward | %.1f | %.1f |\n", after_backward, 1e3 * exposed_after);
+  out["phase2"]["two_ranks_gradients_after_backward"] = after_backward;
+  out["phase2"]["exposed_gradient_seconds"] = exposed_overlapped;
+  out["phase2"]["exposed_gradient_seconds_after_backward"] = exposed_after;
   const double sync_cost = unsynced / synced - 1;
   const auto [bn_layers, bn_channels] = batch_norm_layers(b.arch);
   const double sync_step_seconds = b.train_batch / synced - b.train_batch / unsynced;
@@ -414,6 +437,9 @@ void add_dist_benchmark(CLI::App& bench) {
   b->out.add_options(*command);
   command->add_flag("--worker", b->worker, "(internal) one phase-2 measurement on the world of the environment");
   command->add_option("--sync-batchnorm", b->sync_batchnorm, "(with --worker) SyncBatchNorm on several ranks")
+      ->capture_default_str();
+  command->add_option("--overlap-gradients", b->overlap_gradients,
+                      "(with --worker) start the gradient all-reduce during backward")
       ->capture_default_str();
   add_threads_option(*command, b->threads);
   command->callback([b] { b->worker ? phase2_worker(*b) : bench_dist(*b); });

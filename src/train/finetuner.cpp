@@ -195,6 +195,7 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
   encoder.train();
   dist::World& world = world_;
   const BatchNormSync batch_norm_sync(encoder, world, config_.sync_batchnorm, timings_);
+  dist::GradientReducer gradients(world, encoder.parameters(), config_.overlap_gradients);
   torch::optim::SGD optimizer = make_sgd(encoder.parameters(), config_.all_lr, config_);
   const std::size_t total = static_cast<std::size_t>(inputs.size(0)) * config_.all_epochs;
   std::size_t done = 0;
@@ -217,7 +218,10 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
       at::Tensor loss = torch::nn::functional::cross_entropy(encoder.forward(input), targets.index_select(0, batch));
       if (world.size() > 1) loss = loss * slice.share;
       loss.backward();
-      dist::all_reduce_gradients(world, encoder.parameters());
+      if (world.size() > 1) {
+        timings_.gradient_sync += gradients.finish();
+        ++timings_.gradient_syncs;
+      }
       require_finite_step(encoder, loss, [&] {
         return position("phase 2 (all layers)", epoch, config_.all_epochs, b, minibatches.size());
       });

@@ -105,13 +105,56 @@ TEST(World, SumsGathersAndBroadcastsOverThreeRanks) {
 
 TEST(World, GradientsOfParametersWithoutOneCountAsZeros) {
   const auto errors = on_ranks(2, [](World& world) {
-    at::Tensor used = torch::zeros({2}, torch::requires_grad());
-    at::Tensor unused = torch::zeros({1}, torch::requires_grad());
-    (used * (world.rank() + 1.0)).sum().backward();  // unused gets no gradient here
-    ile::dist::all_reduce_gradients(world, {used, unused});
-    EXPECT_TRUE(used.grad().equal(torch::full({2}, 3.0)));
-    ASSERT_TRUE(unused.grad().defined());
-    EXPECT_TRUE(unused.grad().equal(torch::zeros({1})));
+    for (const bool overlap : {false, true}) {
+      at::Tensor used = torch::zeros({2}, torch::requires_grad());
+      at::Tensor unused = torch::zeros({1}, torch::requires_grad());
+      ile::dist::GradientReducer reducer(world, {used, unused}, overlap);
+      (used * (world.rank() + 1.0)).sum().backward();  // unused gets no gradient here
+      reducer.finish();
+      EXPECT_TRUE(used.grad().equal(torch::full({2}, 3.0)));
+      ASSERT_TRUE(unused.grad().defined());
+      EXPECT_TRUE(unused.grad().equal(torch::zeros({1})));
+    }
+  });
+  for (const std::string& error : errors) EXPECT_EQ(error, "");
+}
+
+// A network of several buckets on 3 ranks (Gloo's ring then adds in an order that depends on where a float lies in
+// its message): the overlapped reduction starts buckets during backward and gives every rank the same gradients,
+// bit for bit, as reducing the same buckets after backward, two steps in a row.
+TEST(World, OverlappedGradientSumsAreThoseReducedAfterBackward) {
+  const auto errors = on_ranks(3, [](World& world) {
+    // The ranks are threads of one process: random numbers come from generators of their own.
+    torch::nn::Sequential after(torch::nn::Linear(64, 512), torch::nn::ReLU(), torch::nn::Linear(512, 1024),
+                                   torch::nn::ReLU(), torch::nn::Linear(1024, 1024), torch::nn::ReLU(),
+                                   torch::nn::Linear(1024, 1024), torch::nn::ReLU(), torch::nn::Linear(1024, 1024),
+                                   torch::nn::ReLU(), torch::nn::Linear(1024, 10));
+    torch::nn::Sequential overlapped(std::dynamic_pointer_cast<torch::nn::SequentialImpl>(after->clone()));
+    ile::dist::GradientReducer after_backward(world, after->parameters(), false);
+    ile::dist::GradientReducer during_backward(world, overlapped->parameters(), true);
+    ASSERT_GE(during_backward.buckets(), 3U);
+    for (int step = 0; step < 2; ++step) {
+      const at::Tensor input = torch::randn({16, 64}, at::detail::createCPUGenerator(100 * step + world.rank()));
+      for (auto* net : {&after, &overlapped}) {
+        (*net)->zero_grad(true);
+        (*net)->forward(input).square().mean().backward();
+      }
+      after_backward.finish();
+      during_backward.finish();
+      EXPECT_EQ(after_backward.started_during_backward(), 0U);
+      // Every gradient arrives during backward, so every bucket starts there (the last with the first layer's).
+      EXPECT_EQ(during_backward.started_during_backward(), during_backward.buckets());
+      std::vector<at::Tensor> gradients;
+      for (std::size_t i = 0; i < after->parameters().size(); ++i) {
+        EXPECT_TRUE(after->parameters()[i].grad().equal(overlapped->parameters()[i].grad())) << "parameter " << i;
+        gradients.push_back(after->parameters()[i].grad().clone());
+      }
+      // Every rank holds the same sums: rank 0's, broadcast, equal them.
+      std::vector<at::Tensor> root = gradients;
+      for (at::Tensor& g : root) g = g.clone();
+      world.broadcast_from_root(root, "rank 0's gradients");
+      for (std::size_t i = 0; i < root.size(); ++i) EXPECT_TRUE(root[i].equal(gradients[i])) << "parameter " << i;
+    }
   });
   for (const std::string& error : errors) EXPECT_EQ(error, "");
 }

@@ -42,6 +42,14 @@ int free_port();
 // Rows [begin, end) of `count` that `rank` of `size` takes: contiguous, the first count % size ranks one more.
 std::pair<int64_t, int64_t> shard(int64_t count, int rank, int size);
 
+// A collective that was started and is not yet waited for.
+class PendingCollective {
+ public:
+  virtual ~PendingCollective() = default;
+  // Blocks until the collective is done; throws as the blocking collective would.
+  virtual void wait() = 0;
+};
+
 class World {
  public:
   virtual ~World() = default;
@@ -54,6 +62,9 @@ class World {
   // peers whose heartbeat stopped ("dist: all_reduce of gradients failed on rank 0 of 2: rank 1 stopped ...").
   // Every rank must call the same ones in order.
   virtual void all_reduce_sum(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
+  // all_reduce_sum of one contiguous tensor, started: it goes on in the world's communication thread while the
+  // caller computes, and is done (in place) when wait() returns. Every rank must start the same ones in order.
+  virtual std::unique_ptr<PendingCollective> start_all_reduce_sum(at::Tensor flat, const std::string& what) = 0;
   virtual void all_reduce_max(at::Tensor& tensor, const std::string& what) = 0;
   virtual void broadcast_from_root(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
   // Every rank's `part` stacked along dim 0 in rank order; `rows[r]` is how many rows rank r gives.
@@ -82,9 +93,48 @@ std::unique_ptr<World> connect(const WorldConfig& config);
 // Every rank's `part`, rows shard(count, r, size) of a whole of `count` rows, stacked back into that whole.
 at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count, const std::string& what);
 
-// The gradient sum of a minibatch split over ranks: call after each rank's backward of (its slice's mean loss x
-// its share of the minibatch). Sums every parameter's gradient over ranks in buckets of about 25 MB (one
-// collective per bucket, as DDP's default); a parameter without a gradient on this rank counts as zeros.
-void all_reduce_gradients(World& world, const std::vector<at::Tensor>& parameters);
+// The gradient sum of a minibatch split over ranks, computed as PyTorch's DDP reducer does: each rank runs
+// backward of (its slice's mean loss x its share of the minibatch), and the gradients are summed over ranks in
+// buckets of parameters taken in reverse order (about the order backward produces them), the first of about
+// 1 MiB, the others of about kGradientBucketBytes. With `overlap`, a gradient hook copies each gradient into its
+// bucket as it arrives and starts the bucket's all-reduce once it is full, buckets in order on every rank, while
+// backward computes the rest; without, the same buckets are reduced after backward: the same numbers either way.
+// A parameter that gets no gradient on this rank counts as zeros. The parameters must outlive the reducer.
+class GradientReducer {
+ public:
+  static constexpr int64_t kFirstBucketBytes = 1 << 20;
+  static constexpr int64_t kGradientBucketBytes = 4 << 20;
+
+  GradientReducer(World& world, const std::vector<at::Tensor>& parameters, bool overlap);
+  ~GradientReducer();  // waits for what is still in flight and removes the hooks
+  GradientReducer(const GradientReducer&) = delete;
+  GradientReducer& operator=(const GradientReducer&) = delete;
+
+  // After backward: starts the buckets still waiting, waits for all, and writes the sums into the gradients.
+  // Returns the seconds it took: the communication that backward did not hide.
+  double finish();
+  std::size_t buckets() const { return buckets_.size(); }
+  // Buckets whose all-reduce started during the backward before the last finish() (0 without overlap).
+  std::size_t started_during_backward() const { return last_started_during_backward_; }
+
+ private:
+  struct Bucket {
+    std::vector<at::Tensor> parameters;
+    std::vector<int64_t> offsets;  // of each parameter's gradient in `flat`
+    at::Tensor flat;
+    std::vector<bool> has;  // which gradients are in `flat` this step
+    std::size_t arrived = 0;
+    std::unique_ptr<PendingCollective> pending;
+  };
+  static at::Tensor slice(const Bucket& bucket, std::size_t index);  // its gradient's place in `flat`
+  void arrive(std::size_t bucket, std::size_t index, const at::Tensor& gradient);
+  void start(Bucket& bucket);
+
+  World& world_;
+  std::vector<Bucket> buckets_;
+  std::size_t next_ = 0;  // the next bucket to start: in order, so that every rank starts the same sequence
+  std::size_t started_during_backward_ = 0, last_started_during_backward_ = 0;
+  std::vector<std::pair<at::Tensor, unsigned>> hooks_;
+};
 
 }  // namespace ile::dist

@@ -30,6 +30,9 @@ struct FinetuneConfig {
   // On several ranks, phase 2 normalises with the BatchNorm statistics of the whole minibatch (SyncBatchNorm),
   // as one rank would, so that N ranks run the 1-rank experiment; off, each rank with its slice's.
   bool sync_batchnorm = true;
+  // On several ranks, each bucket's gradient all-reduce starts during backward, as soon as its gradients are in
+  // (DDP's overlap); the same numbers as reducing after backward, which is kept to measure it (`ile bench dist`).
+  bool overlap_gradients = true;
 };
 
 // The fewest views a BatchNorm layer normalises over in training, on any number of ranks. Over two views every
@@ -56,6 +59,10 @@ struct FinetuneTimings {
   // whose time is its latency plus the wait for the slowest rank.
   double batch_norm_sync = 0;
   int64_t batch_norm_syncs = 0;
+  // Of phase 2 on several ranks: the gradient all-reduce's time after backward, the part that backward did not
+  // hide, once per SGD step.
+  double gradient_sync = 0;
+  int64_t gradient_syncs = 0;
 };
 
 // What an update reports while it runs: phase 1's frozen features (views), its head epochs and phase 2
