@@ -27,7 +27,7 @@ $ile bench encoder --arch mobilenet_v2 --size 128 --batch 32 --iterations 15 --o
 $ile bench step --size 128 --views 1200 --epochs-all 5 --compare true --repeats 1 --out "$out/step.json" --force
 $ile bench project-core50 --filelists ../shared/data/core50 --scenario nicv2_79 --run 0 \
   --costs "$out/step.json" --out "$out/project.json" --force
-$ile bench dist --size 128 --views 256 --epochs 1 --repeats 2 --projection "$out/project.json" \
+$ile bench dist --size 128 --views 256 --epochs 1 --repeats 2 --hosts netns --projection "$out/project.json" \
   --out "$out/dist.json" --force
 $ile bench contention --out "$out/contention.json" --force
 $ile export --checkpoint "$out/default/checkpoints/step-000005.h5" --out "$out/bundle"

@@ -109,7 +109,7 @@ def performance(runs):
     ]
     for machines, goal in (("2", f"≤ {thesis_hours:.1f}"), ("4", "≤ 6"), ("8", "")):
         figure = dist["projection"][machines]["hours_10gbit_sync_batchnorm"]
-        rows.append(f"| {machines} machines, 10 Gbit/s, SyncBatchNorm (`bench dist --projection`) | {figure:.2f} | {goal} |")
+        rows.append(f"| {machines} machines, 10 Gbit/s (measured link), SyncBatchNorm (`bench dist --projection`) | {figure:.2f} | {goal} |")
     rows.append("")
     rows.append(f"`bench step` ran MobileNetV2 at {config['size']} px on {config['views']} stored views, "
                 f"{config['epochs_head']} head and {config['epochs_all']} all-layer epochs (eager inference); phase 2's share of the projection is "
@@ -160,6 +160,12 @@ def data_parallel(runs):
     for name, key in (("2 ranks × 1 thread, SyncBatchNorm (the default)", "two_ranks_sync_batchnorm"),
                       ("2 ranks × 1 thread, per-rank BatchNorm", "two_ranks_per_rank_batchnorm")):
         rows.append(f"| {name} | {phase2[key]:.1f} | {phase2[key] / one:.2f} |")
+    rows += ["", "| gradient all-reduce (2 ranks × 1 thread, SyncBatchNorm) | img/s | exposed communication, ms per step |",
+             "|---|---:|---:|",
+             f"| started during backward, bucket by bucket (the default) | {phase2['two_ranks_sync_batchnorm']:.1f} | "
+             f"{1e3 * phase2['exposed_gradient_seconds']:.1f} |",
+             f"| started after backward | {phase2['two_ranks_gradients_after_backward']:.1f} | "
+             f"{1e3 * phase2['exposed_gradient_seconds_after_backward']:.1f} |"]
     step = phase2["step_seconds_per_rank_batchnorm"]
     compute = phase2["sync_batchnorm_compute_seconds"]
     each = phase2["sync_batchnorm_us_per_allreduce"]
@@ -177,15 +183,27 @@ def data_parallel(runs):
              "", "| BatchNorm channels C | all-reduce of 2C floats alone, µs |", "|---:|---:|"]
     rows += [f"| {channels} | {us:.0f} |"
              for channels, us in sorted(dist["small_allreduce_us"].items(), key=lambda item: int(item[0]))]
+    links = dist["links"]
+    rows += ["", "| link (2 namespaces, 1 rank × 1 thread each) | gradient all-reduce ms, measured | model | "
+             "small all-reduce µs (C = 32), measured | model | phase-2 step ms, measured | model |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for rate, link in links.items():
+        rows.append(f"| {rate} | {1e3 * link['gradient_seconds']:.1f} | {1e3 * link['model_gradient_seconds']:.1f} | "
+                    f"{1e6 * link['small_seconds']['32']:.0f} | {1e6 * link['model_small_seconds']:.0f} | "
+                    f"{1e3 * link['step_seconds']:.1f} | {1e3 * link['model_step_seconds']:.1f} |")
+    used = dist["projection"].pop("links")
+    rows += ["", "The projection's links, measured above: " + "; ".join(
+        f"{rate} {1e6 * link['latency_seconds']:.0f} µs per message and {8 * link['bytes_per_second'] / 1e9:.2f} Gbit/s"
+        for rate, link in used.items() if link["measured"]) + "."]
     rows += ["", "| machines | 1 Gbit/s h | 10 Gbit/s h | 1 Gbit/s h, SyncBatchNorm | 10 Gbit/s h, SyncBatchNorm |",
              "|---:|---:|---:|---:|---:|"]
     for machines, hours in dist["projection"].items():
         rows.append(f"| {machines} | {hours['hours_1gbit']:.2f} | {hours['hours_10gbit']:.2f} | "
                     f"{hours['hours_1gbit_sync_batchnorm']:.2f} | {hours['hours_10gbit_sync_batchnorm']:.2f} |")
     rows.append("")
-    rows.append(f"`bench dist`: {dist['arch']} at {dist['size']} px, {dist['views']} views, SGD steps of {dist['train_batch']}, ranks on "
-                f"127.0.0.1; the projection of the faithful NICv2-79 `inc+d+r` run uses its stated network model "
-                f"(100 µs per message), not a measured link ({machine(runs)}).")
+    rows.append(f"`bench dist --hosts netns`: {dist['arch']} at {dist['size']} px, {dist['views']} views, SGD steps of "
+                f"{dist['train_batch']}, ranks on 127.0.0.1 and across the shaped links; the projection of the faithful "
+                f"NICv2-79 `inc+d+r` run uses the links' measured latency and bandwidth ({machine(runs)}).")
     return "\n".join(rows)
 
 

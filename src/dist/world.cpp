@@ -571,15 +571,9 @@ GradientReducer::GradientReducer(World& world, const std::vector<at::Tensor>& pa
   }
 }
 
+// What is still in flight after a failed step is not waited for (each would wait for dist.timeout again): Gloo's
+// work holds its own reference to the bucket it writes into.
 GradientReducer::~GradientReducer() {
-  for (Bucket& bucket : buckets_) {
-    if (!bucket.pending) continue;
-    try {
-      bucket.pending->wait();  // Gloo still writes into `flat`
-    } catch (const std::exception&) {
-      // The step that failed reported it.
-    }
-  }
   for (auto& [parameter, hook] : hooks_) parameter.remove_hook(hook);
 }
 

@@ -61,7 +61,11 @@ struct DistBench {
   bool worker = false;
   bool sync_batchnorm = true;
   bool overlap_gradients = true;
+  bool link_figures = false;  // (with --worker) also time the gradient and small all-reduces on this world
   int threads = 0;
+  std::string hosts = "loopback";  // or netns: two namespaces joined by a shaped veth link
+  fs::path netns_script = "scripts/netns_hosts.sh";
+  std::vector<std::string> rates = {"1gbit", "10gbit"};
 };
 
 double median(std::vector<double> values) {
@@ -85,7 +89,19 @@ std::pair<int64_t, int64_t> batch_norm_layers(const std::string& arch) {
   return {layers, channels};
 }
 
-// Median seconds of one all-reduce of `floats` floats between two ranks (threads of this process) on loopback.
+// Median seconds of one all-reduce of `floats` floats on `world` (every rank calls it).
+double allreduce_seconds(dist::World& world, int64_t floats, int repeats) {
+  std::vector<at::Tensor> tensors{torch::ones({floats})};
+  std::vector<double> seconds;
+  for (int i = 0; i <= repeats; ++i) {  // the first is a warm-up
+    const auto start = std::chrono::steady_clock::now();
+    world.all_reduce_sum(tensors, "the benchmark tensor");
+    if (i > 0) seconds.push_back(seconds_since(start));
+  }
+  return median(seconds);
+}
+
+// The same between two ranks that are threads of this process, on loopback.
 double allreduce_seconds(int64_t floats, int repeats) {
   const int port = dist::free_port();
   auto rank = [&](int r) {
@@ -94,21 +110,16 @@ double allreduce_seconds(int64_t floats, int repeats) {
     config.rank = r;
     config.master_port = port;
     config.timeout_seconds = 120;
-    const std::unique_ptr<dist::World> world = dist::connect(config);
-    std::vector<at::Tensor> tensors{torch::ones({floats})};
-    std::vector<double> seconds;
-    for (int i = 0; i <= repeats; ++i) {  // the first is a warm-up
-      const auto start = std::chrono::steady_clock::now();
-      world->all_reduce_sum(tensors, "the benchmark tensor");
-      if (i > 0) seconds.push_back(seconds_since(start));
-    }
-    return median(seconds);
+    return allreduce_seconds(*dist::connect(config), floats, repeats);
   };
   auto other = std::async(std::launch::async, rank, 1);
   const double mine = rank(0);
   other.get();
   return mine;
 }
+
+// SyncBatchNorm's channel counts in the tight-loop table.
+const std::vector<int64_t> kSmallChannels = {32, 96, 320, 1280};
 
 // Median seconds of one forward and backward of `b.arch` in training on `views` views at 1 thread (one rank's
 // share), with SyncBatchNorm's autograd function over a world of one (no communication: its compute alone) and
@@ -146,6 +157,13 @@ std::pair<double, double> batch_norm_compute_seconds(const DistBench& b, int64_t
 void phase2_worker(const DistBench& b) {
   const std::unique_ptr<dist::World> world = dist::connect(dist::from_environment({}));
   const int threads = runtime::configure_threads(b.threads);
+  nlohmann::json link;
+  if (b.link_figures) {
+    link["gradient_floats"] = parameter_count(b.arch, 1000);
+    link["gradient_seconds"] = allreduce_seconds(*world, link["gradient_floats"].get<int64_t>(), b.allreduce_repeats);
+    for (const int64_t channels : kSmallChannels)
+      link["small_seconds"][std::to_string(channels)] = allreduce_seconds(*world, 2 * channels, b.small_repeats);
+  }
   descriptors::EncoderConfig encoder_config;
   encoder_config.input_size = b.size;
   descriptors::EncoderDescriptor descriptor(b.arch, encoder_config);
@@ -181,7 +199,8 @@ void phase2_worker(const DistBench& b) {
                                  {"batch_norm_syncs", timings.batch_norm_syncs},
                                  {"overlap_gradients", b.overlap_gradients},
                                  {"gradient_sync_seconds", timings.gradient_sync},
-                                 {"gradient_syncs", timings.gradient_syncs}};
+                                 {"gradient_syncs", timings.gradient_syncs},
+                                 {"link", link}};
   std::printf("%s\n", result.dump().c_str());
 }
 
@@ -207,6 +226,113 @@ nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_
   if (status != 0 || figures.empty())
     throw std::runtime_error("bench dist: the worker failed (" + command + "):\n" + output);
   return nlohmann::json::parse(figures);
+}
+
+// The projection's network model: seconds of a ring all-reduce of `bytes` over `ranks` at `bytes_per_second`
+// with `latency` per message.
+double ring_allreduce_seconds(double bytes, double ranks, double bytes_per_second, double latency) {
+  return 2 * (ranks - 1) / ranks * bytes / bytes_per_second + 2 * (ranks - 1) * latency;
+}
+
+// tc's rate ("1gbit", "10gbit", "500mbit") in bits per second.
+double rate_bits_per_second(const std::string& rate) {
+  std::size_t digits = 0;
+  const double value = std::stod(rate, &digits);
+  const std::string unit = rate.substr(digits);
+  if (unit == "gbit") return value * 1e9;
+  if (unit == "mbit") return value * 1e6;
+  throw std::invalid_argument("--rates: " + rate + ": expected a number and gbit or mbit, as 1gbit or 500mbit");
+}
+
+// A link measured between two hosts: the latency of one message (the smallest direct exchange) and the bandwidth
+// that the gradient all-reduce gets once that latency is taken off.
+struct MeasuredLink {
+  double latency = 0, bytes_per_second = 0;
+};
+
+// One worker on each of two network namespaces joined by a link shaped to `rate`, one rank each, pinned to cores 0
+// and 1; returns rank 0's JSON.
+nlohmann::json run_on_hosts(const DistBench& b, const std::string& name, const std::string& rate) {
+  const std::string script = b.netns_script.string();
+  const std::string self = fs::read_symlink("/proc/self/exe").string();
+  const auto shaped = run_command(script + " shape " + name + " " + rate + " 2>&1");
+  if (shaped.status != 0) throw std::runtime_error("bench dist: " + script + " shape failed:\n" + shaped.output);
+  const auto rank = [&](int r) {
+    return run_command(script + " exec " + name + " " + std::to_string(r) + " " + std::to_string(r) +
+                       " env WORLD_SIZE=2 RANK=" + std::to_string(r) + " MASTER_ADDR=10.231.0.1 MASTER_PORT=29500 " +
+                       self + " bench dist --worker --link-figures --threads 1 --arch " + b.arch + " --size " +
+                       std::to_string(b.size) + " --views " + std::to_string(b.views) + " --epochs " +
+                       std::to_string(b.epochs) + " --train-batch " + std::to_string(b.train_batch) +
+                       " --allreduce-repeats " + std::to_string(b.allreduce_repeats) + " --small-repeats " +
+                       std::to_string(b.small_repeats) + " 2>&1");
+  };
+  auto other = std::async(std::launch::async, rank, 1);
+  const CommandOutput root = rank(0);
+  const CommandOutput peer = other.get();
+  std::istringstream lines(root.output);
+  std::string line, figures;
+  while (std::getline(lines, line))
+    if (line.rfind('{', 0) == 0) figures = line;
+  if (root.status != 0 || peer.status != 0 || figures.empty())
+    throw std::runtime_error("bench dist: the ranks over the " + rate + " link failed:\nrank 0: " + root.output +
+                             "\nrank 1: " + peer.output);
+  return nlohmann::json::parse(figures);
+}
+
+// --hosts netns: the gradient all-reduce, the small all-reduce and phase-2 steps across each shaped link, beside
+// what the projection's model predicts for that link (from its nominal rate, --latency-us, and this run's
+// loopback figures for phase 2's compute).
+std::map<std::string, MeasuredLink> bench_links(const DistBench& b, const nlohmann::json& loopback,
+                                                int64_t bn_layers, nlohmann::json& out) {
+  if (!fs::exists(b.netns_script))
+    throw std::runtime_error("bench dist --hosts netns: " + b.netns_script.string() +
+                             " does not exist (run from the source folder, or name it with --netns-script)");
+  const std::string name = "ilebench";
+  const auto made = run_command(b.netns_script.string() + " up " + name + " " + b.rates.front() + " 2>&1");
+  if (made.status != 0) throw std::runtime_error("bench dist --hosts netns: " + made.output);
+  struct Removal {
+    std::string command;
+    ~Removal() { run_command(command); }
+  } removal{b.netns_script.string() + " down " + name + " 2>&1"};
+
+  const double latency = b.latency_us * 1e-6;
+  const double loopback_gradient = loopback.at("gradient_seconds").get<double>();
+  const double loopback_small = loopback.at("small_seconds").at("32").get<double>();
+  const double loopback_step = loopback.at("step_seconds").get<double>();
+  const double gradient_bytes = 4.0 * loopback.at("gradient_floats").get<double>();
+  std::printf("across a veth link between two network namespaces, shaped by tc tbf, 1 rank x 1 thread on each "
+              "(own core), %s at %d px, SyncBatchNorm; model: the projection's (nominal rate, %.0f us per message), "
+              "phase 2 = this run's loopback step + what the model adds over loopback's measured all-reduces\n",
+              b.arch.c_str(), b.size, b.latency_us);
+  std::printf("| link | gradient all-reduce ms, measured | model | small all-reduce us (C = 32), measured | model | "
+              "phase-2 step ms, measured | model |\n|---|---:|---:|---:|---:|---:|---:|\n");
+  std::printf("| loopback | %.1f | | %.0f | | %.1f | |\n", 1e3 * loopback_gradient, 1e6 * loopback_small,
+              1e3 * loopback_step);
+  std::map<std::string, MeasuredLink> measured;
+  for (const std::string& rate : b.rates) {
+    spdlog::info("bench dist: two hosts over a {} link", rate);
+    const nlohmann::json r = run_on_hosts(b, name, rate);
+    const double bytes_per_second = rate_bits_per_second(rate) / 8;
+    const double gradient = r.at("link").at("gradient_seconds").get<double>();
+    const double small = r.at("link").at("small_seconds").at("32").get<double>();
+    const double step = r.at("seconds").get<double>() / r.at("steps").get<double>();
+    const double model_gradient = ring_allreduce_seconds(gradient_bytes, 2, bytes_per_second, latency);
+    const double model_small = latency + 2 * 32 * 4 / bytes_per_second;
+    const double model_step = loopback_step + (model_gradient - loopback_gradient) +
+                              2.0 * static_cast<double>(bn_layers) * (model_small - loopback_small);
+    std::printf("| %s | %.1f | %.1f | %.0f | %.0f | %.1f | %.1f |\n", rate.c_str(), 1e3 * gradient,
+                1e3 * model_gradient, 1e6 * small, 1e6 * model_small, 1e3 * step, 1e3 * model_step);
+    MeasuredLink link;
+    link.latency = small;
+    link.bytes_per_second = gradient_bytes / std::max(1e-9, gradient - 2 * small);
+    measured[rate] = link;
+    out["links"][rate] = {{"gradient_seconds", gradient},         {"model_gradient_seconds", model_gradient},
+                          {"small_seconds", r.at("link").at("small_seconds")},
+                          {"model_small_seconds", model_small},   {"step_seconds", step},
+                          {"model_step_seconds", model_step},     {"latency_seconds", link.latency},
+                          {"bytes_per_second", link.bytes_per_second}};
+  }
+  return measured;
 }
 
 void bench_dist(const DistBench& b) {
@@ -274,9 +400,6 @@ void bench_dist(const DistBench& b) {
   std::printf("| started | img/s | exposed communication, ms per step |\n|---|---:|---:|\n");
   std::printf("| during backward, bucket by bucket (default) | %.1f | %.1f |\n", synced, 1e3 * exposed_overlapped);
   std::printf("| after backward | %.1f | %.1f |\n", after_backward, 1e3 * exposed_after);
-  out["phase2"]["two_ranks_gradients_after_backward"] = after_backward;
-  out["phase2"]["exposed_gradient_seconds"] = exposed_overlapped;
-  out["phase2"]["exposed_gradient_seconds_after_backward"] = exposed_after;
   const double sync_cost = unsynced / synced - 1;
   const auto [bn_layers, bn_channels] = batch_norm_layers(b.arch);
   const double sync_step_seconds = b.train_batch / synced - b.train_batch / unsynced;
@@ -308,6 +431,9 @@ void bench_dist(const DistBench& b) {
                    {"batch_norm_layers", bn_layers},
                    {"sync_batchnorm_compute_seconds", compute},
                    {"sync_batchnorm_us_per_allreduce", 1e6 * inside}};
+  out["phase2"]["two_ranks_gradients_after_backward"] = after_backward;
+  out["phase2"]["exposed_gradient_seconds"] = exposed_overlapped;
+  out["phase2"]["exposed_gradient_seconds_after_backward"] = exposed_after;
 
   // The latency those small all-reduces have alone, in a tight loop: the direct exchange over Gloo pairs in sync
   // mode that World::all_reduce_sum uses for them (ProcessGroupGloo's ring took 300-400 us each here).
@@ -315,7 +441,7 @@ void bench_dist(const DistBench& b) {
               "mode), 2 ranks on 127.0.0.1 (median of %d)\n",
               b.small_repeats);
   std::printf("| channels C | us |\n|---:|---:|\n");
-  for (const int64_t channels : {32, 96, 320, 1280}) {
+  for (const int64_t channels : kSmallChannels) {
     const double seconds = allreduce_seconds(2 * channels, b.small_repeats);
     std::printf("| %lld | %.0f |\n", static_cast<long long>(channels), 1e6 * seconds);
     out["small_allreduce_us"][std::to_string(channels)] = 1e6 * seconds;
@@ -332,6 +458,16 @@ void bench_dist(const DistBench& b) {
     slice_ratio[b.train_batch / slice] = s / whole_step;
     std::printf("| %d | %.1f | %.2f |\n", slice, s * 1e3, s / whole_step);
     out["phase2"]["slice_step_ratio"][std::to_string(slice)] = s / whole_step;
+  }
+
+  std::map<std::string, MeasuredLink> links;
+  if (b.hosts == "netns") {
+    const nlohmann::json loopback = {
+        {"gradient_floats", out["allreduce"][b.arch]["floats"]},
+        {"gradient_seconds", out["allreduce"][b.arch]["seconds"]},
+        {"small_seconds", {{"32", 1e-6 * out["small_allreduce_us"]["32"].get<double>()}}},
+        {"step_seconds", median(step_seconds["2 ranks x 1 thread, SyncBatchNorm"])}};
+    links = bench_links(b, loopback, bn_layers, out);
   }
 
   if (!b.projection.empty()) {
@@ -354,22 +490,38 @@ void bench_dist(const DistBench& b) {
     // SyncBatchNorm's bytes per step and rank: 2C + 1 doubles forward, 2C floats backward, for every layer.
     const double channels = static_cast<double>(bn_channels);
     const double sync_bytes = 8.0 * (2.0 * channels + bn_count) + 4.0 * 2.0 * channels;
-    const double latency = b.latency_us * 1e-6;
+    // Each link's latency and bandwidth: measured across the shaped link with --hosts netns, else the model's.
+    const auto link_of = [&](const std::string& rate) {
+      if (links.count(rate)) return links.at(rate);
+      return MeasuredLink{b.latency_us * 1e-6, rate_bits_per_second(rate) / 8};
+    };
     std::printf("projection of %s (%s, %.0f SGD steps of %d views; 1 machine: %.2f h)\n", b.projection.string().c_str(),
                 p.value("scenario", "?").c_str(), sgd_steps, b.train_batch,
                 [&] { double t = 0; for (const auto& [k, v] : stages) t += v; return t / 3600; }());
     std::printf("model: N machines x 2 cores, 1 rank x 2 threads each; describe, phase-1 features, re-embedding "
                 "and test description split N ways; phase 2 per step = the measured step on a 1/N slice + a ring "
-                "all-reduce of the %.0f MB of gradients (2 (N-1)/N x bytes / bandwidth + 2 (N-1) x %.0f us) + "
-                "with SyncBatchNorm its %.0f small all-reduces each way, direct exchanges (%.0f us each + (N-1) x "
-                "their %.0f KB per step / bandwidth); the rest as on 1 machine\n",
-                bytes / 1e6, b.latency_us, bn_count, b.latency_us, sync_bytes / 1e3);
+                "all-reduce of the %.0f MB of gradients (2 (N-1)/N x bytes / bandwidth + 2 (N-1) x latency) + "
+                "with SyncBatchNorm its %.0f small all-reduces each way, direct exchanges (latency each + (N-1) x "
+                "their %.0f KB per step / bandwidth); the rest as on 1 machine; latency and bandwidth: %s\n",
+                bytes / 1e6, bn_count, sync_bytes / 1e3,
+                links.empty() ? ("the nominal rate and " + std::to_string(static_cast<int>(b.latency_us)) +
+                                 " us per message").c_str()
+                              : "measured across the shaped links above");
+    for (const std::string rate : {"1gbit", "10gbit"}) {
+      const MeasuredLink link = link_of(rate);
+      std::printf("%s link: %.0f us per message, %.2f Gbit/s\n", rate.c_str(), 1e6 * link.latency,
+                  8 * link.bytes_per_second / 1e9);
+      out["projection"]["links"][rate] = {{"latency_seconds", link.latency},
+                                          {"bytes_per_second", link.bytes_per_second},
+                                          {"measured", links.count(rate) > 0}};
+    }
     std::printf("| machines | 1 Gbit/s h | 10 Gbit/s h | 1 Gbit/s h, SyncBatchNorm | 10 Gbit/s h, SyncBatchNorm |\n"
                 "|---:|---:|---:|---:|---:|\n");
     for (int machines : {1, 2, 4, 8}) {
       std::vector<double> hours;
-      for (const auto& [gbit, synced_norm] : std::vector<std::pair<double, bool>>{{1.0, false}, {10.0, false},
-                                                                                 {1.0, true}, {10.0, true}}) {
+      for (const auto& [rate, synced_norm] : std::vector<std::pair<std::string, bool>>{
+               {"1gbit", false}, {"10gbit", false}, {"1gbit", true}, {"10gbit", true}}) {
+        const MeasuredLink link = link_of(rate);
         const double n = machines;
         double total = 0;
         for (const auto& [stage, seconds] : stages) {
@@ -378,10 +530,10 @@ void bench_dist(const DistBench& b) {
           if (stage == "phase2") {
             const double ratio = slice_ratio.count(machines) ? slice_ratio[machines] : 1.0 / n;  // unmeasured: ideal
             const double allreduce =
-                machines == 1 ? 0.0 : 2 * (n - 1) / n * bytes / (gbit * 1e9 / 8) + 2 * (n - 1) * latency;
+                machines == 1 ? 0.0 : ring_allreduce_seconds(bytes, n, link.bytes_per_second, link.latency);
             const double sync = machines == 1 || !synced_norm
                                     ? 0.0
-                                    : 2 * bn_count * latency + (n - 1) * sync_bytes / (gbit * 1e9 / 8);
+                                    : 2 * bn_count * link.latency + (n - 1) * sync_bytes / link.bytes_per_second;
             total += seconds * ratio + sgd_steps * (allreduce + sync);
           } else {
             total += split ? seconds / n : seconds;
@@ -440,6 +592,18 @@ void add_dist_benchmark(CLI::App& bench) {
       ->capture_default_str();
   command->add_option("--overlap-gradients", b->overlap_gradients,
                       "(with --worker) start the gradient all-reduce during backward")
+      ->capture_default_str();
+  command->add_flag("--link-figures", b->link_figures,
+                    "(with --worker) also time the gradient and small all-reduces on this world");
+  command->add_option("--hosts", b->hosts,
+                      "loopback: ranks on 127.0.0.1; netns: also across a veth link between two network namespaces "
+                      "shaped by tc tbf to each of --rates (needs root; scripts/netns_hosts.sh), which the "
+                      "projection then uses")
+      ->check(CLI::IsMember({"loopback", "netns"}))
+      ->capture_default_str();
+  command->add_option("--netns-script", b->netns_script, "with --hosts netns: the script that makes the two hosts")
+      ->capture_default_str();
+  command->add_option("--rates", b->rates, "with --hosts netns: link rates, as tc writes them (1gbit, 500mbit)")
       ->capture_default_str();
   add_threads_option(*command, b->threads);
   command->callback([b] { b->worker ? phase2_worker(*b) : bench_dist(*b); });

@@ -33,6 +33,13 @@ inline std::string ile_binary() {
   return binary;
 }
 
+// This source tree (ILE_SOURCE_DIR, set by CTest): its scripts.
+inline std::string source_dir() {
+  const char* dir = std::getenv("ILE_SOURCE_DIR");
+  if (dir == nullptr) throw std::runtime_error("ILE_SOURCE_DIR is not set: run through ctest");
+  return dir;
+}
+
 // Runs a shell command line and captures its stdout.
 inline Command run_shell(const std::string& command) {
   FILE* pipe = popen(command.c_str(), "r");

@@ -15,6 +15,7 @@
 
 #include <chrono>
 #include <fstream>
+#include <future>
 #include <optional>
 #include <regex>
 #include <sstream>
@@ -185,6 +186,18 @@ class VggRun : public ::testing::Test {
   }
   static void TearDownTestSuite() { delete dir_; }
   static fs::path reference() { return dir_->path() / "one"; }
+  // The same run on 2 ranks on loopback, made by the first test that needs it.
+  static const fs::path& two_ranks() {
+    static const fs::path two = [] {
+      const fs::path dir = dir_->path() / "two";
+      const auto launched = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + kVggRun +
+                                    " --checkpoint.every 2 --output.dir " + dir.string());
+      EXPECT_EQ(launched.status, 0) << launched.output;
+      EXPECT_NE(launched.output.find("[rank 0]"), std::string::npos);
+      return dir;
+    }();
+    return two;
+  }
 
   // `dir`'s results and last checkpoint against the reference: the same clusters of the same views, accuracies
   // within one test image of 100 (float rounding may move a near tie of k-NN), every network tensor within 1e-5
@@ -254,14 +267,57 @@ class VggRun : public ::testing::Test {
 };
 
 TEST_F(VggRun, TwoRanksLearnWhatOneRankLearns) {
-  const fs::path two = dir_->path() / "two";
-  const auto launched = run_ile("launch --nproc 2 --threads-per-rank 1 -- ile " + kVggRun +
-                                " --checkpoint.every 2 --output.dir " + two.string());
-  ASSERT_EQ(launched.status, 0) << launched.output;
-  EXPECT_NE(launched.output.find("[rank 0]"), std::string::npos);
+  const fs::path& two = two_ranks();
   EXPECT_EQ(read_json(reference() / "results.json")["runtime"]["ranks"], 1);
   EXPECT_EQ(read_json(two / "results.json")["runtime"]["ranks"], 2);
   expect_reference_numbers(two);
+}
+
+// Two hosts, each a network namespace with one rank pinned to its own core, joined by a veth link that tc tbf
+// shapes to 1 Gbit/s (scripts/netns_hosts.sh), each host with its own launcher meeting at host 0's store: the
+// same numbers, bit for bit, as the 2-rank run on loopback (only the transport differs), so the 1-rank run's too.
+TEST_F(VggRun, TwoHostsAcrossAOneGbitLinkLearnWhatTwoRanksOnLoopbackLearn) {
+  const std::string script = std::string(ile::testing::source_dir()) + "/scripts/netns_hosts.sh";
+  const std::string name = "ilet" + std::to_string(getpid() % 100000);
+  const auto made = ile::testing::run_shell(script + " up " + name + " 1gbit 2>&1");
+  if (made.status == 3) GTEST_SKIP() << made.output;
+  ASSERT_EQ(made.status, 0) << made.output;
+  struct Removal {
+    std::string command;
+    ~Removal() { ile::testing::run_shell(command); }
+  } removal{script + " down " + name};
+  const fs::path out = dir_->path() / "two-hosts";
+  const auto host = [&](int h) {
+    return ile::testing::run_shell(
+        script + " exec " + name + " " + std::to_string(h) + " " + std::to_string(h) + " " +
+        ile::testing::ile_binary() + " launch --nnodes 2 --node_rank " + std::to_string(h) +
+        " --nproc 1 --threads-per-rank 1 --master_addr 10.231.0.1 --master_port 29500 --timeout 60 -- ile " + kVggRun +
+        " --checkpoint.every 2 --output.dir " + out.string() + " 2>&1");
+  };
+  auto other = std::async(std::launch::async, host, 1);
+  const auto host0 = host(0);
+  const auto host1 = other.get();
+  ASSERT_EQ(host0.status, 0) << host0.output;
+  ASSERT_EQ(host1.status, 0) << host1.output;
+  // The gradients crossed the link: VGG16's 134 M floats each way per SGD step.
+  for (int h = 0; h < 2; ++h) {
+    const std::string sent = ile::testing::run_shell(script + " sent " + name + " " + std::to_string(h)).output;
+    EXPECT_GT(std::stod(sent), 1e9) << "bytes host " << h << " sent through the link: " << sent;
+  }
+  EXPECT_EQ(read_json(out / "results.json")["runtime"]["ranks"], 2);
+  const nlohmann::json loopback = read_json(two_ranks() / "results.json"), linked = read_json(out / "results.json");
+  ASSERT_EQ(linked["steps"].size(), 2U);
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(loopback["steps"][i]["accuracy"], linked["steps"][i]["accuracy"]) << "step " << i + 1;
+    EXPECT_EQ(loopback["steps"][i]["clusters"], linked["steps"][i]["clusters"]) << "step " << i + 1;
+  }
+  const ile::io::Checkpoint x = ile::io::read_checkpoint(two_ranks() / "checkpoints" / "step-000002.h5");
+  const ile::io::Checkpoint y = ile::io::read_checkpoint(out / "checkpoints" / "step-000002.h5");
+  ASSERT_EQ(x.encoder_tensors.size(), y.encoder_tensors.size());
+  for (std::size_t i = 0; i < x.encoder_tensors.size(); ++i)
+    EXPECT_TRUE(x.encoder_tensors[i].second.equal(y.encoder_tensors[i].second)) << x.encoder_tensors[i].first;
+  EXPECT_TRUE(x.memory.centroids == y.memory.centroids);
+  expect_reference_numbers(out);
 }
 
 // kill -9 of rank 1 in the second batch's phase 2: rank 0 fails naming rank 1 and the collective, and the

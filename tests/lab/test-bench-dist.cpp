@@ -11,9 +11,12 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <fstream>
 #include <cstdio>
 #include <string>
 #include <thread>
+
+#include <unistd.h>
 
 namespace {
 
@@ -73,6 +76,55 @@ TEST(BenchDist, AllReducesEachNetworksGradientsAndTablesItsJson) {
       << command.output;
   for (const char* channels : {"32", "96", "320", "1280"})
     EXPECT_GT(figures["small_allreduce_us"][channels].get<double>(), 0) << channels;
+  // The gradient all-reduce with and without overlap: after backward, all of it waits after backward.
+  EXPECT_GT(phase2["two_ranks_gradients_after_backward"].get<double>(), 0);
+  EXPECT_GT(phase2["exposed_gradient_seconds_after_backward"].get<double>(), 0);
+  EXPECT_GE(phase2["exposed_gradient_seconds"].get<double>(), 0);
+  EXPECT_NE(command.output.find("| after backward | " +
+                                one_decimal(phase2["two_ranks_gradients_after_backward"].get<double>()) + " | " +
+                                one_decimal(1e3 * phase2["exposed_gradient_seconds_after_backward"].get<double>()) +
+                                " |"),
+            std::string::npos)
+      << command.output;
+}
+
+// --hosts netns: two network namespaces joined by a veth link shaped to 1 Gbit/s (needs root, else skipped with
+// the script's reason). The shaping is real (the gradient all-reduce cannot beat the link's rate), the model's
+// figure is the model's formula, and the projection takes the measured link instead of the stated one.
+TEST(BenchDist, AcrossAShapedLinkMeasuresBesideTheModelAndProjectsWithTheLink) {
+  const std::string script = ile::testing::source_dir() + "/scripts/netns_hosts.sh";
+  const std::string probe = "ilep" + std::to_string(getpid() % 100000);
+  const auto made = ile::testing::run_shell(script + " up " + probe + " 1gbit 2>&1");
+  ile::testing::run_shell(script + " down " + probe);
+  if (made.status == 3) GTEST_SKIP() << made.output;
+  ASSERT_EQ(made.status, 0) << made.output;
+  TempDir dir("ile-test-bench-dist");
+  const fs::path project = dir.path() / "project.json";
+  std::ofstream(project) << R"({"scenario": "test", "projected_seconds": {"describe": 100, "phase2": 1000},
+                               "stored": [32, 64], "epochs_all": 2})";
+  const fs::path out = dir.path() / "dist.json";
+  const auto command = run_ile("bench dist --size 32 --views 32 --epochs 1 --repeats 1 --allreduce-repeats 3"
+                               " --small-repeats 5 --compute-repeats 1 --hosts netns --rates 1gbit --netns-script " +
+                               script + " --projection " + project.string() + " --out " + out.string());
+  ASSERT_EQ(command.status, 0) << command.output;
+  const nlohmann::json figures = read_json(out);
+  const nlohmann::json& link = figures["links"]["1gbit"];
+  const double bytes = 4.0 * figures["allreduce"]["mobilenet_v2"]["floats"].get<double>();
+  // A 2-rank ring sends each rank's half each way: the whole tensor crosses the link once per direction.
+  EXPECT_GT(link["gradient_seconds"].get<double>(), 0.95 * bytes / 125e6) << command.output;
+  EXPECT_NEAR(link["model_gradient_seconds"].get<double>(), bytes / 125e6 + 2 * 100e-6, 1e-9);
+  EXPECT_GT(link["step_seconds"].get<double>(), 0);
+  EXPECT_GT(link["small_seconds"]["32"].get<double>(), 0);
+  const nlohmann::json& used = figures["projection"]["links"]["1gbit"];
+  EXPECT_TRUE(used["measured"].get<bool>());
+  EXPECT_DOUBLE_EQ(used["latency_seconds"].get<double>(), link["small_seconds"]["32"].get<double>());
+  EXPECT_LT(8 * used["bytes_per_second"].get<double>(), 1.05e9);  // no faster than the link
+  EXPECT_FALSE(figures["projection"]["links"]["10gbit"]["measured"].get<bool>());  // not measured: the model's
+  EXPECT_NE(command.output.find("| 1gbit | " + one_decimal(1e3 * link["gradient_seconds"].get<double>()) + " | "),
+            std::string::npos)
+      << command.output;
+  EXPECT_EQ(ile::testing::run_shell("ip netns list | grep -c '^ilebench' || true").output, "0\n")
+      << "the bench left its namespaces behind";
 }
 
 // Every load and subject measured, each subject's threads as its policy says (a fixed count is kept, `auto`

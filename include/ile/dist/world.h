@@ -106,7 +106,7 @@ class GradientReducer {
   static constexpr int64_t kGradientBucketBytes = 4 << 20;
 
   GradientReducer(World& world, const std::vector<at::Tensor>& parameters, bool overlap);
-  ~GradientReducer();  // waits for what is still in flight and removes the hooks
+  ~GradientReducer();  // removes the hooks
   GradientReducer(const GradientReducer&) = delete;
   GradientReducer& operator=(const GradientReducer&) = delete;
 
