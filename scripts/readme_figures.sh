@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every job whose figures the README shows, into runs/readme/, then writes the README's tables from their
 # JSON (scripts/readme_tables.py) and copies its pictures into scripts/figures/. Run it alone on the machine:
-# the timings are void beside another CPU-bound job. 26 min on 2 cores of an AVX-512 EPYC (2026-12-21).
+# the timings are void beside another CPU-bound job, and as root (bench dist --hosts netns makes two network
+# namespaces). 26 min on 2 cores of an AVX-512 EPYC (2026-12-21).
 #
 #   scripts/readme_figures.sh            # SEEDS=N (default 1): the ablation's seeds, for its std column
 set -euo pipefail

@@ -187,7 +187,7 @@ def data_parallel(runs):
     rows += ["", "| link (2 namespaces, 1 rank × 1 thread each) | gradient all-reduce ms, measured | model | "
              "small all-reduce µs (C = 32), measured | model | phase-2 step ms, measured | model |",
              "|---|---:|---:|---:|---:|---:|---:|"]
-    for rate, link in links.items():
+    for rate, link in sorted(links.items(), key=lambda item: float(item[0].rstrip("gbit"))):
         rows.append(f"| {rate} | {1e3 * link['gradient_seconds']:.1f} | {1e3 * link['model_gradient_seconds']:.1f} | "
                     f"{1e6 * link['small_seconds']['32']:.0f} | {1e6 * link['model_small_seconds']:.0f} | "
                     f"{1e3 * link['step_seconds']:.1f} | {1e3 * link['model_step_seconds']:.1f} |")

@@ -12,6 +12,8 @@ packages=(
   # (run, export, classify) needs no Python.
   python3-torch python3-torchvision python3-matplotlib python3-numpy
   dataset-fashion-mnist
+  # ip, tc and taskset: two hosts on this machine across a shaped link (scripts/netns_hosts.sh)
+  iproute2 util-linux
 )
 missing=()
 for p in "${packages[@]}"; do
