@@ -193,7 +193,9 @@ void run_protocol(const CLI::App& command, const ExperimentOptions& given, const
   const experiment::JoinedWorlds joined = join_world(command, o.spec);
   const experiment::Worlds worlds = joined.worlds();
   ProgressDisplay display(o.quiet || !worlds.writes());
-  experiment::RunOptions options{!o.resume.empty(), o.overwrite};
+  experiment::RunOptions options;
+  options.resume = !o.resume.empty();
+  options.overwrite = o.overwrite;
   // torchrun's elastic agent, or `ile launch`, restarting the world: it continues what its launch started.
   options.restarted = dist::from_environment({}).attempt > 0;
   if (const char* launch_id = std::getenv("TORCHELASTIC_RUN_ID"); launch_id != nullptr) options.launch_id = launch_id;

@@ -28,6 +28,15 @@ std::string joined_archs() {
   return joined;
 }
 
+void require_images(const torch::Tensor& images, c10::ScalarType type) {
+  if (images.dim() != 4 || images.size(1) != 3 || images.scalar_type() != type) {
+    std::ostringstream message;
+    message << "encoder expects " << (type == torch::kFloat ? "float32" : "float64")
+            << " images of shape N x 3 x H x W, got " << images.scalar_type() << " of shape " << images.sizes();
+    throw std::invalid_argument(message.str());
+  }
+}
+
 }  // namespace
 
 torch::Tensor EncoderImpl::forward(const torch::Tensor& images) {
@@ -89,19 +98,14 @@ void EncoderImpl::set_head(torch::nn::Module& owner, const std::string& name, to
   head_name_ = name;
 }
 
-void EncoderImpl::check_images(const torch::Tensor& images) {
-  if (images.dim() != 4 || images.size(1) != 3 || images.scalar_type() != torch::kFloat) {
-    std::ostringstream message;
-    message << "encoder expects float32 images of shape N x 3 x H x W, got " << images.scalar_type()
-            << " of shape " << images.sizes();
-    throw std::invalid_argument(message.str());
-  }
+void EncoderImpl::check_images(const torch::Tensor& images) const {
+  require_images(images, head_->weight.scalar_type());
 }
 
 std::function<torch::Tensor(const torch::Tensor&)> EncoderImpl::checking_images(
     std::function<torch::Tensor(const torch::Tensor&)> embed) {
   return [embed = std::move(embed)](const torch::Tensor& images) {
-    check_images(images);
+    require_images(images, torch::kFloat);
     return embed(images);
   };
 }

@@ -1,3 +1,4 @@
+#include "ile/dist/world.h"
 #include "ile/encoders/preprocess.h"
 #include "ile/eval/evaluator.h"
 #include "ile/train/finetuner.h"
@@ -8,7 +9,13 @@
 #include <opencv2/core.hpp>
 #include <torch/torch.h>
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <future>
 #include <map>
 #include <numeric>
 
@@ -263,4 +270,86 @@ TEST_F(Finetuner, ANonFiniteValueStopsTrainingNamingWhere) {
     EXPECT_NE(what.find(" of 3, minibatch "), std::string::npos) << what;
     EXPECT_NE(what.find("not finite"), std::string::npos) << what;
   }
+}
+
+namespace {
+
+// One phase-2 epoch of MobileNetV2 at 64 px in double precision on `world` (default settings: SyncBatchNorm,
+// 32 views a step, dropout drawn for the whole minibatch), from the same seeded start in every process; returns
+// the encoder's parameters and buffers.
+std::vector<at::Tensor> double_epoch(dist::World& world) {
+  at::set_num_threads(1);
+  torch::manual_seed(0);  // dropout's masks: every process draws the same
+  descriptors::EncoderConfig config;
+  config.input_size = 64;
+  config.seed = 5;
+  descriptors::EncoderDescriptor descriptor("mobilenet_v2", config);
+  encoders::EncoderImpl& encoder = descriptor.encoder();
+  encoder.set_num_classes(4);
+  encoder.to(torch::kDouble);
+  const at::Tensor inputs = torch::rand({64, 3, 64, 64}, at::detail::createCPUGenerator(9), torch::kDouble);
+  const at::Tensor targets = torch::arange(64, torch::kLong) % 4;
+  train::FinetuneConfig finetune;
+  finetune.head_epochs = 0;
+  finetune.all_epochs = 1;
+  train::TwoPhaseFinetuner(descriptor, finetune, world).train_all(inputs, targets);
+  std::vector<at::Tensor> tensors = encoder.parameters();
+  for (const at::Tensor& buffer : encoder.buffers()) tensors.push_back(buffer);
+  for (at::Tensor& tensor : tensors) tensor = tensor.detach().clone();
+  return tensors;
+}
+
+}  // namespace
+
+// 2 ranks (processes: this test run again as each rank) against 1, after the first phase-2 epoch. In float, BatchNorm
+// in training turns rounding into differences larger than 1e-4 at once (1 rank on 2 threads against 1 thread
+// already differs by 0.2 % of a weight; tests/cli/test-dist.cpp measures 2 ranks against that yardstick); in
+// double, rounding is 1e-16, so what remains is the algorithm: the split minibatch, SyncBatchNorm and the summed
+// gradients must be 1 rank's step.
+TEST(DataParallelFinetune, MobileNetV2InDoubleOnTwoRanksEndsItsFirstEpochWithinOneInTenThousandOfOneRank) {
+  namespace fs = std::filesystem;
+  if (const char* rank = std::getenv("ILE_TEST_DOUBLE_RANK")) {  // a rank, started below
+    const std::unique_ptr<dist::World> world = dist::connect(dist::from_environment({}));
+    const std::vector<at::Tensor> tensors = double_epoch(*world);
+    if (world->is_root()) torch::save(tensors, std::getenv("ILE_TEST_DOUBLE_OUT"));
+    return;
+  }
+  const fs::path out = fs::temp_directory_path() / ("ile-test-double-" + std::to_string(getpid()) + ".pt");
+  const auto log = [&](int r) { return fs::path(out.string() + ".rank" + std::to_string(r) + ".log"); };
+  const int port = dist::free_port();
+  const std::string self = fs::read_symlink("/proc/self/exe").string();
+  const auto rank = [&](int r) {
+    const std::string command = "env ILE_TEST_DOUBLE_RANK=1 ILE_TEST_DOUBLE_OUT=" + out.string() +
+                                " WORLD_SIZE=2 RANK=" + std::to_string(r) + " MASTER_ADDR=127.0.0.1 MASTER_PORT=" +
+                                std::to_string(port) + " OMP_NUM_THREADS=1 " + self +
+                                " --gtest_filter=DataParallelFinetune.* > " + log(r).string() + " 2>&1";
+    return std::system(command.c_str());
+  };
+  auto other = std::async(std::launch::async, rank, 1);
+  const int status0 = rank(0), status1 = other.get();
+  for (const int r : {0, 1}) {
+    std::ifstream in(log(r));
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    EXPECT_EQ(r == 0 ? status0 : status1, 0) << "rank " << r << ":\n" << text;
+    fs::remove(log(r));
+  }
+  ASSERT_TRUE(status0 == 0 && status1 == 0);
+  std::vector<at::Tensor> two;
+  torch::load(two, out.string());
+  fs::remove(out);
+  const std::vector<at::Tensor> one = double_epoch(dist::alone());
+  ASSERT_EQ(one.size(), two.size());
+  double worst = 0;
+  for (std::size_t i = 0; i < one.size(); ++i) {
+    if (!one[i].is_floating_point()) {
+      EXPECT_TRUE(one[i].equal(two[i])) << "tensor " << i;
+      continue;
+    }
+    // Some BatchNorm statistics are zeros up to rounding (largest value ~1e-12): relative to them, rounding alone
+    // is 1e-4, so values below 1e-8 count as zeros.
+    const double scale = std::max(1e-8, one[i].abs().max().item<double>());
+    worst = std::max(worst, (one[i] - two[i]).abs().max().item<double>() / scale);
+  }
+  std::printf("largest difference of an encoder tensor, relative to its largest value: %.3g\n", worst);
+  EXPECT_LT(worst, 1e-4);
 }

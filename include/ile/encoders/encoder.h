@@ -54,9 +54,10 @@ class EncoderImpl : public torch::nn::Module {
   void set_head(torch::nn::Module& owner, const std::string& name, torch::nn::Linear head);
   // How torchvision initialises new head rows for this network.
   virtual void init_head_rows(torch::Tensor weight, torch::Tensor bias) = 0;
-  // Throws std::invalid_argument unless `images` is a float32 N x 3 x H x W batch.
-  static void check_images(const torch::Tensor& images);
-  // `embed`, with check_images first.
+  // Throws std::invalid_argument unless `images` is an N x 3 x H x W batch of the network's type: float32, or
+  // float64 for a network converted to double (tests that take rounding out of a comparison).
+  void check_images(const torch::Tensor& images) const;
+  // `embed` (a float32 graph), with the check for float32 images first.
   static std::function<torch::Tensor(const torch::Tensor&)> checking_images(
       std::function<torch::Tensor(const torch::Tensor&)> embed);
   // torch::dropout in training, the mask drawn for the whole minibatch of set_minibatch_slice.
