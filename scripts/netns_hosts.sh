@@ -14,16 +14,18 @@
 # Exit status 3: namespaces cannot be made here (not root, no ip or tc, no veth or tbf); the reason is printed.
 set -euo pipefail
 
-usage() { sed -n '2,15p' "$0" >&2; exit 2; }
+usage() { sed -n '2,14p' "$0" >&2; exit 2; }
 cannot() { echo "netns_hosts: namespaces cannot be made here: $*" >&2; exit 3; }
 address() { echo "10.231.0.$(($1 + 1))"; }
 
-# tbf's bucket must hold what the kernel sends in one go (veth sends 64 KB segments) and at least a timer tick
-# of traffic at RATE; its queue holds 5 ms of it.
+# tbf's bucket must hold what the kernel sends in one go (veth sends 64 KB segments) and a timer tick of
+# traffic at 10 Gbit/s; its queue holds 5 ms of traffic. After an idle gap a full bucket (4 MB) passes at veth
+# speed: over 1 Gbit/s that is 32 ms of traffic that a real link would take longer for.
 shape() {
   local name=$1 rate=$2 host
   for host in 0 1; do
-    tc -n "${name}${host}" qdisc replace dev "${name}-v${host}" root tbf rate "$rate" burst 4mb latency 5ms
+    tc -n "${name}${host}" qdisc replace dev "${name}-v${host}" root tbf rate "$rate" burst 4mb latency 5ms ||
+      return 1
   done
 }
 
@@ -39,8 +41,8 @@ up() {
   command -v tc >/dev/null || cannot "no tc command (iproute2)"
   [ ${#name} -le 12 ] || { echo "netns_hosts: NAME must have at most 12 characters (interface names)" >&2; exit 2; }
   down "$name"
+  trap 'down "$name"' EXIT  # whatever ends this before the set is complete removes what it made
   for host in 0 1; do ip netns add "${name}${host}" || cannot "ip netns add failed"; done
-  trap 'down "$name"' ERR
   ip link add "${name}-v0" netns "${name}0" type veth peer name "${name}-v1" netns "${name}1" ||
     cannot "no veth pair"
   for host in 0 1; do
@@ -49,7 +51,7 @@ up() {
     ip -n "${name}${host}" link set "${name}-v${host}" up
   done
   shape "$name" "$rate" || cannot "tc tbf failed"
-  trap - ERR
+  trap - EXIT
 }
 
 [ $# -ge 1 ] || usage

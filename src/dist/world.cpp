@@ -571,8 +571,8 @@ GradientReducer::GradientReducer(World& world, const std::vector<at::Tensor>& pa
   }
 }
 
-// What is still in flight after a failed step is not waited for (each would wait for dist.timeout again): Gloo's
-// work holds its own reference to the bucket it writes into.
+// What is still in flight after a failed step is not waited for: each failed wait would look for stopped peers
+// again (3 s each). Gloo's work holds its own reference to the bucket it writes into.
 GradientReducer::~GradientReducer() {
   for (auto& [parameter, hook] : hooks_) parameter.remove_hook(hook);
 }
@@ -585,6 +585,9 @@ at::Tensor GradientReducer::slice(const Bucket& bucket, std::size_t index) {
 void GradientReducer::arrive(std::size_t b, std::size_t index, const at::Tensor& gradient) {
   Bucket& bucket = buckets_[b];
   if (bucket.has[index]) {  // a second backward through the graph before finish(): its gradients add up
+    if (bucket.pending)
+      throw std::logic_error("GradientReducer: a second gradient of a parameter whose bucket is being summed: call "
+                             "finish() after each backward");
     slice(bucket, index).add_(gradient);
     return;
   }
@@ -592,7 +595,8 @@ void GradientReducer::arrive(std::size_t b, std::size_t index, const at::Tensor&
   bucket.has[index] = true;
   if (++bucket.arrived < bucket.parameters.size()) return;
   while (next_ < buckets_.size() && buckets_[next_].arrived == buckets_[next_].parameters.size()) {
-    start(buckets_[next_++]);
+    start(buckets_[next_]);
+    ++next_;  // only once started: a start that threw is tried again by finish()
     ++started_during_backward_;
   }
 }

@@ -31,8 +31,8 @@ std::string joined_archs() {
 void require_images(const torch::Tensor& images, c10::ScalarType type) {
   if (images.dim() != 4 || images.size(1) != 3 || images.scalar_type() != type) {
     std::ostringstream message;
-    message << "encoder expects " << (type == torch::kFloat ? "float32" : "float64")
-            << " images of shape N x 3 x H x W, got " << images.scalar_type() << " of shape " << images.sizes();
+    message << "encoder expects images of the network's type " << type << " and of shape N x 3 x H x W, got "
+            << images.scalar_type() << " of shape " << images.sizes();
     throw std::invalid_argument(message.str());
   }
 }

@@ -603,7 +603,9 @@ void add_dist_benchmark(CLI::App& bench) {
       ->capture_default_str();
   command->add_option("--netns-script", b->netns_script, "with --hosts netns: the script that makes the two hosts")
       ->capture_default_str();
-  command->add_option("--rates", b->rates, "with --hosts netns: link rates, as tc writes them (1gbit, 500mbit)")
+  command->add_option("--rates", b->rates,
+                      "with --hosts netns: link rates, as tc writes them (1gbit, 500mbit); the projection's 1 and "
+                      "10 Gbit/s columns use 1gbit and 10gbit where measured")
       ->capture_default_str();
   add_threads_option(*command, b->threads);
   command->callback([b] { b->worker ? phase2_worker(*b) : bench_dist(*b); });

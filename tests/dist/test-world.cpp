@@ -119,6 +119,27 @@ TEST(World, GradientsOfParametersWithoutOneCountAsZeros) {
   for (const std::string& error : errors) EXPECT_EQ(error, "");
 }
 
+// With overlap a bucket is summed as soon as its gradients are in: a second backward before finish() would add
+// into a sum already made (or being made), so it is refused.
+TEST(World, ASecondBackwardBeforeFinishIsRefusedNotAddedToASumInFlight) {
+  const auto errors = on_ranks(2, [](World& world) {
+    at::Tensor weight = torch::ones({3}, torch::requires_grad());
+    ile::dist::GradientReducer reducer(world, {weight}, true);
+    const at::Tensor loss = (weight * 2).sum();
+    loss.backward({}, /*retain_graph=*/true);
+    EXPECT_EQ(reducer.buckets(), 1U);
+    try {
+      loss.backward();
+      ADD_FAILURE() << "a second backward was summed";
+    } catch (const std::exception& e) {
+      EXPECT_NE(std::string(e.what()).find("call finish() after each backward"), std::string::npos) << e.what();
+    }
+    reducer.finish();
+    EXPECT_TRUE(weight.grad().equal(torch::full({3}, 4.0)));  // the first backward's, summed over 2 ranks
+  });
+  for (const std::string& error : errors) EXPECT_EQ(error, "");
+}
+
 // A network of several buckets on 3 ranks (Gloo's ring then adds in an order that depends on where a float lies in
 // its message): the overlapped reduction starts buckets during backward and gives every rank the same gradients,
 // bit for bit, as reducing the same buckets after backward, two steps in a row.

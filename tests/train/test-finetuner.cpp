@@ -278,6 +278,7 @@ namespace {
 // 32 views a step, dropout drawn for the whole minibatch), from the same seeded start in every process; returns
 // the encoder's parameters and buffers.
 std::vector<at::Tensor> double_epoch(dist::World& world) {
+  const int threads = at::get_num_threads();
   at::set_num_threads(1);
   torch::manual_seed(0);  // dropout's masks: every process draws the same
   descriptors::EncoderConfig config;
@@ -296,6 +297,7 @@ std::vector<at::Tensor> double_epoch(dist::World& world) {
   std::vector<at::Tensor> tensors = encoder.parameters();
   for (const at::Tensor& buffer : encoder.buffers()) tensors.push_back(buffer);
   for (at::Tensor& tensor : tensors) tensor = tensor.detach().clone();
+  at::set_num_threads(threads);
   return tensors;
 }
 

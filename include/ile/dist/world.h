@@ -62,8 +62,9 @@ class World {
   // peers whose heartbeat stopped ("dist: all_reduce of gradients failed on rank 0 of 2: rank 1 stopped ...").
   // Every rank must call the same ones in order.
   virtual void all_reduce_sum(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
-  // all_reduce_sum of one contiguous tensor, started: it goes on in the world's communication thread while the
-  // caller computes, and is done (in place) when wait() returns. Every rank must start the same ones in order.
+  // all_reduce_sum of one contiguous tensor, started: a large one goes on in the world's communication thread
+  // while the caller computes, a small one (the direct exchange) is done before this returns; either is done (in
+  // place) when wait() returns. Every rank must start the same ones in order.
   virtual std::unique_ptr<PendingCollective> start_all_reduce_sum(at::Tensor flat, const std::string& what) = 0;
   virtual void all_reduce_max(at::Tensor& tensor, const std::string& what) = 0;
   virtual void broadcast_from_root(std::vector<at::Tensor>& tensors, const std::string& what) = 0;
@@ -98,8 +99,11 @@ at::Tensor all_gather_shards(World& world, const at::Tensor& part, int64_t count
 // buckets of parameters taken in reverse order (about the order backward produces them), the first of about
 // 1 MiB, the others of about kGradientBucketBytes. With `overlap`, a gradient hook copies each gradient into its
 // bucket as it arrives and starts the bucket's all-reduce once it is full, buckets in order on every rank, while
-// backward computes the rest; without, the same buckets are reduced after backward: the same numbers either way.
-// A parameter that gets no gradient on this rank counts as zeros. The parameters must outlive the reducer.
+// backward computes the rest; without, the same buckets are reduced after backward: the same numbers either way,
+// for one backward per finish() with the gradients cleared before it (as train_all does; a second gradient of a
+// bucket already started throws std::logic_error). A parameter that gets no gradient counts as zeros; with
+// overlap it must get none on every rank, or the ranks start that bucket at different times. The parameters must
+// outlive the reducer.
 class GradientReducer {
  public:
   static constexpr int64_t kFirstBucketBytes = 1 << 20;
