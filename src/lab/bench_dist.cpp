@@ -204,6 +204,17 @@ void phase2_worker(const DistBench& b) {
   std::printf("%s\n", result.dump().c_str());
 }
 
+// The last JSON line a worker printed (rank 0's), without the launcher's "[rank 0] " prefix; "" when none.
+std::string worker_figures(const std::string& output) {
+  std::istringstream lines(output);
+  std::string line, figures;
+  while (std::getline(lines, line)) {
+    if (line.rfind("[rank 0] ", 0) == 0) line.erase(0, 9);
+    if (line.rfind('{', 0) == 0) figures = line;
+  }
+  return figures;
+}
+
 // Runs one worker (through `ile launch` for several ranks) and returns rank 0's JSON.
 nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_batch, bool sync,
                           bool overlap = true) {
@@ -217,12 +228,7 @@ nlohmann::json run_worker(const DistBench& b, int ranks, int threads, int train_
                  : self + " launch --nproc " + std::to_string(ranks) + " --threads-per-rank " +
                        std::to_string(threads) + " -- " + worker;
   const auto [status, output] = run_command(command + " 2>&1");
-  std::istringstream lines(output);
-  std::string line, figures;
-  while (std::getline(lines, line)) {
-    if (line.rfind("[rank 0] ", 0) == 0) line.erase(0, 9);  // the launcher's prefix
-    if (line.rfind('{', 0) == 0) figures = line;
-  }
+  const std::string figures = worker_figures(output);
   if (status != 0 || figures.empty())
     throw std::runtime_error("bench dist: the worker failed (" + command + "):\n" + output);
   return nlohmann::json::parse(figures);
@@ -269,10 +275,7 @@ nlohmann::json run_on_hosts(const DistBench& b, const std::string& name, const s
   auto other = std::async(std::launch::async, rank, 1);
   const CommandOutput root = rank(0);
   const CommandOutput peer = other.get();
-  std::istringstream lines(root.output);
-  std::string line, figures;
-  while (std::getline(lines, line))
-    if (line.rfind('{', 0) == 0) figures = line;
+  const std::string figures = worker_figures(root.output);
   if (root.status != 0 || peer.status != 0 || figures.empty())
     throw std::runtime_error("bench dist: the ranks over the " + rate + " link failed:\nrank 0: " + root.output +
                              "\nrank 1: " + peer.output);
