@@ -150,6 +150,8 @@ nlohmann::json read_bundle_manifest(const fs::path& bundle) {
                              "; this ile reads version " + std::to_string(kBundleVersion) +
                              " (export it again with this ile)");
   integer_in(manifest, file, "generation", "generation", 0, std::numeric_limits<std::int32_t>::max());
+  if (manifest.contains("model_version"))  // bundles exported before it are version 0
+    integer_in(manifest, file, "model_version", "model_version", 0, std::numeric_limits<std::uint32_t>::max());
 
   const nlohmann::json& files = field(manifest, file, "files", "files");
   if (!files.is_object()) bad_manifest(file, "files", "must be an object");
@@ -284,6 +286,7 @@ nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, 
         {"unknown_distance", memory.unknown_distance ? *memory.unknown_distance : 0.0f},
         {"seed", memory.seed}}},
       {"generation", 0},
+      {"model_version", 0},
       {"files", nlohmann::json::object()}};
   if (!descriptor.vocabulary.empty()) {
     fs::copy_file(descriptor.vocabulary, building / "vocabulary.yml");

@@ -10,12 +10,14 @@
 #include "ile/io/checkpoint.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <map>
 #include <optional>
 #include <stdexcept>
 
+#include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
 
 namespace ile {
@@ -34,7 +36,37 @@ struct Recognizer::State {
   // The descriptor the run learned with: a static one, or the C++ encoder holding the bundle's tensors.
   std::unique_ptr<descriptors::Descriptor> descriptor;
 
-  descriptors::Matrix describe(const std::vector<cv::Mat>& images) { return descriptor->describe(images); }
+  // The channels the memory's descriptors were made from (1 or 3), for descriptors whose width follows them
+  // (raw, hc_rgb, hog); 0 when either fits (the CNNs), -1 until known. A camera's colour frame is then described
+  // as the gray views a bundle learned, and the other way round, instead of failing on the width.
+  int channels = -1;
+
+  descriptors::Matrix describe(const std::vector<cv::Mat>& images) {
+    if (channels < 0 && memory->size() > 0) channels = memory_channels();
+    if (channels <= 0) return descriptor->describe(images);
+    std::vector<cv::Mat> conformed;
+    for (const cv::Mat& image : images) {
+      if (image.channels() == channels || (image.channels() != 1 && image.channels() != 3)) {
+        conformed.push_back(image);
+      } else {
+        conformed.emplace_back();
+        cv::cvtColor(image, conformed.back(), channels == 1 ? cv::COLOR_BGR2GRAY : cv::COLOR_GRAY2BGR);
+      }
+    }
+    return descriptor->describe(conformed);
+  }
+  int memory_channels() const {
+    if (dynamic_cast<const descriptors::EncoderDescriptor*>(descriptor.get()) != nullptr) return 0;
+    const auto width = [&](int type) {
+      return static_cast<std::size_t>(descriptor->describe({cv::Mat(32, 32, type, cv::Scalar::all(128))}).cols());
+    };
+    const std::size_t gray = width(CV_8UC1), colour = width(CV_8UC3);
+    if (gray == colour) return 0;
+    return gray == memory->dimension() ? 1 : colour == memory->dimension() ? 3 : 0;
+  }
+  std::string label_name(int id) const {
+    return id >= 0 && id < static_cast<int>(labels.size()) ? labels[id] : "label " + std::to_string(id);
+  }
 };
 
 Recognizer::Recognizer(std::unique_ptr<State> state) : state_(std::move(state)) {}
@@ -72,6 +104,12 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
   config.policy = memory::parse_policy(m.at("policy"));
   config.n_updates = m.at("n_updates");
   if (m.at("unknown_distance").get<float>() > 0) config.unknown_distance = m.at("unknown_distance").get<float>();
+  if (options.unknown_distance) {
+    if (!(*options.unknown_distance > 0) || !std::isfinite(*options.unknown_distance))
+      throw std::invalid_argument("the unknown distance must be a finite number > 0, not " +
+                                  std::to_string(*options.unknown_distance));
+    config.unknown_distance = options.unknown_distance;
+  }
   config.seed = m.at("seed");
   state->memory = std::make_unique<memory::ClusterMemory>(config);
   try {
@@ -129,9 +167,11 @@ std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images
     Recognition r;
     r.unknown = p.unknown();
     r.label_id = p.label;
-    r.label = r.unknown ? data::kUnknownLabel
-              : p.label < static_cast<int>(state_->labels.size()) ? state_->labels[p.label]
-                                                                   : "label " + std::to_string(p.label);
+    r.label = r.unknown ? data::kUnknownLabel : state_->label_name(p.label);
+    for (const memory::Vote& vote : p.votes) {
+      r.top_labels.push_back(state_->label_name(vote.label));
+      r.top_scores.push_back(vote.share);
+    }
     r.confidence = p.confidence;
     r.distance = p.distance;
     results.push_back(r);
@@ -157,6 +197,8 @@ void Recognizer::save() const {
 }
 
 const std::vector<std::string>& Recognizer::labels() const { return state_->labels; }
+std::size_t Recognizer::clusters() const { return state_->memory->size(); }
+std::uint32_t Recognizer::model_version() const { return state_->manifest.value("model_version", 0u); }
 const fs::path& Recognizer::bundle() const { return state_->bundle; }
 
 }  // namespace ile

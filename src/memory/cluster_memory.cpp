@@ -230,15 +230,22 @@ std::vector<Prediction> ClusterMemory::predict(const MatrixRef& queries) const {
         }
       }
       // Mode of the k labels; a tie goes to the label met first, i.e. the one owning the nearest.
+      Prediction& prediction = predictions[static_cast<std::size_t>(start + q)];
       int best_label = Prediction::kUnknown;
       std::size_t best_votes = 0;
       for (std::size_t rank = 0; rank < nearest.size(); ++rank) {
         const int label = clusters_[nearest[rank].cluster].label;
+        bool counted = false;
+        for (const Vote& vote : prediction.votes) counted = counted || vote.label == label;
+        if (counted) continue;
         std::size_t votes = 0;
         for (const Neighbour& n : nearest) votes += clusters_[n.cluster].label == label;
+        prediction.votes.push_back({label, static_cast<float>(votes) / static_cast<float>(k)});
         if (votes > best_votes) best_label = label, best_votes = votes;
       }
-      Prediction& prediction = predictions[static_cast<std::size_t>(start + q)];
+      // Stable: labels of equal votes stay in the order of their nearest centroid.
+      std::stable_sort(prediction.votes.begin(), prediction.votes.end(),
+                       [](const Vote& a, const Vote& b) { return a.share > b.share; });
       prediction.label = best_label;
       prediction.confidence = static_cast<float>(best_votes) / static_cast<float>(k);
       prediction.distance = finish_distance(config_.metric, prepared_queries.term(q), nearest.front().key);

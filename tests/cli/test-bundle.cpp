@@ -1,6 +1,7 @@
 // End to end: a run's checkpoint exported as a bundle predicts what the learner predicts at that checkpoint;
 // teaching a new label makes the bundle recognise it; bad bundles fail clearly; ile classify/teach/bench classify.
 #include "cli/ile_command.h"
+#include "support.h"
 #include "ile/data/fashion_mnist.h"
 #include "ile/io/bundle.h"
 #include "ile/io/checkpoint.h"
@@ -9,6 +10,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <fstream>
 #include <iterator>
@@ -33,20 +35,10 @@ std::vector<ile::memory::Prediction> learner_predictions(const fs::path& checkpo
   return learner.predict(descriptor->describe(images));
 }
 
-std::vector<cv::Mat> test_images() {
-  ile::data::FashionMnistConfig config;
-  config.train_per_class = 20;
-  config.test_per_class = 10;
-  config.classes_per_batch = 5;
-  std::vector<cv::Mat> images;
-  for (const ile::data::Sample& sample : ile::data::fashion_mnist_stream(config).test) images.push_back(sample.image);
-  return images;
-}
-
 // `diverse`: the embedding must tell the test images apart, so that equal predictions mean something. (A tiny
 // finetuned MobileNetV2 at 32 px collapses its embedding, so that check is for unfinetuned runs.)
 void expect_same_predictions(const fs::path& checkpoint, const fs::path& bundle, bool diverse) {
-  const std::vector<cv::Mat> images = test_images();
+  const std::vector<cv::Mat> images = ile::testing::small_fashion_mnist_test_images();
   const std::vector<ile::memory::Prediction> expected = learner_predictions(checkpoint, images);
   ile::Recognizer recognizer = ile::Recognizer::open(bundle, {1});  // the learner's one thread: no rounding apart
   const std::vector<ile::Recognition> got = recognizer.classify(images);
@@ -146,6 +138,15 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
   ile::Recognizer reopened = ile::Recognizer::open(bundle);
   EXPECT_EQ(reopened.labels().back(), "checkerboard");
   EXPECT_EQ(reopened.classify(checker).label, "checkerboard");
+  // A colour view of it is described as the gray views this memory learned (raw's width follows the channels).
+  cv::Mat colour;
+  cv::cvtColor(checker, colour, cv::COLOR_GRAY2BGR);
+  const ile::Recognition coloured = reopened.classify(colour);
+  EXPECT_EQ(coloured.label, "checkerboard");
+  EXPECT_FLOAT_EQ(coloured.distance, reopened.classify(checker).distance);
+  ASSERT_FALSE(coloured.top_labels.empty());
+  EXPECT_EQ(coloured.top_labels.front(), "checkerboard");
+  EXPECT_EQ(coloured.top_scores.front(), coloured.confidence);
 
   const fs::path figures_file = dir_.path() / "classify.json";
   const auto bench = run_ile("bench classify --bundle " + bundle.string() + " --repeats 20 " + image.string() +
@@ -238,19 +239,28 @@ TEST_F(Bundle, TeachRefusesBadLabelsAndClassifyQuotesTheRest) {
   const std::string stderr_text{std::istreambuf_iterator<char>(error_text), {}};
   EXPECT_NE(stderr_text.find((dir_.path() / "none.png").string() + " not found"), std::string::npos) << stderr_text;
 
-  // A label must be UTF-8 (results and bundles are JSON); a colour image cannot join this gray memory.
+  // A label must be UTF-8 (results and bundles are JSON); a colour image is described as the gray views this
+  // memory learned.
   const auto latin1 =
       run_ile("teach --bundle " + bundle.string() + " --label \"$(printf 'mug\\377')\" " + image.string());
   EXPECT_NE(latin1.status, 0);
   EXPECT_NE(latin1.output.find("not valid UTF-8"), std::string::npos) << latin1.output;
-  const fs::path colour = dir_.path() / "colour.png";
-  cv::imwrite(colour.string(), cv::Mat(28, 28, CV_8UC3, cv::Scalar(10, 90, 200)));
-  const auto mixed = run_ile("classify --bundle " + bundle.string() + " " + colour.string());
-  EXPECT_EQ(mixed.status, 1);
-  EXPECT_NE(mixed.output.find(colour.string() + ": the image(s) describe(s) to 768 values, but the memory holds "
-                              "256-value descriptors"),
-            std::string::npos)
-      << mixed.output;
+  const cv::Mat colour_image(28, 28, CV_8UC3, cv::Scalar(10, 90, 200));
+  cv::Mat gray_image;
+  cv::cvtColor(colour_image, gray_image, cv::COLOR_BGR2GRAY);
+  const fs::path colour = dir_.path() / "colour.png", gray = dir_.path() / "gray-of-colour.png";
+  cv::imwrite(colour.string(), colour_image);
+  cv::imwrite(gray.string(), gray_image);
+  const auto mixed = run_ile("classify --bundle " + bundle.string() + " " + colour.string() + " " + gray.string(),
+                             "", "/dev/null");
+  EXPECT_EQ(mixed.status, 0) << mixed.output;
+  const auto row_after = [&](const fs::path& file) {
+    const std::size_t at = mixed.output.find(file.string() + ",");
+    return at == std::string::npos ? std::string("(none)")
+                                   : mixed.output.substr(at + file.string().size(),
+                                                         mixed.output.find('\n', at) - at - file.string().size());
+  };
+  EXPECT_EQ(row_after(colour), row_after(gray)) << mixed.output;
 }
 
 // Every file's size and SHA-256 are in the manifest: a damaged file is refused, naming it; so are manifests

@@ -186,6 +186,26 @@ TEST(ClusterMemory, ATieBetweenLabelsGoesToTheLabelOwningTheNearest) {
   EXPECT_FLOAT_EQ(predictions[0].confidence, 0.5f);
 }
 
+TEST(ClusterMemory, VotesListEveryLabelAmongTheKNearestMostVotedFirstTiesByTheNearest) {
+  ClusterMemory memory(config(0, Policy::closest, 5));
+  memory.insert(point({0}), 2, 0);
+  memory.insert(point({1}), 0, 1);
+  memory.insert(point({2}), 1, 2);
+  memory.insert(point({3}), 0, 3);
+  memory.insert(point({4}), 1, 4);
+  memory.insert(point({50}), 3, 5);  // not among the 5 nearest: no vote
+  const auto votes = memory.predict(point({0.9}))[0].votes;
+  // Labels 0 and 1 have 2 votes each, 0's nearest is nearer; label 2 has 1.
+  ASSERT_EQ(votes.size(), 3u);
+  EXPECT_EQ(votes[0].label, 0);
+  EXPECT_FLOAT_EQ(votes[0].share, 0.4f);
+  EXPECT_EQ(votes[1].label, 1);
+  EXPECT_FLOAT_EQ(votes[1].share, 0.4f);
+  EXPECT_EQ(votes[2].label, 2);
+  EXPECT_FLOAT_EQ(votes[2].share, 0.2f);
+  EXPECT_EQ(memory.predict(point({0.9}))[0].label, votes[0].label);
+}
+
 TEST(ClusterMemory, EqualDistancesRankTheEarlierInsertedFirst) {
   ClusterMemory memory(config(0, Policy::closest, 1));
   memory.insert(point({1, 0}), 7, 0);

@@ -3,8 +3,10 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -17,6 +19,8 @@ struct Recognition {
   float confidence = 0;  // votes for the label among the k nearest centroids / k
   float distance = 0;    // to the nearest centroid
   bool unknown = false;  // nothing learned yet, or nearest centroid beyond the bundle's unknown threshold
+  std::vector<std::string> top_labels;  // every label among the k nearest centroids, most votes first
+  std::vector<float> top_scores;        // their votes / k
 };
 
 struct RecognizerOptions {
@@ -24,6 +28,8 @@ struct RecognizerOptions {
   // other processes leave idle, followed between calls, since a robot's CPU is always shared and a fixed count
   // collapses beside other work. Embeddings then differ from a fixed count's only in the last bits.
   int threads = runtime::kAutoThreads;
+  // Views whose nearest centroid is farther are unknown; by default the bundle's memory.unknown_distance.
+  std::optional<float> unknown_distance = std::nullopt;
 };
 
 class Recognizer {
@@ -36,7 +42,9 @@ class Recognizer {
   Recognizer& operator=(Recognizer&&) noexcept;
   ~Recognizer();
 
-  Recognition classify(const cv::Mat& image);  // BGR or gray uint8, any size
+  // BGR or gray uint8, any size. For descriptors whose width follows the channels (raw, hc_rgb, hog) images are
+  // converted to the channels the memory was learned from.
+  Recognition classify(const cv::Mat& image);
   std::vector<Recognition> classify(const std::vector<cv::Mat>& images);
   // Inserts the view as a cluster of `label` (new labels are added) with the memory's policy; no retraining.
   // Throws std::invalid_argument for a label that data::check_label refuses.
@@ -45,6 +53,9 @@ class Recognizer {
   void save() const;
 
   const std::vector<std::string>& labels() const;
+  std::size_t clusters() const;
+  // The encoder's version: 0 as exported (the manifest's model_version).
+  std::uint32_t model_version() const;
   const std::filesystem::path& bundle() const;
 
  private:

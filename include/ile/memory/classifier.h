@@ -6,11 +6,20 @@
 
 namespace ile::memory {
 
+// A label among a query's k nearest centroids and its share of their votes.
+struct Vote {
+  int label;
+  float share;  // votes / k
+};
+
 struct Prediction {
   static constexpr int kUnknown = -1;
   int label;          // kUnknown when the nearest centroid is beyond unknown_distance (or nothing was learned)
   float confidence;   // votes for the label / k (the softmax baseline: its probability)
   float distance;     // to the nearest centroid (the softmax baseline: 0)
+  // The cluster memory's: every label among the k nearest, most votes first (a tie: the nearest first), also
+  // when the prediction is unknown; a robot shows them as its runners-up. Empty for the softmax baseline.
+  std::vector<Vote> votes = {};
   bool unknown() const { return label == kUnknown; }
 };
 
