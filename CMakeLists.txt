@@ -43,7 +43,7 @@ find_library(DNNL_LIBRARY dnnl REQUIRED)
 # product one the lab's). runtime (process settings, thread policy; ATen, OpenCV and spdlog only) comes first, so
 # that the Recognizer (io) applies its threads as the experiment does; dist (LibTorch's c10d only) is below train
 # and learner, which shard their work over its ranks.
-set(ILE_STAGES runtime data vision encoders dist descriptors memory train learner eval io experiment cli lab)
+set(ILE_STAGES runtime data vision encoders dist descriptors memory train learner eval io experiment cli ros lab)
 function(ile_add_stage name)
   cmake_parse_arguments(STAGE "" "" "SOURCES;DEPS" ${ARGN})
   add_library(ile_${name} STATIC ${STAGE_SOURCES})
@@ -56,7 +56,7 @@ ile_add_stage(runtime
   SOURCES src/runtime/runtime.cpp
   DEPS ${TORCH_LIBRARIES} opencv_core spdlog::spdlog)
 ile_add_stage(data
-  SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/manifest.cpp
+  SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/csv.cpp src/data/manifest.cpp
           src/data/image_pack.cpp src/data/hdf5.cpp src/data/core50.cpp src/data/mhri.cpp src/data/sha256.cpp src/data/utf8.cpp
           src/data/label.cpp
   DEPS opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB HDF5::HDF5 OpenSSL::Crypto)
@@ -225,3 +225,119 @@ add_test(NAME layering-self-test COMMAND ${ILE_PYTHON} ${PROJECT_SOURCE_DIR}/tes
 add_test(NAME fuzz-parsers COMMAND ${PROJECT_SOURCE_DIR}/scripts/fuzz.sh 10)
 set_tests_properties(fuzz-parsers PROPERTIES RUN_SERIAL TRUE TIMEOUT 1500
                      ENVIRONMENT "FUZZ_NICE=0;FUZZ_BUILD_JOBS=2;ILE_BUILD_DIR=${CMAKE_BINARY_DIR};FUZZ_ARGS=-seed=3")
+
+# The ROS 1 node (ile-ros) and its messages (ile_msgs), when Debian's ROS packages are installed
+# (scripts/setup.sh installs them). The messages are generated with ROS's own generators (gencpp, genpy,
+# actionlib's genaction) for C++ and Python, so that rostopic, rosservice and rospy clients read them;
+# build/ros/setup.sh puts them on ROS_PACKAGE_PATH and PYTHONPATH.
+# roscpp by pkg-config, image_transport and cv_bridge (headers in /usr/include) directly: their CMake packages
+# pull in Debian's pluginlib, whose CMake package is ROS 2's (ament).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ROSCPP QUIET IMPORTED_TARGET roscpp)
+if(ROSCPP_FOUND)
+  find_library(IMAGE_TRANSPORT_LIBRARY image_transport REQUIRED)
+  find_library(CV_BRIDGE_LIBRARY cv_bridge REQUIRED)
+  find_library(ROSBAG_LIBRARY rosbag REQUIRED)
+  find_library(ROSBAG_STORAGE_LIBRARY rosbag_storage REQUIRED)
+  find_library(CLASS_LOADER_LIBRARY class_loader REQUIRED)
+  find_library(CONSOLE_BRIDGE_LIBRARY console_bridge REQUIRED)
+  set(ROSBAG_LIBRARIES ${ROSBAG_LIBRARY} ${ROSBAG_STORAGE_LIBRARY} ${CLASS_LOADER_LIBRARY} ${CONSOLE_BRIDGE_LIBRARY})
+  # rosbag/bag.h includes Debian's pluginlib, whose headers include those of class_loader, ament_index_cpp,
+  # rcpputils and rcutils, each under /usr/include/<package>/.
+  set(ROSBAG_INCLUDE_DIRS)
+  foreach(header pluginlib/class_loader.hpp class_loader/class_loader.hpp ament_index_cpp/get_resource.hpp
+                 rcpputils/filesystem_helper.hpp rcutils/logging_macros.h)
+    get_filename_component(package ${header} DIRECTORY)
+    find_path(ROSBAG_${package}_INCLUDE_DIR ${header} PATH_SUFFIXES ${package} REQUIRED)
+    list(APPEND ROSBAG_INCLUDE_DIRS ${ROSBAG_${package}_INCLUDE_DIR})
+  endforeach()
+  set(ILE_MSGS ${PROJECT_SOURCE_DIR}/src/ros/ile_msgs)
+  set(ILE_ROS_OUT ${CMAKE_BINARY_DIR}/ros)
+  set(ile_action_messages Action ActionGoal ActionResult ActionFeedback Goal Result Feedback)
+  list(TRANSFORM ile_action_messages PREPEND ${ILE_ROS_OUT}/action_msg/Retrain)
+  list(TRANSFORM ile_action_messages APPEND .msg)
+  add_custom_command(OUTPUT ${ile_action_messages}
+    COMMAND ${ILE_PYTHON} /usr/lib/actionlib_msgs/genaction.py ${ILE_MSGS}/action/Retrain.action
+            -o ${ILE_ROS_OUT}/action_msg
+    DEPENDS ${ILE_MSGS}/action/Retrain.action VERBATIM)
+  set(ile_msg_files ${ILE_MSGS}/msg/Recognition.msg ${ile_action_messages})
+  set(ile_srv_files ${ILE_MSGS}/srv/Teach.srv ${ILE_MSGS}/srv/Classify.srv)
+  set(ile_msg_search -I ile_msgs:${ILE_MSGS}/msg -I ile_msgs:${ILE_ROS_OUT}/action_msg
+      -I std_msgs:/usr/share/std_msgs/msg -I sensor_msgs:/usr/share/sensor_msgs/msg
+      -I geometry_msgs:/usr/share/geometry_msgs/msg -I actionlib_msgs:/usr/share/actionlib_msgs/msg)
+  set(ile_msgs_outputs)
+  foreach(file ${ile_msg_files} ${ile_srv_files})
+    get_filename_component(name ${file} NAME_WE)
+    get_filename_component(extension ${file} LAST_EXT)
+    set(headers ${ILE_ROS_OUT}/include/ile_msgs/${name}.h)
+    if(extension STREQUAL ".srv")
+      list(APPEND headers ${ILE_ROS_OUT}/include/ile_msgs/${name}Request.h ${ILE_ROS_OUT}/include/ile_msgs/${name}Response.h)
+      set(python ${ILE_ROS_OUT}/python/ile_msgs/srv/_${name}.py)
+      set(python_generator /usr/lib/genpy/gensrv_py.py)
+    else()
+      set(python ${ILE_ROS_OUT}/python/ile_msgs/msg/_${name}.py)
+      set(python_generator /usr/lib/genpy/genmsg_py.py)
+    endif()
+    get_filename_component(python_dir ${python} DIRECTORY)
+    add_custom_command(OUTPUT ${headers} ${python}
+      COMMAND ${ILE_PYTHON} /usr/lib/gencpp/gen_cpp.py ${file} -p ile_msgs -o ${ILE_ROS_OUT}/include/ile_msgs
+              -e /usr/share/gencpp ${ile_msg_search}
+      COMMAND ${ILE_PYTHON} ${python_generator} ${file} -p ile_msgs -o ${python_dir} ${ile_msg_search}
+      DEPENDS ${file} ${ile_action_messages} VERBATIM)
+    list(APPEND ile_msgs_outputs ${headers} ${python})
+  endforeach()
+  add_custom_command(OUTPUT ${ILE_ROS_OUT}/python/ile_msgs/__init__.py
+    COMMAND ${ILE_PYTHON} /usr/lib/genpy/genmsg_py.py --initpy -o ${ILE_ROS_OUT}/python/ile_msgs/msg
+    COMMAND ${ILE_PYTHON} /usr/lib/genpy/gensrv_py.py --initpy -o ${ILE_ROS_OUT}/python/ile_msgs/srv
+    COMMAND ${CMAKE_COMMAND} -E touch ${ILE_ROS_OUT}/python/ile_msgs/__init__.py
+    DEPENDS ${ile_msgs_outputs} VERBATIM)
+  add_custom_target(ile_msgs DEPENDS ${ile_msgs_outputs} ${ILE_ROS_OUT}/python/ile_msgs/__init__.py)
+  # Two ROS packages under build/ros/share, for rospack and roslaunch: ile_msgs (the message sources) and ile_ros
+  # (the node). build/ros/setup.sh, sourced by people and tests, puts them on ROS_PACKAGE_PATH and the Python
+  # messages on PYTHONPATH, for rostopic, rosservice and rospy.
+  file(MAKE_DIRECTORY ${ILE_ROS_OUT}/share/ile_ros)
+  file(CREATE_LINK ${ILE_MSGS} ${ILE_ROS_OUT}/share/ile_msgs SYMBOLIC)
+  file(WRITE ${ILE_ROS_OUT}/share/ile_ros/package.xml
+       "<?xml version=\"1.0\"?>\n<package format=\"2\">\n  <name>ile_ros</name>\n  <version>${PROJECT_VERSION}</version>\n"
+       "  <description>ile-ros, the ROS node of ILE (incrementally learned embeddings).</description>\n"
+       "  <maintainer email=\"ile@localhost\">ILE</maintainer>\n  <license>BSD</license>\n"
+       "  <depend>ile_msgs</depend>\n</package>\n")
+  file(WRITE ${ILE_ROS_OUT}/setup.sh
+       "export ROS_PACKAGE_PATH=${ILE_ROS_OUT}/share\${ROS_PACKAGE_PATH:+:\$ROS_PACKAGE_PATH}\n"
+       "export PYTHONPATH=${ILE_ROS_OUT}/python\${PYTHONPATH:+:\$PYTHONPATH}\n")
+
+  # The node's work without ROS (FrameRecognizer), sensor_msgs/Image conversion, and `ile data bag`, which the
+  # `ile` executable then registers.
+  ile_add_stage(ros
+    SOURCES src/ros/frame_recognizer.cpp src/ros/image_message.cpp src/ros/bag_command.cpp
+    DEPS ile_cli PkgConfig::ROSCPP ${CV_BRIDGE_LIBRARY} ${ROSBAG_LIBRARIES})
+  target_include_directories(ile_ros PRIVATE ${PROJECT_SOURCE_DIR}/src ${ROSBAG_INCLUDE_DIRS})
+  target_link_libraries(ile PRIVATE ile_ros)
+  target_compile_definitions(ile PRIVATE ILE_WITH_ROS)
+  # The lab's `ile bench ros`, a client of the node's messages.
+  target_sources(ile_lab PRIVATE src/lab/bench_ros.cpp)
+  target_include_directories(ile_lab PRIVATE ${ILE_ROS_OUT}/include)
+  target_link_libraries(ile_lab PRIVATE PkgConfig::ROSCPP)
+  add_dependencies(ile_lab ile_msgs)
+  add_executable(ile-ros src/ros/node.cpp)
+  add_dependencies(ile-ros ile_msgs)
+  target_compile_options(ile-ros PRIVATE -Wall -Wextra)
+  target_include_directories(ile-ros PRIVATE ${ILE_ROS_OUT}/include)
+  target_link_libraries(ile-ros PRIVATE ile_ros ${IMAGE_TRANSPORT_LIBRARY})
+  add_custom_command(TARGET ile-ros POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E create_symlink $<TARGET_FILE:ile-ros> ${ILE_ROS_OUT}/share/ile_ros/ile-ros VERBATIM)
+else()
+  message(STATUS "ROS 1 (roscpp) not found: ile-ros is not built (scripts/setup.sh installs it)")
+endif()
+if(ROSCPP_FOUND)
+  ile_add_test(ros ros-node LIBS ile_io PkgConfig::ROSCPP)
+  ile_add_test(ros data-bag LIBS ile_io PkgConfig::ROSCPP ${ROSBAG_LIBRARIES})
+  add_dependencies(test-data-bag ile)
+  target_include_directories(test-data-bag PRIVATE ${ROSBAG_INCLUDE_DIRS})
+  ile_add_test(lab bench-ros LIBS ile_io)
+  add_dependencies(test-bench-ros ile ile-ros)
+  add_dependencies(test-ros-node ile ile-ros ile_msgs)
+  target_include_directories(test-ros-node PRIVATE ${ILE_ROS_OUT}/include)
+  set_property(TEST test-ros-node APPEND PROPERTY ENVIRONMENT "ILE_ROS_BINARY=$<TARGET_FILE:ile-ros>"
+               "ROS_PACKAGE_PATH=${ILE_ROS_OUT}/share" "PYTHONPATH=${ILE_ROS_OUT}/python")
+endif()

@@ -34,6 +34,7 @@ $ile bench contention --out "$out/contention.json" --force
 $ile export --checkpoint "$out/default/checkpoints/step-000005.h5" --out "$out/bundle"
 $ile bench classify --bundle "$out/bundle" --out "$out/classify.json" --force
 $ile bench classify --bundle "$out/bundle" --threads 2 --out "$out/classify-fixed.json" --force
+$ile bench ros --bundle "$out/bundle" --out "$out/ros.json" --force
 
 /usr/bin/python3 scripts/readme_tables.py --runs "$out"
 cp "$out/default/accuracy.png" scripts/figures/default-accuracy.png

@@ -151,6 +151,21 @@ def shared_cpu(runs):
     return "\n".join(rows)
 
 
+def ros_node(runs):
+    ros = load(runs / "ros.json")
+    rows = ["| ~threads | p50 ms | p99 ms | Recognizer::classify p99 ms | p99 / classify p99 | frames | recognised | "
+            "dropped | node CPU (cores) | longest gap s |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for threads, f in ros["threads"].items():
+        rows.append(f"| {threads} | {f['p50_ms']:.2f} | {f['p99_ms']:.2f} | {f['classify_p99_ms']:.2f} | "
+                    f"{f['p99_ratio_to_classify']:.2f} | {f['frames']} | {f['recognised']} | {f['dropped']} | "
+                    f"{f['node_cores']:.2f} | {f['longest_gap_seconds']:.3f} |")
+    rows.append("")
+    rows.append(f"`bench ros` on the main job's bundle: {ros['width']}x{ros['height']} bgr8 frames at {ros['rate']:.0f} Hz "
+                f"for {ros['seconds']:.0f} s per setting, after 2 s of warm-up ({machine(runs)}).")
+    return "\n".join(rows)
+
+
 def data_parallel(runs):
     dist = load(runs / "dist.json")
     phase2 = dist["phase2"]
@@ -214,6 +229,7 @@ FIGURES = {
     "performance": performance,
     "shared-cpu": shared_cpu,
     "data-parallel": data_parallel,
+    "ros-node": ros_node,
 }
 
 

@@ -14,6 +14,10 @@ packages=(
   dataset-fashion-mnist
   # ip, tc and taskset: two hosts on this machine across a shaped link (scripts/netns_hosts.sh)
   iproute2 util-linux
+  # ROS 1, for the node ile-ros and its messages (a master, roscpp, image_transport, cv_bridge, actionlib,
+  # rosbag, the generators, and the command-line clients)
+  ros-base-dev libcv-bridge-dev libimage-transport-dev libactionlib-dev librosbag-dev ros-sensor-msgs
+  ros-std-srvs python3-rosmaster python3-gencpp python3-genpy python3-rospy python3-rostopic python3-rosservice
 )
 missing=()
 for p in "${packages[@]}"; do

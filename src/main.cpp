@@ -3,6 +3,10 @@
 
 #include "ile/experiment/spec_error.h"
 #include "ile/lab/commands.h"
+#ifdef ILE_WITH_ROS
+#include "lab/bench_ros.h"
+#include "ros/bag_command.h"
+#endif
 
 #include <opencv2/core/utils/logger.hpp>
 #include <spdlog/cfg/env.h>
@@ -47,6 +51,10 @@ int main(int argc, char** argv) {
   ile::cli::add_launch_command(app);
   ile::lab::add_bench_command(app);
   ile::lab::add_synth_core50_command(*app.get_subcommand("data"));
+#ifdef ILE_WITH_ROS
+  ile::ros::add_bag_command(*app.get_subcommand("data"));
+  ile::lab::add_ros_benchmark(*app.get_subcommand("bench"));
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

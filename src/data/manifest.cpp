@@ -1,5 +1,6 @@
 #include "ile/data/manifest.h"
 
+#include "ile/data/csv.h"
 #include "ile/data/error.h"
 #include "ile/data/image_pack.h"
 #include "ile/data/label.h"
@@ -17,98 +18,6 @@ namespace ile::data {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct CsvRecord {
-  std::size_t line;  // 1-based line where the record starts
-  std::vector<std::string> fields;
-};
-
-// Splits RFC 4180 text into records: a quoted field may hold commas, line breaks and "" for a quote; LF or
-// CRLF ends a record; blank lines are skipped. Spaces and tabs around a field are dropped, as a hand-edited
-// "path, label" header or value is meant without them; inside quotes they are kept.
-class CsvParser {
- public:
-  CsvParser(std::string text, const fs::path& file) : text_(std::move(text)), file_(file) {
-    constexpr std::string_view kUtf8Bom = "\xEF\xBB\xBF";  // spreadsheets often write one
-    if (std::string_view(text_).substr(0, kUtf8Bom.size()) == kUtf8Bom) pos_ = kUtf8Bom.size();
-  }
-
-  std::vector<CsvRecord> records() {
-    std::vector<CsvRecord> records;
-    while (pos_ < text_.size()) {
-      CsvRecord record{line_, {}};
-      bool first_quoted = false;
-      do {
-        skip_blanks();
-        const bool quoted = pos_ < text_.size() && text_[pos_] == '"';
-        if (record.fields.empty()) first_quoted = quoted;
-        record.fields.push_back(quoted ? quoted_field(record.line) : unquoted_field());
-      } while (consume(','));
-      end_line();
-      const bool blank = record.fields.size() == 1 && !first_quoted && record.fields[0].empty();
-      if (!blank) records.push_back(std::move(record));
-    }
-    return records;
-  }
-
- private:
-  bool at_line_end() const {
-    if (pos_ >= text_.size() || text_[pos_] == '\n') return true;
-    return text_[pos_] == '\r' && (pos_ + 1 == text_.size() || text_[pos_ + 1] == '\n');
-  }
-
-  bool consume(char c) {
-    if (pos_ >= text_.size() || text_[pos_] != c) return false;
-    ++pos_;
-    return true;
-  }
-
-  void skip_blanks() {
-    while (consume(' ') || consume('\t')) {
-    }
-  }
-
-  void end_line() {
-    consume('\r');
-    if (consume('\n')) ++line_;
-  }
-
-  std::string unquoted_field() {
-    const std::size_t start = pos_;
-    while (!at_line_end() && text_[pos_] != ',') {
-      if (text_[pos_] == '"') {
-        throw InputError(file_, line_,
-                         "quote inside an unquoted field; quote the whole field and double the inner quote");
-      }
-      ++pos_;
-    }
-    std::size_t end = pos_;
-    while (end > start && (text_[end - 1] == ' ' || text_[end - 1] == '\t')) --end;
-    return text_.substr(start, end - start);
-  }
-
-  std::string quoted_field(std::size_t record_line) {
-    ++pos_;  // opening quote
-    std::string field;
-    while (true) {
-      if (pos_ >= text_.size()) throw InputError(file_, record_line, "unterminated quoted field");
-      const char c = text_[pos_++];
-      if (c == '"' && !consume('"')) break;
-      if (c == '\n') ++line_;
-      field += c;
-    }
-    skip_blanks();
-    if (!at_line_end() && text_[pos_] != ',') {
-      throw InputError(file_, line_, "unexpected text after a closing quote");
-    }
-    return field;
-  }
-
-  std::string text_;
-  fs::path file_;
-  std::size_t pos_ = 0;
-  std::size_t line_ = 1;
-};
 
 // Positions of the columns in a row.
 struct Columns {
@@ -170,7 +79,7 @@ std::string count_of(std::size_t count, const std::string& singular, const std::
 }  // namespace
 
 Stream manifest_stream(const fs::path& csv_file, const std::shared_ptr<const ImagePack>& pack) {
-  const std::vector<CsvRecord> records = CsvParser(read_text(csv_file), csv_file).records();
+  const std::vector<CsvRecord> records = read_csv_records(read_text(csv_file), csv_file);
   if (records.empty()) {
     throw InputError(csv_file, 0, "empty file; expected a header line such as path,label,split,batch");
   }

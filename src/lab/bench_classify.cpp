@@ -7,7 +7,6 @@
 #include "ile/data/stream.h"
 #include "ile/io/recognizer.h"
 
-#include <ATen/Parallel.h>
 #include <opencv2/core.hpp>
 
 #include <algorithm>
@@ -32,31 +31,6 @@ struct ClassifyBench {
   BenchJsonOut out;
 };
 
-struct Latencies {
-  double p50 = 0, p99 = 0, images_per_second = 0;
-  int threads_at_end = 0;
-};
-
-// `repeats` timed calls after 1.5 s of untimed ones, in which threads = auto has followed the load (it looks
-// once a second), as a robot's recogniser that has been running beside that load.
-Latencies measure(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats) {
-  const auto warm = std::chrono::steady_clock::now();
-  for (std::size_t i = 0; seconds_since(warm) < 1.5; ++i) recognizer.classify(images[i % images.size()]);
-  std::vector<double> latencies;
-  const auto start = std::chrono::steady_clock::now();
-  for (int r = 0; r < repeats; ++r) {
-    const auto one = std::chrono::steady_clock::now();
-    recognizer.classify(images[static_cast<std::size_t>(r) % images.size()]);
-    latencies.push_back(seconds_since(one) * 1e3);
-  }
-  const double total = seconds_since(start);
-  std::sort(latencies.begin(), latencies.end());
-  const auto percentile = [&](double p) {
-    return latencies[std::min(latencies.size() - 1, static_cast<std::size_t>(p * latencies.size()))];
-  };
-  return {percentile(0.5), percentile(0.99), repeats / total, at::get_num_threads()};
-}
-
 void bench_classify(const ClassifyBench& b) {
   b.out.stage();
   Recognizer recognizer = Recognizer::open(b.bundle, {b.threads});
@@ -78,7 +52,7 @@ void bench_classify(const ClassifyBench& b) {
   double alone_p99 = 0;
   for (const std::string& load : loads) {
     const Competitors competitors(load);
-    const Latencies l = measure(recognizer, images, b.repeats);
+    const Latencies l = classify_latencies(recognizer, images, b.repeats);
     if (load == "alone") alone_p99 = l.p99;
     std::printf("| %s | %d | %.2f | %.2f | %.1f | %.2f |\n", load.c_str(), l.threads_at_end, l.p50, l.p99,
                 l.images_per_second, l.p99 / alone_p99);

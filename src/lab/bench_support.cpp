@@ -2,7 +2,9 @@
 
 #include "cli/options.h"
 
+#include "ile/data/clock.h"
 #include "ile/io/atomic_file.h"
+#include "ile/io/recognizer.h"
 
 #include <opencv2/imgproc.hpp>
 
@@ -146,6 +148,24 @@ void run_competitor(const std::string& kind) {
   }
   volatile std::uint64_t counter = 0;
   for (;;) counter = counter + 1;
+}
+
+Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats) {
+  const auto warm = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; seconds_since(warm) < 1.5; ++i) recognizer.classify(images[i % images.size()]);
+  std::vector<double> latencies;
+  const auto start = std::chrono::steady_clock::now();
+  for (int r = 0; r < repeats; ++r) {
+    const auto one = std::chrono::steady_clock::now();
+    recognizer.classify(images[static_cast<std::size_t>(r) % images.size()]);
+    latencies.push_back(seconds_since(one) * 1e3);
+  }
+  const double total = seconds_since(start);
+  std::sort(latencies.begin(), latencies.end());
+  const auto percentile = [&](double p) {
+    return latencies[std::min(latencies.size() - 1, static_cast<std::size_t>(p * latencies.size()))];
+  };
+  return {percentile(0.5), percentile(0.99), repeats / total, at::get_num_threads()};
 }
 
 }  // namespace ile::lab

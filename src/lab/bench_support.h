@@ -12,6 +12,10 @@
 #include <string>
 #include <vector>
 
+namespace ile {
+class Recognizer;
+}
+
 // What the benchmarks share: their synthetic views, their JSON output, and the PyTorch they compare against.
 namespace ile::lab {
 
@@ -76,5 +80,14 @@ class Competitors {
 };
 // A competitor's loop ("spin" or "torch"), until killed.
 [[noreturn]] void run_competitor(const std::string& kind);
+
+// A Recognizer's per-call latency, ms: `repeats` timed classify calls, one image each, after 1.5 s of untimed ones
+// in which threads = auto has followed the load (it looks once a second), as a robot's recogniser that has been
+// running beside that load.
+struct Latencies {
+  double p50 = 0, p99 = 0, images_per_second = 0;
+  int threads_at_end = 0;
+};
+Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats);
 
 }  // namespace ile::lab

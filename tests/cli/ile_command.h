@@ -65,14 +65,11 @@ inline Command run_ile_on_terminal(const std::string& arguments) {
   return run_shell("script -qefc '" + ile_binary() + " " + arguments + "' /dev/null");
 }
 
-// Starts `ile arguments` (split at spaces) in the background, stdout and stderr into `log`, with `environment`
-// ("NAME=value") added to this process's; returns its pid.
-inline pid_t start_ile(const std::string& arguments, const std::filesystem::path& log,
-                       const std::vector<std::string>& environment = {}) {
-  const std::string binary = ile_binary();
-  std::vector<std::string> words{binary};
-  std::istringstream in(arguments);
-  for (std::string word; in >> word;) words.push_back(word);
+// Starts the program `words[0]` (looked up in PATH unless it holds a slash) with arguments `words[1...]` in the
+// background, stdout and stderr into `log`, with `environment` ("NAME=value") added to this process's; returns its
+// pid.
+inline pid_t start_program(std::vector<std::string> words, const std::filesystem::path& log,
+                           const std::vector<std::string>& environment = {}) {
   std::vector<char*> argv, envp;
   for (std::string& word : words) argv.push_back(word.data());
   argv.push_back(nullptr);
@@ -85,10 +82,20 @@ inline pid_t start_ile(const std::string& arguments, const std::filesystem::path
     const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fd, 1);
     dup2(fd, 2);
-    execve(binary.c_str(), argv.data(), envp.data());
+    execvpe(argv[0], argv.data(), envp.data());
     _exit(127);
   }
+  if (pid < 0) throw std::runtime_error("cannot fork to start " + words.front());
   return pid;
+}
+
+// Starts `ile arguments` (split at spaces) as start_program does; returns its pid.
+inline pid_t start_ile(const std::string& arguments, const std::filesystem::path& log,
+                       const std::vector<std::string>& environment = {}) {
+  std::vector<std::string> words{ile_binary()};
+  std::istringstream in(arguments);
+  for (std::string word; in >> word;) words.push_back(word);
+  return start_program(std::move(words), log, environment);
 }
 
 // The pid of a child of `parent` whose environment holds `entry` ("RANK=1"): a rank that `ile launch` started, or

@@ -103,7 +103,7 @@ function(ile_fuzz_target name)
   set_property(GLOBAL APPEND PROPERTY ILE_FUZZ_TARGETS fuzz-${name})
 endfunction()
 
-ile_fuzz_target(manifest SOURCES src/data/manifest.cpp STAGES data DEPS ${ILE_DATA_DEPS})
+ile_fuzz_target(manifest SOURCES src/data/csv.cpp src/data/manifest.cpp STAGES data DEPS ${ILE_DATA_DEPS})
 ile_fuzz_target(core50 SOURCES src/data/core50.cpp STAGES data DEPS ${ILE_DATA_DEPS})
 ile_fuzz_target(idx SOURCES src/data/fashion_mnist.cpp STAGES data DEPS ${ILE_DATA_DEPS})
 ile_fuzz_target(image-pack SOURCES src/data/image_pack.cpp src/data/hdf5.cpp STAGES data DEPS ${ILE_DATA_DEPS})

@@ -1,0 +1,141 @@
+#include "frame_recognizer.h"
+
+#include "ile/data/label.h"
+
+#include <chrono>
+#include <stdexcept>
+
+#include <spdlog/spdlog.h>
+
+namespace ile::ros {
+
+std::string image_problem(const cv::Mat& image) {
+  if (image.empty()) return "the image is empty";
+  if (image.depth() != CV_8U || (image.channels() != 1 && image.channels() != 3))
+    return "the image is not 8-bit gray or BGR";
+  return "";
+}
+
+FrameRecognizer::FrameRecognizer(Recognizer recognizer, FrameRecognizerOptions options, Publish publish)
+    : options_(options), publish_(std::move(publish)), recognizer_(std::move(recognizer)) {
+  if (options_.max_rate < 0) throw std::invalid_argument("max_rate must be >= 0");
+  recognising_ = std::thread([this] { recognise_frames(); });
+}
+
+FrameRecognizer::~FrameRecognizer() {
+  {
+    std::lock_guard<std::mutex> lock(frames_mutex_);
+    stopping_ = true;
+  }
+  frame_arrived_.notify_all();
+  recognising_.join();
+}
+
+void FrameRecognizer::receive(Frame frame) {
+  {
+    std::lock_guard<std::mutex> lock(frames_mutex_);
+    ++counts_.received;
+    if (newest_) ++counts_.dropped;
+    newest_ = frame;
+    kept_.push_back(std::move(frame));
+    while (kept_.size() > options_.kept_frames) kept_.pop_front();
+  }
+  frame_arrived_.notify_one();
+}
+
+void FrameRecognizer::recognise_frames() {
+  using Clock = std::chrono::steady_clock;
+  const auto interval = options_.max_rate > 0 ? std::chrono::duration_cast<Clock::duration>(
+                                                    std::chrono::duration<double>(1.0 / options_.max_rate))
+                                              : Clock::duration::zero();
+  Clock::time_point last_publication = Clock::now() - interval;
+  for (;;) {
+    Frame frame;
+    {
+      std::unique_lock<std::mutex> lock(frames_mutex_);
+      frame_arrived_.wait(lock, [this] { return stopping_ || newest_.has_value(); });
+      if (stopping_) return;
+      // At most max_rate: frames that arrive meanwhile replace one another, so the newest is recognised.
+      if (frame_arrived_.wait_until(lock, last_publication + interval, [this] { return stopping_; })) return;
+      frame = std::move(*newest_);
+      newest_.reset();
+    }
+    Recognition recognition;
+    std::uint32_t version = 0;
+    try {
+      std::lock_guard<std::mutex> lock(recognizer_mutex_);
+      recognition = recognizer_.classify(frame.image);
+      version = recognizer_.model_version();
+    } catch (const std::exception& e) {  // one frame's failure: the stream goes on
+      spdlog::warn("a frame could not be recognised: {}", e.what());
+      std::lock_guard<std::mutex> lock(frames_mutex_);
+      ++counts_.failed;
+      continue;
+    }
+    last_publication = Clock::now();
+    publish_(frame, recognition, version);
+    std::lock_guard<std::mutex> lock(frames_mutex_);
+    ++counts_.recognised;
+  }
+}
+
+TeachOutcome FrameRecognizer::teach(const std::string& label, const std::vector<cv::Mat>& views,
+                                    std::size_t last_frames) {
+  TeachOutcome outcome;
+  std::vector<cv::Mat> images = views;
+  if (images.empty()) {
+    std::lock_guard<std::mutex> lock(frames_mutex_);
+    if (last_frames == 0) {
+      outcome.message = "no views given and last_frames is 0";
+    } else if (last_frames > kept_.size()) {
+      outcome.message = "last_frames is " + std::to_string(last_frames) + ", but " + std::to_string(kept_.size()) +
+                        " frame(s) are kept (at most " + std::to_string(options_.kept_frames) + ")";
+    } else {
+      for (auto frame = kept_.end() - static_cast<std::ptrdiff_t>(last_frames); frame != kept_.end(); ++frame)
+        images.push_back(frame->image);
+    }
+  }
+  try {
+    data::check_label(label);
+  } catch (const std::invalid_argument& e) {
+    outcome.message = e.what();
+  }
+  for (std::size_t i = 0; i < images.size() && outcome.message.empty(); ++i)
+    if (const std::string problem = image_problem(images[i]); !problem.empty())
+      outcome.message = "view " + std::to_string(i) + ": " + problem;
+
+  std::lock_guard<std::mutex> lock(recognizer_mutex_);
+  if (outcome.message.empty()) {
+    for (const cv::Mat& image : images) recognizer_.teach(image, label);
+    if (options_.autosave) recognizer_.save();
+    outcome.success = true;
+    outcome.message = "taught " + std::to_string(images.size()) + " view(s) of \"" + label + "\"" +
+                      (options_.autosave ? ", saved" : "");
+  }
+  outcome.clusters = recognizer_.clusters();
+  outcome.labels = recognizer_.labels().size();
+  return outcome;
+}
+
+Recognition FrameRecognizer::classify(const cv::Mat& image) {
+  if (const std::string problem = image_problem(image); !problem.empty()) throw std::invalid_argument(problem);
+  std::lock_guard<std::mutex> lock(recognizer_mutex_);
+  return recognizer_.classify(image);
+}
+
+void FrameRecognizer::save() {
+  std::lock_guard<std::mutex> lock(recognizer_mutex_);
+  recognizer_.save();
+}
+
+std::uint32_t FrameRecognizer::model_version() const {
+  std::lock_guard<std::mutex> lock(recognizer_mutex_);
+  return recognizer_.model_version();
+}
+
+FrameCounts FrameRecognizer::counts() const {
+  std::lock_guard<std::mutex> lock(frames_mutex_);
+  return counts_;
+}
+
+}  // namespace ile::ros

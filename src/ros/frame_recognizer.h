@@ -1,0 +1,87 @@
+#pragma once
+#include "ile/io/recognizer.h"
+
+#include <opencv2/core/mat.hpp>
+
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+// What ile's ROS node does, apart from ROS, so that a ROS 2 node is a new thin layer over the same class: a
+// camera stream where the newest frame wins, the last frames kept for teaching, one thread recognising, and
+// every use of the Recognizer serialised (its encoder and memory are not thread-safe).
+namespace ile::ros {
+
+struct Frame {
+  cv::Mat image;  // BGR or gray uint8
+  std::int64_t stamp_ns = 0;
+  std::string frame_id;
+};
+
+struct FrameRecognizerOptions {
+  double max_rate = 0;             // recognitions per second at most; 0: as fast as frames come
+  std::size_t kept_frames = 60;    // the last frames received, for a teach by `last_frames`
+  bool autosave = true;            // save the bundle after each successful teach
+};
+
+struct TeachOutcome {
+  bool success = false;
+  std::string message;
+  std::size_t clusters = 0;
+  std::size_t labels = 0;
+};
+
+struct FrameCounts {
+  std::uint64_t received = 0;
+  std::uint64_t recognised = 0;
+  std::uint64_t dropped = 0;  // replaced by a newer frame before they were recognised
+  std::uint64_t failed = 0;   // whose recognition threw (logged)
+};
+
+class FrameRecognizer {
+ public:
+  using Publish = std::function<void(const Frame&, const Recognition&, std::uint32_t model_version)>;
+  // Starts the recognising thread, which calls `publish` for each frame it recognises.
+  FrameRecognizer(Recognizer recognizer, FrameRecognizerOptions options, Publish publish);
+  ~FrameRecognizer();  // stops the thread after the recognition under way
+  FrameRecognizer(const FrameRecognizer&) = delete;
+  FrameRecognizer& operator=(const FrameRecognizer&) = delete;
+
+  // Takes a camera frame: it replaces a frame not yet recognised (which counts as dropped).
+  void receive(Frame frame);
+  // Teaches `label` from `views`, or when there are none from the last `last_frames` frames received; refuses
+  // (success false, a message) a bad label, an empty view, or more frames than are kept; every view is checked
+  // before any is taught.
+  TeachOutcome teach(const std::string& label, const std::vector<cv::Mat>& views, std::size_t last_frames);
+  Recognition classify(const cv::Mat& image);
+  void save();
+
+  std::uint32_t model_version() const;
+  FrameCounts counts() const;
+
+ private:
+  void recognise_frames();
+
+  FrameRecognizerOptions options_;
+  Publish publish_;
+  mutable std::mutex recognizer_mutex_;  // before frames_mutex_ when both are held
+  Recognizer recognizer_;
+  mutable std::mutex frames_mutex_;
+  std::condition_variable frame_arrived_;
+  std::optional<Frame> newest_;  // not yet recognised
+  std::deque<Frame> kept_;
+  FrameCounts counts_;
+  bool stopping_ = false;
+  std::thread recognising_;
+};
+
+// Why `image` cannot be taught or classified ("" when it can): empty, or not 8-bit with 1 or 3 channels.
+std::string image_problem(const cv::Mat& image);
+
+}  // namespace ile::ros

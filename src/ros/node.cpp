@@ -1,0 +1,188 @@
+// ile-ros: a ROS 1 node over ile::Recognizer (configs/ros/ile.launch, README "A ROS node"). It recognises the
+// frames of `image`, publishes `~recognition`, and serves `~teach`, `~classify` and `~save`. ROS only converts
+// here; the work is FrameRecognizer's.
+#include "frame_recognizer.h"
+#include "image_message.h"
+
+#include "ile/runtime/threads.h"
+
+#include <ile_msgs/Classify.h>
+#include <ile_msgs/Recognition.h>
+#include <ile_msgs/Teach.h>
+#include <image_transport/image_transport.h>
+#include <ros/ros.h>
+#include <std_srvs/Trigger.h>
+
+#include <opencv2/core/utils/logger.hpp>
+
+#include <memory>
+#include <optional>
+
+namespace {
+
+// Runs before every shared library's constructor, so before libgomp reads its environment (as `ile` does).
+void before_the_libraries(int, char** argv, char** envp) { ile::runtime::bound_openmp_spinning(argv, envp); }
+__attribute__((section(".preinit_array"), used)) void (*const kBeforeTheLibraries)(int, char**, char**) =
+    before_the_libraries;
+
+ile_msgs::Recognition message_of(const ile::Recognition& r, const std_msgs::Header& header, std::uint32_t version) {
+  ile_msgs::Recognition m;
+  m.header = header;
+  m.label = r.label;
+  m.confidence = r.confidence;
+  m.distance = r.distance;
+  m.unknown = r.unknown;
+  m.top_labels = r.top_labels;
+  m.top_scores = r.top_scores;
+  m.model_version = version;
+  return m;
+}
+
+// ~threads: an integer (0 = all cores) or "auto".
+int threads_parameter(ros::NodeHandle& node) {
+  XmlRpc::XmlRpcValue value;
+  if (!node.getParam("threads", value)) return ile::runtime::kAutoThreads;
+  if (value.getType() == XmlRpc::XmlRpcValue::TypeInt) return static_cast<int>(value);
+  if (value.getType() == XmlRpc::XmlRpcValue::TypeString && static_cast<std::string>(value) == "auto")
+    return ile::runtime::kAutoThreads;
+  throw std::invalid_argument("~threads must be an integer or auto");
+}
+
+class Node {
+ public:
+  explicit Node(ros::NodeHandle& node) : private_(node), public_(), transport_(public_) {
+    std::string bundle;
+    if (!private_.getParam("bundle", bundle) || bundle.empty())
+      throw std::invalid_argument(private_.resolveName("bundle") + " is not set: the bundle folder `ile export` wrote");
+    ile::RecognizerOptions options;
+    options.threads = threads_parameter(private_);
+    double unknown_distance = 0;
+    if (private_.getParam("unknown_distance", unknown_distance)) options.unknown_distance = unknown_distance;
+    ile::ros::FrameRecognizerOptions frames;
+    frames.max_rate = private_.param("max_rate", 0.0);
+    frames.autosave = private_.param("autosave", true);
+    const int kept = private_.param("kept_frames", static_cast<int>(frames.kept_frames));
+    if (kept < 1) throw std::invalid_argument("~kept_frames must be at least 1");
+    frames.kept_frames = static_cast<std::size_t>(kept);
+
+    recognitions_ = private_.advertise<ile_msgs::Recognition>("recognition", 10);
+    recognizer_ = std::make_unique<ile::ros::FrameRecognizer>(
+        ile::Recognizer::open(bundle, options), frames,
+        [this](const ile::ros::Frame& frame, const ile::Recognition& r, std::uint32_t version) {
+          std_msgs::Header header;
+          header.stamp.fromNSec(static_cast<std::uint64_t>(frame.stamp_ns));
+          header.frame_id = frame.frame_id;
+          recognitions_.publish(message_of(r, header, version));
+        });
+    // Queue 1: the newest frame wins in ROS's queue too.
+    images_ = transport_.subscribe("image", 1, &Node::on_image, this);
+    teach_ = private_.advertiseService("teach", &Node::on_teach, this);
+    classify_ = private_.advertiseService("classify", &Node::on_classify, this);
+    save_ = private_.advertiseService("save", &Node::on_save, this);
+    ROS_INFO("ile: bundle %s, recognising %s into %s (max_rate %g Hz, autosave %s)", bundle.c_str(),
+             images_.getTopic().c_str(), recognitions_.getTopic().c_str(), frames.max_rate,
+             frames.autosave ? "on" : "off");
+  }
+
+  ~Node() {
+    const ile::ros::FrameCounts counts = recognizer_->counts();
+    ROS_INFO("ile: %lu frames received, %lu recognised, %lu dropped for newer ones, %lu failed",
+             static_cast<unsigned long>(counts.received), static_cast<unsigned long>(counts.recognised),
+             static_cast<unsigned long>(counts.dropped), static_cast<unsigned long>(counts.failed));
+  }
+
+ private:
+  void on_image(const sensor_msgs::ImageConstPtr& message) {
+    std::string problem;
+    cv::Mat image = ile::ros::image_of(*message, problem);
+    if (image.empty()) {
+      ROS_WARN_THROTTLE(5, "ile: frame refused: %s", problem.c_str());
+      return;
+    }
+    recognizer_->receive({image, static_cast<std::int64_t>(message->header.stamp.toNSec()), message->header.frame_id});
+  }
+
+  bool on_teach(ile_msgs::Teach::Request& request, ile_msgs::Teach::Response& response) {
+    std::vector<cv::Mat> views;
+    for (std::size_t i = 0; i < request.views.size(); ++i) {
+      std::string problem;
+      views.push_back(ile::ros::image_of(request.views[i], problem));
+      if (views.back().empty()) return refuse(response, "view " + std::to_string(i) + ": " + problem);
+    }
+    try {
+      const ile::ros::TeachOutcome outcome = recognizer_->teach(request.label, views, request.last_frames);
+      response.success = outcome.success;
+      response.message = outcome.message;
+      response.clusters = static_cast<std::uint32_t>(outcome.clusters);
+      response.labels = static_cast<std::uint32_t>(outcome.labels);
+    } catch (const std::exception& e) {
+      return refuse(response, e.what());
+    }
+    if (response.success)
+      ROS_INFO("ile: %s", response.message.c_str());
+    else
+      ROS_WARN("ile: teach refused: %s", response.message.c_str());
+    return true;
+  }
+
+  bool on_classify(ile_msgs::Classify::Request& request, ile_msgs::Classify::Response& response) {
+    std::string problem;
+    const cv::Mat image = ile::ros::image_of(request.image, problem);
+    try {
+      if (image.empty()) throw std::invalid_argument(problem);
+      response.recognition =
+          message_of(recognizer_->classify(image), request.image.header, recognizer_->model_version());
+      return true;
+    } catch (const std::exception& e) {  // roscpp tells the caller the call failed, with this message
+      ROS_WARN("ile: classify refused: %s", e.what());
+      return false;
+    }
+  }
+
+  bool on_save(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& response) {
+    try {
+      recognizer_->save();
+      response.success = true;
+      response.message = "saved";
+    } catch (const std::exception& e) {
+      response.success = false;
+      response.message = e.what();
+      ROS_ERROR("ile: save failed: %s", e.what());
+    }
+    return true;
+  }
+
+  template <typename Response>
+  static bool refuse(Response& response, const std::string& why) {
+    response.success = false;
+    response.message = why;
+    ROS_WARN("ile: refused: %s", why.c_str());
+    return true;
+  }
+
+  ros::NodeHandle private_, public_;
+  image_transport::ImageTransport transport_;
+  ros::Publisher recognitions_;
+  std::unique_ptr<ile::ros::FrameRecognizer> recognizer_;
+  image_transport::Subscriber images_;
+  ros::ServiceServer teach_, classify_, save_;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  ile::runtime::restore_openmp_environment();
+  ile::runtime::configure_allocator();
+  ile::runtime::configure_numerics();
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
+  ros::init(argc, argv, "ile");
+  ros::NodeHandle private_node("~");
+  try {
+    Node node(private_node);
+    ros::spin();
+  } catch (const std::exception& e) {
+    ROS_FATAL("ile: %s", e.what());
+    return 1;
+  }
+  return 0;
+}
