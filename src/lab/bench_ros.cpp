@@ -126,7 +126,8 @@ StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t n
         if (!measuring || measured_stamps.count(r->header.stamp.toNSec()) == 0) return;
         latencies.push_back((now - r->header.stamp.toSec()) * 1e3);
         arrivals.push_back(seconds_since(start));
-      });
+      },
+      ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
   ros::Publisher camera = handle.advertise<sensor_msgs::Image>("/" + name + "/camera", 1);
   for (int i = 0; i < 200 && (camera.getNumSubscribers() == 0 || recognitions.getNumPublishers() == 0); ++i)
     std::this_thread::sleep_for(std::chrono::milliseconds(50));

@@ -74,8 +74,9 @@ class Node {
           header.frame_id = frame.frame_id;
           recognitions_.publish(message_of(r, header, version));
         });
-    // Queue 1: the newest frame wins in ROS's queue too.
-    images_ = transport_.subscribe("image", 1, &Node::on_image, this);
+    // Queue 1: the newest frame wins in ROS's queue too. No Nagle delay on the frames' connection.
+    images_ = transport_.subscribe("image", 1, &Node::on_image, this,
+                                   image_transport::TransportHints("raw", ros::TransportHints().tcpNoDelay()));
     teach_ = private_.advertiseService("teach", &Node::on_teach, this);
     classify_ = private_.advertiseService("classify", &Node::on_classify, this);
     save_ = private_.advertiseService("save", &Node::on_save, this);
