@@ -181,15 +181,19 @@ std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images
 
 Recognition Recognizer::classify(const cv::Mat& image) { return classify(std::vector<cv::Mat>{image}).front(); }
 
-void Recognizer::teach(const cv::Mat& image, const std::string& label) {
+void Recognizer::teach(const cv::Mat& image, const std::string& label) { teach(std::vector<cv::Mat>{image}, label); }
+
+void Recognizer::teach(const std::vector<cv::Mat>& images, const std::string& label) {
   data::check_label(label);
+  if (images.empty()) return;
+  runtime::adapt_threads();
+  const descriptors::Matrix described = state_->describe(images);
+  learner::require_memory_width(*state_->memory, described, images.size() == 1 ? "the image" : "the images");
   auto known = std::find(state_->labels.begin(), state_->labels.end(), label);
   const int id = static_cast<int>(known - state_->labels.begin());
   if (known == state_->labels.end()) state_->labels.push_back(label);
-  runtime::adapt_threads();
-  const descriptors::Matrix described = state_->describe({image});
-  learner::require_memory_width(*state_->memory, described, "the image");
-  state_->memory->insert(described.row(0), id, state_->next_view_id++);
+  for (Eigen::Index row = 0; row < described.rows(); ++row)
+    state_->memory->insert(described.row(row), id, state_->next_view_id++);
 }
 
 void Recognizer::save() const {

@@ -48,7 +48,8 @@ struct RosBench {
   BenchJsonOut out;
 };
 
-// A child process (its own process group), output into `log`; stopped with SIGINT, then SIGKILL, at the end.
+// A child process in a process group of its own (a Ctrl-C at the terminal reaches the bench alone), output into
+// `log`; stopped with SIGINT, then SIGKILL, at the end.
 class Child {
  public:
   Child(const std::vector<std::string>& words, const fs::path& log) : log_(log) {

@@ -8,6 +8,7 @@
 #include "ile/data/csv.h"
 #include "ile/data/error.h"
 #include "ile/data/label.h"
+#include "ile/io/atomic_file.h"
 #include "ile/io/csv.h"
 #include "ile/io/output.h"
 
@@ -102,7 +103,7 @@ cv::Mat image_of_message(const rosbag::MessageInstance& message, const std::stri
     if (const auto raw = message.instantiate<sensor_msgs::Image>()) {
       image = image_of(*raw, problem);
     } else if (const auto compressed = message.instantiate<sensor_msgs::CompressedImage>()) {
-      image = cv::imdecode(compressed->data, cv::IMREAD_UNCHANGED);
+      image = cv::imdecode(compressed->data, cv::IMREAD_ANYCOLOR);  // 8-bit, gray or BGR, as image_of's
       if (image.empty()) problem = "its " + compressed->format + " data cannot be decoded";
     } else {
       problem = "a " + message.getDataType() + ", not a sensor_msgs/Image or sensor_msgs/CompressedImage";
@@ -143,26 +144,31 @@ void write_bag_frames(const BagOptions& o) {
   {
     cli::ProgressLine line(o.quiet);
     cli::ItemProgress progress(line, "frames read");
-    for (const rosbag::MessageInstance& message : frames) {
-      const std::string where = o.bag.string() + ": message " + std::to_string(index) + " on " + o.topic;
-      const double t = (message.getTime() - begin).toSec();
-      const auto range = std::find_if(ranges.begin(), ranges.end(),
-                                      [&](const LabelRange& r) { return r.start <= t && t < r.end; });
-      ++index;
-      progress(index, frames.size());
-      if (range == ranges.end()) {
-        ++outside;
-        continue;
+    try {
+      for (const rosbag::MessageInstance& message : frames) {
+        const std::string where = o.bag.string() + ": message " + std::to_string(index) + " on " + o.topic;
+        const double t = (message.getTime() - begin).toSec();
+        const auto range = std::find_if(ranges.begin(), ranges.end(),
+                                        [&](const LabelRange& r) { return r.start <= t && t < r.end; });
+        ++index;
+        progress(index, frames.size());
+        if (range == ranges.end()) {
+          ++outside;
+          continue;
+        }
+        const cv::Mat image = image_of_message(message, where);
+        const std::size_t batch = static_cast<std::size_t>(range - ranges.begin());
+        const bool is_test = ++in_range[batch] % static_cast<std::size_t>(o.test_every) == 0;
+        test += is_test;
+        char name[32];
+        std::snprintf(name, sizeof name, "images/%06zu.png", index - 1);
+        if (!cv::imwrite((out.path() / name).string(), image))
+          throw std::runtime_error(where + ": cannot write " + (o.out / name).string());
+        manifest += io::csv_record({name, range->label, is_test ? "test" : "train", std::to_string(batch)});
       }
-      const cv::Mat image = image_of_message(message, where);
-      const std::size_t batch = static_cast<std::size_t>(range - ranges.begin());
-      const bool is_test = ++in_range[batch] % static_cast<std::size_t>(o.test_every) == 0;
-      test += is_test;
-      char name[32];
-      std::snprintf(name, sizeof name, "images/%06zu.png", index - 1);
-      if (!cv::imwrite((out.path() / name).string(), image))
-        throw std::runtime_error(where + ": cannot write " + (o.out / name).string());
-      manifest += io::csv_record({name, range->label, is_test ? "test" : "train", std::to_string(batch)});
+    } catch (const rosbag::BagException& e) {  // a damaged chunk or index, met while reading on
+      throw std::runtime_error(o.bag.string() + ": after message " + std::to_string(index) + " on " + o.topic +
+                               ": the bag is damaged: " + e.what());
     }
   }
   std::size_t written = 0;
@@ -174,7 +180,7 @@ void write_bag_frames(const BagOptions& o) {
                    o.labels.string(), ranges[i].line, in_range[i], o.test_every, ranges[i].label);
     written += in_range[i];
   }
-  std::ofstream(out.path() / "manifest.csv", std::ios::binary) << manifest;
+  io::write_file_atomically(out.path() / "manifest.csv", manifest);
   out.commit();
   spdlog::info("{}: {} frame(s) of {} written to {} ({} train, {} test, {} batch(es)); {} outside every range",
                o.bag.string(), written, o.topic, (o.out / "manifest.csv").string(), written - test, test,

@@ -1,6 +1,7 @@
 #include "frame_recognizer.h"
 
 #include "ile/data/label.h"
+#include "ile/runtime/threads.h"
 
 #include <chrono>
 #include <stdexcept>
@@ -18,7 +19,8 @@ std::string image_problem(const cv::Mat& image) {
 
 FrameRecognizer::FrameRecognizer(Recognizer recognizer, FrameRecognizerOptions options, Publish publish)
     : options_(options), publish_(std::move(publish)), recognizer_(std::move(recognizer)) {
-  if (options_.max_rate < 0) throw std::invalid_argument("max_rate must be >= 0");
+  if (!(options_.max_rate == 0 || (options_.max_rate >= 1e-3 && options_.max_rate <= 1e6)))
+    throw std::invalid_argument("max_rate must be 0 (no limit) or from 0.001 to 1e6 recognitions per second");
   recognising_ = std::thread([this] { recognise_frames(); });
 }
 
@@ -45,10 +47,11 @@ void FrameRecognizer::receive(Frame frame) {
 
 void FrameRecognizer::recognise_frames() {
   using Clock = std::chrono::steady_clock;
+  runtime::adopt_process_threads();
   const auto interval = options_.max_rate > 0 ? std::chrono::duration_cast<Clock::duration>(
                                                     std::chrono::duration<double>(1.0 / options_.max_rate))
                                               : Clock::duration::zero();
-  Clock::time_point last_publication = Clock::now() - interval;
+  Clock::time_point last_publication = Clock::now() - interval, last_warning;
   for (;;) {
     Frame frame;
     {
@@ -60,22 +63,29 @@ void FrameRecognizer::recognise_frames() {
       frame = std::move(*newest_);
       newest_.reset();
     }
-    Recognition recognition;
-    std::uint32_t version = 0;
     try {
-      std::lock_guard<std::mutex> lock(recognizer_mutex_);
-      recognition = recognizer_.classify(frame.image);
-      version = recognizer_.model_version();
-    } catch (const std::exception& e) {  // one frame's failure: the stream goes on
-      spdlog::warn("a frame could not be recognised: {}", e.what());
+      Recognition recognition;
+      std::uint32_t version = 0;
+      {
+        std::lock_guard<std::mutex> lock(recognizer_mutex_);
+        recognition = recognizer_.classify(frame.image);
+        version = recognizer_.model_version();
+      }
+      last_publication = Clock::now();
+      publish_(frame, recognition, version);
       std::lock_guard<std::mutex> lock(frames_mutex_);
-      ++counts_.failed;
-      continue;
+      ++counts_.recognised;
+    } catch (const std::exception& e) {  // one frame's failure: the stream goes on
+      std::uint64_t failed = 0;
+      {
+        std::lock_guard<std::mutex> lock(frames_mutex_);
+        failed = ++counts_.failed;
+      }
+      if (failed == 1 || Clock::now() - last_warning > std::chrono::seconds(5)) {  // not 30 lines a second
+        spdlog::warn("a frame could not be recognised ({} so far): {}", failed, e.what());
+        last_warning = Clock::now();
+      }
     }
-    last_publication = Clock::now();
-    publish_(frame, recognition, version);
-    std::lock_guard<std::mutex> lock(frames_mutex_);
-    ++counts_.recognised;
   }
 }
 
@@ -106,31 +116,32 @@ TeachOutcome FrameRecognizer::teach(const std::string& label, const std::vector<
 
   std::lock_guard<std::mutex> lock(recognizer_mutex_);
   if (outcome.message.empty()) {
-    for (const cv::Mat& image : images) recognizer_.teach(image, label);
-    if (options_.autosave) recognizer_.save();
+    recognizer_.teach(images, label);
     outcome.success = true;
-    outcome.message = "taught " + std::to_string(images.size()) + " view(s) of \"" + label + "\"" +
-                      (options_.autosave ? ", saved" : "");
+    outcome.message = "taught " + std::to_string(images.size()) + " view(s) of \"" + label + "\"";
+    if (options_.autosave) {
+      try {
+        recognizer_.save();
+        outcome.message += ", saved";
+      } catch (const std::exception& e) {
+        outcome.message += "; not saved: " + std::string(e.what());
+      }
+    }
   }
   outcome.clusters = recognizer_.clusters();
   outcome.labels = recognizer_.labels().size();
   return outcome;
 }
 
-Recognition FrameRecognizer::classify(const cv::Mat& image) {
+std::pair<Recognition, std::uint32_t> FrameRecognizer::classify(const cv::Mat& image) {
   if (const std::string problem = image_problem(image); !problem.empty()) throw std::invalid_argument(problem);
   std::lock_guard<std::mutex> lock(recognizer_mutex_);
-  return recognizer_.classify(image);
+  return {recognizer_.classify(image), recognizer_.model_version()};
 }
 
 void FrameRecognizer::save() {
   std::lock_guard<std::mutex> lock(recognizer_mutex_);
   recognizer_.save();
-}
-
-std::uint32_t FrameRecognizer::model_version() const {
-  std::lock_guard<std::mutex> lock(recognizer_mutex_);
-  return recognizer_.model_version();
 }
 
 FrameCounts FrameRecognizer::counts() const {

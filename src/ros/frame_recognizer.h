@@ -11,6 +11,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 // What ile's ROS node does, apart from ROS, so that a ROS 2 node is a new thin layer over the same class: a
@@ -25,7 +26,7 @@ struct Frame {
 };
 
 struct FrameRecognizerOptions {
-  double max_rate = 0;             // recognitions per second at most; 0: as fast as frames come
+  double max_rate = 0;             // recognitions per second at most (1e-3 to 1e6); 0: as fast as frames come
   std::size_t kept_frames = 60;    // the last frames received, for a teach by `last_frames`
   bool autosave = true;            // save the bundle after each successful teach
 };
@@ -56,13 +57,14 @@ class FrameRecognizer {
   // Takes a camera frame: it replaces a frame not yet recognised (which counts as dropped).
   void receive(Frame frame);
   // Teaches `label` from `views`, or when there are none from the last `last_frames` frames received; refuses
-  // (success false, a message) a bad label, an empty view, or more frames than are kept; every view is checked
-  // before any is taught.
+  // (success false, a message) a bad label, an empty view, or more frames than are kept; every view is described
+  // before any is taught. With autosave, a save that fails after the teach is in the message (success stays
+  // true: the views are learned).
   TeachOutcome teach(const std::string& label, const std::vector<cv::Mat>& views, std::size_t last_frames);
-  Recognition classify(const cv::Mat& image);
+  // The recognition and the model version it was made with. Throws std::invalid_argument for a bad image.
+  std::pair<Recognition, std::uint32_t> classify(const cv::Mat& image);
   void save();
 
-  std::uint32_t model_version() const;
   FrameCounts counts() const;
 
  private:
@@ -70,7 +72,7 @@ class FrameRecognizer {
 
   FrameRecognizerOptions options_;
   Publish publish_;
-  mutable std::mutex recognizer_mutex_;  // before frames_mutex_ when both are held
+  std::mutex recognizer_mutex_;  // never held with frames_mutex_
   Recognizer recognizer_;
   mutable std::mutex frames_mutex_;
   std::condition_variable frame_arrived_;

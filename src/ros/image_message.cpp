@@ -14,8 +14,14 @@ cv::Mat image_of(const sensor_msgs::Image& message, std::string& problem) {
       problem = "the image is empty (" + std::to_string(message.width) + "x" + std::to_string(message.height) + ")";
       return {};
     }
-    const std::uint64_t row = std::uint64_t{message.width} * encodings::numChannels(message.encoding) *
-                              (encodings::bitDepth(message.encoding) / 8);
+    const int channels = encodings::numChannels(message.encoding), bits = encodings::bitDepth(message.encoding);
+    if (channels < 1 || channels > 4 || (bits != 8 && bits != 16 && bits != 32 && bits != 64)) {
+      problem = "encoding \"" + message.encoding + "\" has " + std::to_string(channels) + " channel(s) of " +
+                std::to_string(bits) + " bits";
+      return {};
+    }
+    const std::uint64_t row = std::uint64_t{message.width} * static_cast<std::uint64_t>(channels) *
+                              static_cast<std::uint64_t>(bits / 8);
     if (message.step < row || std::uint64_t{message.step} * message.height != message.data.size()) {
       problem = "the image's step (" + std::to_string(message.step) + ") and data (" +
                 std::to_string(message.data.size()) + " bytes) do not fit " + std::to_string(message.width) + "x" +

@@ -16,7 +16,7 @@
 #include <opencv2/core/utils/logger.hpp>
 
 #include <memory>
-#include <optional>
+#include <stdexcept>
 
 namespace {
 
@@ -126,18 +126,14 @@ class Node {
     return true;
   }
 
+  // A bad image throws: roscpp catches it, logs it and fails the call with its message, which the caller sees.
   bool on_classify(ile_msgs::Classify::Request& request, ile_msgs::Classify::Response& response) {
     std::string problem;
     const cv::Mat image = ile::ros::image_of(request.image, problem);
-    try {
-      if (image.empty()) throw std::invalid_argument(problem);
-      response.recognition =
-          message_of(recognizer_->classify(image), request.image.header, recognizer_->model_version());
-      return true;
-    } catch (const std::exception& e) {  // roscpp tells the caller the call failed, with this message
-      ROS_WARN("ile: classify refused: %s", e.what());
-      return false;
-    }
+    if (image.empty()) throw std::invalid_argument("ile classify: " + problem);
+    const auto [recognition, version] = recognizer_->classify(image);
+    response.recognition = message_of(recognition, request.image.header, version);
+    return true;
   }
 
   bool on_save(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& response) {

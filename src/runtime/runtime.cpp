@@ -234,8 +234,10 @@ void adapt_threads() {
   const CpuTimes now = read_cpu_times();
   const int threads = threads_beside(cores_used_between(follower.last, now));
   follower.last = now;
-  if (threads != at::get_num_threads()) at::set_num_threads(threads);
+  at::set_num_threads(threads);  // also when unchanged: another thread may have set it, and OpenMP's is per thread
 }
+
+void adopt_process_threads() { at::set_num_threads(at::get_num_threads()); }
 
 std::string loaded_blas_library() {
   std::ifstream maps("/proc/self/maps");

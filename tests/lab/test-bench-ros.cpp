@@ -35,7 +35,7 @@ TEST(BenchRos, MeasuresTheNodesLatencyBesideTheRecognizersAndStopsWhatItStarted)
     EXPECT_GT(f["p50_ms"].get<double>(), 0) << threads;
     EXPECT_LE(f["p50_ms"].get<double>(), f["p99_ms"].get<double>()) << threads;
     EXPECT_GT(f["classify_p99_ms"].get<double>(), 0) << threads;
-    EXPECT_GT(f["node_cores"].get<double>(), 0) << threads;
+    EXPECT_GE(f["node_cores"].get<double>(), 0) << threads;  // clock ticks: may be 0 over 1.5 s
     EXPECT_LT(f["longest_gap_seconds"].get<double>(), 1.0) << threads;
   }
   // Neither its master nor its node outlives the bench ([h]: not this shell's own command line).

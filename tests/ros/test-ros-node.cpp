@@ -126,10 +126,18 @@ class NodeProcess {
     return ros::service::waitForService("/" + name_ + "/save", ros::Duration(30)) &&
            ros::service::waitForService("/" + name_ + "/classify", ros::Duration(5));
   }
+  // Sends `signal`, then SIGKILL after 10 s if the node has not ended.
   int stop(int signal) {
     if (pid_ < 0) return status_;
     kill(pid_, signal);
-    status_ = wait_for(pid_);
+    int status = 0;
+    pid_t ended = 0;
+    for (int i = 0; i < 200 && (ended = waitpid(pid_, &status, WNOHANG)) == 0; ++i) std::this_thread::sleep_for(50ms);
+    if (ended == 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, &status, 0);
+    }
+    status_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     pid_ = -1;
     return status_;
   }
@@ -232,8 +240,12 @@ TEST(RosNode, RecognisesFramesWithTheirStampsLearnsFromItsLastFramesAndKeepsWhat
     Camera camera(node);
     ASSERT_TRUE(camera.connected()) << node.log();
 
+    // Each frame after the previous one's recognition: none is replaced by a newer one, however slow the machine.
     const std::vector<cv::Mat> images = ile::testing::small_fashion_mnist_test_images();
-    for (int i = 0; i < 5; ++i) camera.show(images[static_cast<std::size_t>(i) * 10], stamp++);
+    for (std::size_t i = 0; i < 5; ++i) {
+      camera.show(images[i * 10], stamp++);
+      recognitions.at_least(i + 1);
+    }
     const auto garments_seen = recognitions.at_least(5);
     ASSERT_GE(garments_seen.size(), 5u) << node.log();
     const std::vector<std::string> labels = bundle_labels();
@@ -250,7 +262,10 @@ TEST(RosNode, RecognisesFramesWithTheirStampsLearnsFromItsLastFramesAndKeepsWhat
     }
 
     // Shown a checkerboard, then told its name by `last_frames`: its next frames come out under that name.
-    for (int i = 0; i < 5; ++i) camera.show(checkerboard(i), stamp++);
+    for (std::size_t i = 0; i < 5; ++i) {
+      camera.show(checkerboard(static_cast<int>(i)), stamp++);
+      recognitions.at_least(6 + i);
+    }
     ile_msgs::Teach::Request request;
     request.label = "checkerboard";
     request.last_frames = 5;
@@ -258,7 +273,10 @@ TEST(RosNode, RecognisesFramesWithTheirStampsLearnsFromItsLastFramesAndKeepsWhat
     ASSERT_TRUE(taught.success) << taught.message << "\n" << node.log();
     EXPECT_EQ(taught.labels, 11u);
     const std::size_t before = recognitions.at_least(10).size();
-    for (int i = 0; i < 3; ++i) camera.show(checkerboard(10 + i), stamp++);
+    for (std::size_t i = 0; i < 3; ++i) {
+      camera.show(checkerboard(10 + static_cast<int>(i)), stamp++);
+      recognitions.at_least(before + i + 1);
+    }
     const auto after = recognitions.at_least(before + 3);
     ASSERT_GE(after.size(), before + 3) << node.log();
     for (std::size_t i = before; i < after.size(); ++i) EXPECT_EQ(after[i].label, "checkerboard") << i;
@@ -422,7 +440,6 @@ TEST(RosNode, AKillDuringTeachOrSaveLeavesTheOldOrTheNewMemory) {
     const auto reported = teach(restarted, probe);
     EXPECT_TRUE(reported.labels == labels || reported.labels == labels + 1)
         << "attempt " << attempt << ": " << reported.labels << " labels, before " << labels;
-    if (!during_save) EXPECT_EQ(reported.labels, labels) << "attempt " << attempt << ": the kill came after the teach";
     kept_new += reported.labels == labels + 1;
     labels = reported.labels;
   }

@@ -49,6 +49,9 @@ class Recognizer {
   // Inserts the view as a cluster of `label` (new labels are added) with the memory's policy; no retraining.
   // Throws std::invalid_argument for a label that data::check_label refuses.
   void teach(const cv::Mat& image, const std::string& label);
+  // Every view as a cluster of `label`, in turn; all are described before any is inserted, so a view that cannot
+  // be described leaves the memory (and the labels) as they were.
+  void teach(const std::vector<cv::Mat>& images, const std::string& label);
   // Writes the taught memory back into the bundle, atomically with the manifest's hashes of it.
   void save() const;
 

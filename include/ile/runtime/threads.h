@@ -52,14 +52,19 @@ inline constexpr const char* kThreadsHelp =
 // leave idle, followed as they change (see adapt_threads). Returns the threads set now; throws
 // std::invalid_argument below kAutoThreads.
 int configure_threads(int threads);
+// OpenMP's thread count is each thread's own: a thread that computes, other than the one that called
+// configure_threads, calls this first, so that its parallel regions (ATen's, the cluster memory's) use the
+// process's count instead of OpenMP's default.
+void adopt_process_threads();
 // Whether configure_threads was given kAutoThreads.
 bool threads_follow_load();
 // "N thread(s)", with " (auto: following the load)" when they do: what a command logs of its threads.
 std::string threads_summary(int threads);
 // With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
-// idle since the last call (at least 1). OpenMP threads that outnumber the free cores spin waiting for peers
-// the scheduler parked (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call
-// it only between parallel regions (between minibatches and chunks).
+// idle since the last call (at least 1), for the calling thread too (OpenMP's count is each thread's). OpenMP
+// threads that outnumber the free cores spin waiting for peers the scheduler parked (about 30x slower here); one
+// fewer thread only loses that core. Otherwise nothing. Call it only between parallel regions (between
+// minibatches and chunks).
 void adapt_threads();
 // Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
 // less this process's own time (/proc/self/stat).
