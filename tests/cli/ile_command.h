@@ -146,6 +146,25 @@ inline nlohmann::json read_json(const std::filesystem::path& path) {
   return nlohmann::json::parse(in);
 }
 
+// A bundle of a raw 16 px descriptor over 10 Fashion-MNIST classes (2 batches of 5, `per_class` train and
+// `per_class` / 2 test images each), learned and exported in `folder`: what the robot-pipeline tests run on.
+// Returns the bundle's path, or the failed command's output in `failure`.
+inline std::filesystem::path make_raw_bundle(const std::filesystem::path& folder, int per_class, std::string& failure) {
+  const Command trained = run_ile("run --data.train_per_class " + std::to_string(per_class) +
+                                  " --data.test_per_class " + std::to_string(per_class / 2) +
+                                  " --data.classes_per_batch 5 --descriptor.kind raw --descriptor.size 16"
+                                  " --learner.variant inc --output.dir " + (folder / "run").string());
+  const std::filesystem::path bundle = folder / "bundle";
+  if (trained.status != 0) {
+    failure = trained.output;
+    return bundle;
+  }
+  const Command exported = run_ile("export --checkpoint " + (folder / "run" / "checkpoints" / "step-000002.h5").string() +
+                                   " --out " + bundle.string());
+  if (exported.status != 0) failure = exported.output;
+  return bundle;
+}
+
 // A synthetic CORe50-shaped tree in `root`: 10 objects, sessions s1-s4 (s3 is test), 3 frames, 4 NICv2-style
 // batches in run0. With `second_run`, run1 holds run0's batches 1-3 in reverse order (batch 0 stays first).
 inline Command make_synthetic_core50(const std::filesystem::path& root, bool second_run = false) {

@@ -11,14 +11,9 @@ using ile::testing::run_ile;
 
 TEST(BenchRos, MeasuresTheNodesLatencyBesideTheRecognizersAndStopsWhatItStarted) {
   const ile::TempDir dir("ile-test-bench-ros");
-  const auto trained = run_ile("run --data.train_per_class 10 --data.test_per_class 5 --data.classes_per_batch 5 "
-                               "--descriptor.kind raw --descriptor.size 16 --learner.variant inc --output.dir " +
-                               (dir.path() / "run").string());
-  ASSERT_EQ(trained.status, 0) << trained.output;
-  const fs::path bundle = dir.path() / "bundle";
-  const auto exported = run_ile("export --checkpoint " + (dir.path() / "run/checkpoints/step-000002.h5").string() +
-                                " --out " + bundle.string());
-  ASSERT_EQ(exported.status, 0) << exported.output;
+  std::string failure;
+  const fs::path bundle = ile::testing::make_raw_bundle(dir.path(), 10, failure);
+  ASSERT_EQ(failure, "");
 
   const fs::path figures_file = dir.path() / "ros.json";
   const auto bench = run_ile("bench ros --bundle " + bundle.string() + " --seconds 1.5 --rate 20 --threads 1,auto "

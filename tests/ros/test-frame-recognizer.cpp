@@ -22,15 +22,10 @@ using ile::ros::FrameRecognizerOptions;
 const fs::path& bundle() {
   static const ile::TempDir dir("ile-test-frame-recognizer");
   static const fs::path made = [] {
-    const auto trained = ile::testing::run_ile(
-        "run --data.train_per_class 10 --data.test_per_class 5 --data.classes_per_batch 5 --descriptor.kind raw "
-        "--descriptor.size 16 --learner.variant inc --output.dir " + (dir.path() / "run").string());
-    EXPECT_EQ(trained.status, 0) << trained.output;
-    const auto exported = ile::testing::run_ile("export --checkpoint " +
-                                                (dir.path() / "run/checkpoints/step-000002.h5").string() +
-                                                " --out " + (dir.path() / "bundle").string());
-    EXPECT_EQ(exported.status, 0) << exported.output;
-    return dir.path() / "bundle";
+    std::string failure;
+    const fs::path made_bundle = ile::testing::make_raw_bundle(dir.path(), 10, failure);
+    EXPECT_EQ(failure, "");
+    return made_bundle;
   }();
   return made;
 }

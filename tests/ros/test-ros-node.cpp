@@ -67,15 +67,9 @@ class RosWorld : public ::testing::Environment {
     spinner = std::make_unique<ros::AsyncSpinner>(1);
     spinner->start();  // the subscribers' callbacks
 
-    const fs::path out = dir.path() / "run";
-    const auto trained = run_ile("run --data.train_per_class 20 --data.test_per_class 10 --data.classes_per_batch 5 "
-                                 "--descriptor.kind raw --descriptor.size 16 --learner.variant inc --output.dir " +
-                                 out.string());
-    ASSERT_EQ(trained.status, 0) << trained.output;
-    bundle = dir.path() / "bundle";
-    const auto exported = run_ile("export --checkpoint " + (out / "checkpoints" / "step-000002.h5").string() +
-                                  " --out " + bundle.string());
-    ASSERT_EQ(exported.status, 0) << exported.output;
+    std::string failure;
+    bundle = ile::testing::make_raw_bundle(dir.path(), 20, failure);
+    ASSERT_EQ(failure, "");
   }
 
   void TearDown() override {
