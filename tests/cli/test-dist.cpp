@@ -109,9 +109,11 @@ TEST(Launch, StopsRestartingARankThatFailsTheSameWayTwice) {
 TEST(Launch, LaunchersOfSeveralHostsRestartTogether) {
   TempDir dir("ile-test-dist");
   const fs::path script = dir.path() / "rank.sh";
+  // The healthy ranks work long enough for rank 3's death to reach host 0 before they end: host 1's launcher
+  // starts its ranks up to a second after host 0's (with 3 s, host 0's ranks sometimes finished first).
   std::ofstream(script) << "echo attempt $TORCHELASTIC_RESTART_COUNT run $TORCHELASTIC_RUN_ID\n"
                            "if [ \"$RANK\" = 3 ] && [ \"$TORCHELASTIC_RESTART_COUNT\" = 0 ]; then sleep 1; kill -9 $$; fi\n"
-                           "sleep 3\n";
+                           "sleep 6\n";
   const int port = free_port();
   const std::string common = "launch --nproc 2 --nnodes 2 --max-restarts 2 --grace 2 --timeout 30 --master_addr "
                              "127.0.0.1 --master_port " + std::to_string(port);
