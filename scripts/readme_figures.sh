@@ -31,7 +31,7 @@ $ile bench project-core50 --filelists ../shared/data/core50 --scenario nicv2_79 
 $ile bench dist --size 128 --views 256 --epochs 1 --repeats 2 --hosts netns --projection "$out/project.json" \
   --out "$out/dist.json" --force
 $ile bench contention --out "$out/contention.json" --force
-$ile export --checkpoint "$out/default/checkpoints/step-000005.h5" --out "$out/bundle"
+$ile export --with-views --checkpoint "$out/default/checkpoints/step-000005.h5" --out "$out/bundle"
 $ile bench classify --bundle "$out/bundle" --out "$out/classify.json" --force
 $ile bench classify --bundle "$out/bundle" --threads 2 --out "$out/classify-fixed.json" --force
 $ile bench ros --bundle "$out/bundle" --out "$out/ros.json" --force

@@ -156,13 +156,21 @@ def ros_node(runs):
     rows = ["| ~threads | p50 ms | p99 ms | Recognizer::classify p99 ms | p99 / classify p99 | frames | recognised | "
             "dropped | node CPU (cores) | longest gap s |",
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for threads, f in ros["threads"].items():
-        rows.append(f"| {threads} | {f['p50_ms']:.2f} | {f['p99_ms']:.2f} | {f['classify_p99_ms']:.2f} | "
+    settings = list(ros["threads"].items())
+    if "retraining" in ros:
+        settings.append(("auto, during a ~retrain", ros["retraining"]))
+    for setting, f in settings:
+        rows.append(f"| {setting} | {f['p50_ms']:.2f} | {f['p99_ms']:.2f} | {f['classify_p99_ms']:.2f} | "
                     f"{f['p99_ratio_to_classify']:.2f} | {f['frames']} | {f['recognised']} | {f['dropped']} | "
                     f"{f['node_cores']:.2f} | {f['longest_gap_seconds']:.3f} |")
     rows.append("")
-    rows.append(f"`bench ros` on the main job's bundle: {ros['width']}x{ros['height']} bgr8 frames at {ros['rate']:.0f} Hz "
-                f"for {ros['seconds']:.0f} s per setting, after 2 s of warm-up ({machine(runs)}).")
+    text = (f"`bench ros` on the main job's bundle (exported `--with-views`): {ros['width']}x{ros['height']} bgr8 "
+            f"frames at {ros['rate']:.0f} Hz for {ros['seconds']:.0f} s per setting, after 2 s of warm-up")
+    if "retraining" in ros:
+        r = ros["retraining"]
+        text += (f"; the retrain row for the whole retrain, {r['retrain_seconds']:.1f} s "
+                 f"(\"{r['retrain_message']}\")")
+    rows.append(text + f" ({machine(runs)}).")
     return "\n".join(rows)
 
 

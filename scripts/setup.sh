@@ -18,7 +18,7 @@ packages=(
   # rosbag, the generators, and the command-line clients)
   ros-base-dev libcv-bridge-dev libimage-transport-dev libactionlib-dev librosbag-dev ros-sensor-msgs
   ros-std-srvs python3-rosmaster python3-gencpp python3-genpy python3-rospy python3-rostopic python3-rosservice
-  python3-std-msgs python3-sensor-msgs python3-actionlib-msgs python3-std-srvs python3-roslaunch
+  python3-std-msgs python3-sensor-msgs python3-actionlib-msgs python3-actionlib python3-std-srvs python3-roslaunch
 )
 missing=()
 for p in "${packages[@]}"; do

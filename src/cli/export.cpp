@@ -1,5 +1,6 @@
 #include "commands.h"
 #include "options.h"
+#include "progress.h"
 
 #include "ile/data/label.h"
 #include "ile/data/stream.h"
@@ -14,6 +15,7 @@
 #include <chrono>
 #include <cstdio>
 #include <memory>
+#include <optional>
 
 // The robot pipeline's side: export a checkpoint as a bundle, classify and teach with it.
 namespace ile::cli {
@@ -43,12 +45,22 @@ void add_export_commands(CLI::App& app) {
   export_command->add_option("--out", *out, "bundle folder to write (an earlier bundle there is replaced)")->required();
   auto force = std::make_shared<bool>(false);
   add_force_flag(*export_command, *force);
-  export_command->callback([checkpoint, out, force] {
+  auto with_views = std::make_shared<bool>(false);
+  export_command->add_flag("--with-views", *with_views,
+                           "also write the views the memory's clusters came from (views.h5) and the run's finetune "
+                           "settings, so that the bundle can retrain itself (`ile retrain`, Recognizer::retrain); CNN "
+                           "descriptors only");
+  export_command->callback([checkpoint, out, force, with_views] {
     const io::Checkpoint c = io::read_checkpoint(*checkpoint);
-    const nlohmann::json manifest = io::export_bundle(c, *out, *force);
-    spdlog::info("wrote bundle {}: {} after {} batches, {} clusters, {} labels, descriptor {}", out->string(),
+    nlohmann::json manifest;
+    try {
+      manifest = io::export_bundle(c, *out, *force, *with_views);
+    } catch (const std::invalid_argument& e) {
+      throw CLI::ValidationError("--with-views", e.what());
+    }
+    spdlog::info("wrote bundle {}: {} after {} batches, {} clusters, {} labels, descriptor {}{}", out->string(),
                  c.variant, c.record.steps.size(), c.memory.clusters.size(), c.label_names.size(),
-                 manifest["descriptor"]["kind"].get<std::string>());
+                 manifest["descriptor"]["kind"].get<std::string>(), *with_views ? ", with their views" : "");
   });
 
   auto* classify = app.add_subcommand("classify", "classify images with a bundle: CSV (RFC 4180) of path, label, confidence, distance; "
@@ -96,6 +108,37 @@ void add_export_commands(CLI::App& app) {
     recognizer.save();
     spdlog::info("taught {} view(s) of '{}'; {} labels; saved {}", images->size(), *label, recognizer.labels().size(),
                  bundle->string());
+  });
+
+  auto* retrain = app.add_subcommand("retrain", "retrain a bundle exported --with-views on its views (thesis Ch. 8's "
+                                     "two-phase finetune), re-embed its memory and save it with the next model version");
+  auto head_epochs = std::make_shared<std::optional<int>>();
+  auto all_epochs = std::make_shared<std::optional<int>>();
+  auto retrain_threads = std::make_shared<int>(1);
+  auto quiet = std::make_shared<bool>(false);
+  retrain->add_option("--bundle", *bundle, "bundle folder from `ile export --with-views`")->required();
+  retrain->add_option("--head-epochs", *head_epochs, "phase 1 epochs (default: the bundle's train.head_epochs)")
+      ->check(CLI::Range(0, 100000));
+  retrain->add_option("--all-epochs", *all_epochs, "phase 2 epochs (default: the bundle's train.all_epochs)")
+      ->check(CLI::Range(0, 100000));
+  retrain->add_option("--threads", *retrain_threads, "compute threads of the retrain")->capture_default_str()
+      ->check(CLI::Range(1, 1024));
+  retrain->add_flag("--quiet", *quiet, "no progress line");
+  retrain->callback([bundle, head_epochs, all_epochs, retrain_threads, quiet] {
+    Recognizer recognizer = Recognizer::open(*bundle, {*retrain_threads});
+    if (!recognizer.has_views())
+      throw CLI::ValidationError("--bundle", bundle->string() + " holds no views: export it with --with-views");
+    ProgressLine line(*quiet);
+    const RetrainOutcome outcome = recognizer.retrain(
+        {*head_epochs, *all_epochs, *retrain_threads}, [&line](const RetrainProgress& p) {
+          line.show(fmt::format("retrain: {} {:.0f} %, ETA {}", p.phase, 100 * p.progress,
+                                format_duration(p.eta_seconds)));
+          return true;
+        }).get();
+    line.clear();
+    recognizer.save();
+    spdlog::info("retrained {} on {} views in {:.1f} s: model version {}; saved", bundle->string(), outcome.views,
+                 outcome.seconds, outcome.model_version);
   });
 }
 

@@ -13,6 +13,8 @@
 #include <fstream>
 #include <limits>
 #include <regex>
+#include <set>
+#include <tuple>
 #include <stdexcept>
 
 namespace ile::io {
@@ -71,6 +73,20 @@ memory::MemoryConfig memory_config_from(const nlohmann::json& config, const std:
   return m;
 }
 
+train::FinetuneConfig finetune_config_from(const nlohmann::json& config) {
+  train::FinetuneConfig f;
+  f.head_epochs = get_or<int>(config, "train", "head_epochs", f.head_epochs);
+  f.head_lr = get_or<double>(config, "train", "head_lr", f.head_lr);
+  f.all_epochs = get_or<int>(config, "train", "all_epochs", f.all_epochs);
+  f.all_lr = get_or<double>(config, "train", "all_lr", f.all_lr);
+  f.batch_size = get_or<int>(config, "train", "batch_size", f.batch_size);
+  f.momentum = get_or<double>(config, "train", "momentum", f.momentum);
+  f.weight_decay = get_or<double>(config, "train", "weight_decay", f.weight_decay);
+  f.seed = get_or<std::uint64_t>(config, "train", "seed", f.seed);
+  f.augment = get_or<bool>(config, "train", "augment", f.augment);
+  return f;
+}
+
 namespace {
 
 nlohmann::json file_entry(const fs::path& folder, const std::string& name) {
@@ -78,23 +94,49 @@ nlohmann::json file_entry(const fs::path& folder, const std::string& name) {
   return {{"name", name}, {"bytes", fs::file_size(file)}, {"sha256", data::sha256_of_file(file)}};
 }
 
-// The memory and labels files of teach generation `generation` (0 = as exported), with their manifest entries.
-void write_memory_files(const fs::path& folder, std::int64_t generation, const memory::MemoryState& memory,
-                        const std::vector<std::string>& label_names, nlohmann::json& files) {
+// The files of save generation `generation` (0 = as exported): memory and labels always, views and the encoder
+// when given (`arch` names the encoder's), each with its manifest entry in `files`.
+void write_state_files(const fs::path& folder, std::int64_t generation, const BundleUpdate& update,
+                       const std::string& arch, nlohmann::json& files) {
   const std::string suffix = generation == 0 ? "" : "-" + std::to_string(generation);
   const std::string memory_name = "memory" + suffix + ".h5", labels_name = "labels" + suffix + ".json";
   const std::string image = hdf5::translate_errors(folder / memory_name, "cannot write the bundle memory", [&] {
     hdf5::Writer out;
     out.attribute("/", "format", std::string(kBundleFormat) + "-memory");
     out.attribute("/", "version", std::int64_t{kBundleVersion});
-    hdf5::write_memory_state(out, "/memory", memory);
-    out.text("/labels.json", nlohmann::json(label_names).dump());
+    hdf5::write_memory_state(out, "/memory", update.memory);
+    out.text("/labels.json", nlohmann::json(update.labels).dump());
     return out.bytes();
   });
   write_file_atomically(folder / memory_name, image);
-  write_file_atomically(folder / labels_name, nlohmann::json({{"labels", label_names}}).dump(2) + "\n");
+  write_file_atomically(folder / labels_name, nlohmann::json({{"labels", update.labels}}).dump(2) + "\n");
   files["memory"] = file_entry(folder, memory_name);
   files["labels"] = file_entry(folder, labels_name);
+  if (update.views != nullptr) {
+    const std::string name = "views" + suffix + ".h5";
+    const std::string views = hdf5::translate_errors(folder / name, "cannot write the bundle views", [&] {
+      hdf5::Writer out;
+      out.attribute("/", "format", std::string(kBundleFormat) + "-views");
+      out.attribute("/", "version", std::int64_t{kBundleVersion});
+      hdf5::write_views(out, "/views", update.views->views, update.views->next_id);
+      hdf5::write_torch_generator(out, "/torch_generator", update.views->torch_generator);
+      return out.bytes();
+    });
+    write_file_atomically(folder / name, views);
+    files["views"] = file_entry(folder, name);
+  }
+  if (update.encoder != nullptr) {
+    const std::string name = "encoder" + suffix + ".h5";
+    const std::string encoder = hdf5::translate_errors(folder / name, "cannot write the bundle encoder", [&] {
+      hdf5::Writer out;
+      out.attribute("/", "format", std::string(kBundleFormat) + "-encoder");
+      out.attribute("/", "version", std::int64_t{kBundleVersion});
+      hdf5::write_encoder_tensors(out, "/encoder", arch, *update.encoder);
+      return out.bytes();
+    });
+    write_file_atomically(folder / name, encoder);
+    files["encoder"] = file_entry(folder, name);
+  }
 }
 
 [[noreturn]] void bad_manifest(const fs::path& file, const std::string& key, const std::string& what) {
@@ -134,6 +176,33 @@ void check_file_entry(const nlohmann::json& entry, const fs::path& file, const s
   const std::string& sha = text_of(entry, file, "sha256", path + ".sha256");
   if (sha.size() != 64 || sha.find_first_not_of("0123456789abcdef") != std::string::npos)
     bad_manifest(file, path + ".sha256", "must be 64 lowercase hex digits");
+}
+
+double number_in(const nlohmann::json& object, const fs::path& file, const std::string& key, const std::string& path,
+                 double low, double high) {
+  const nlohmann::json& v = field(object, file, key, path);
+  if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < low || v.get<double>() > high)
+    bad_manifest(file, path, "must be a number in [" + nlohmann::json(low).dump() + ", " + nlohmann::json(high).dump() +
+                                 "], not " + v.dump());
+  return v.get<double>();
+}
+
+// A bundle with views retrains with its "finetune" section: the run's train.* keys and the epochs run so far.
+void check_finetune_section(const nlohmann::json& manifest, const fs::path& file, const std::string& kind) {
+  if (!is_cnn(kind)) bad_manifest(file, "files.views", "is given for the static descriptor " + kind + " (nothing to retrain)");
+  const nlohmann::json& f = field(manifest, file, "finetune", "finetune (a bundle with views retrains with it)");
+  integer_in(f, file, "head_epochs", "finetune.head_epochs", 0, 100'000);
+  integer_in(f, file, "all_epochs", "finetune.all_epochs", 0, 100'000);
+  for (const char* rate : {"head_lr", "all_lr"})  // as train.head_lr and train.all_lr: in (0, 1e3]
+    if (number_in(f, file, rate, std::string("finetune.") + rate, 0, 1e3) == 0)
+      bad_manifest(file, std::string("finetune.") + rate, "must be > 0");
+  integer_in(f, file, "batch_size", "finetune.batch_size", train::kMinBatchNormViews, 1'000'000);
+  if (number_in(f, file, "momentum", "finetune.momentum", 0, 1) == 1)  // as train.momentum: in [0, 1)
+    bad_manifest(file, "finetune.momentum", "must be < 1");
+  number_in(f, file, "weight_decay", "finetune.weight_decay", 0, 1e3);
+  integer_in(f, file, "seed", "finetune.seed", 0, std::numeric_limits<std::uint32_t>::max());
+  if (!field(f, file, "augment", "finetune.augment").is_boolean()) bad_manifest(file, "finetune.augment", "must be true or false");
+  integer_in(f, file, "epochs_run", "finetune.epochs_run", 0, std::numeric_limits<std::int64_t>::max());
 }
 
 }  // namespace
@@ -203,6 +272,7 @@ nlohmann::json read_bundle_manifest(const fs::path& bundle) {
   } else if (d.contains("encoder") || files.contains("encoder")) {
     bad_manifest(file, "descriptor.encoder", "is given for the static descriptor " + kind);
   }
+  if (files.contains("views")) check_finetune_section(manifest, file, kind);
   return manifest;
 }
 
@@ -220,16 +290,36 @@ fs::path verified_bundle_file(const fs::path& bundle, const nlohmann::json& mani
   return file;
 }
 
-void write_bundle_memory(const fs::path& bundle, nlohmann::json& manifest, const memory::MemoryState& memory,
-                         const std::vector<std::string>& label_names) {
-  const std::string old_memory = manifest["files"]["memory"]["name"], old_labels = manifest["files"]["labels"]["name"];
-  const std::int64_t generation = manifest.value("generation", std::int64_t{0}) + 1;
-  write_memory_files(bundle, generation, memory, label_names, manifest["files"]);
-  manifest["generation"] = generation;
-  write_file_atomically(bundle / "manifest.json", manifest.dump(2) + "\n");
-  std::error_code ignored;  // leftovers of an interrupted teach are harmless: the manifest names the files in use
-  fs::remove(bundle / old_memory, ignored);
-  fs::remove(bundle / old_labels, ignored);
+BundleViews read_bundle_views(const fs::path& file) {
+  const hdf5::Reader in(file);
+  if (!in.has_attribute("/", "format") || in.string_attribute("/", "format") != std::string(kBundleFormat) + "-views")
+    throw std::runtime_error(file.string() + ": not an ILE bundle views file");
+  if (in.int_attribute("/", "version") != kBundleVersion)
+    throw std::runtime_error(file.string() + ": bundle views of another format version");
+  BundleViews views;
+  std::tie(views.next_id, views.views) = hdf5::read_views(in, "/views");
+  views.torch_generator = hdf5::read_torch_generator(in, "/torch_generator");
+  return views;
+}
+
+void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const BundleUpdate& update) {
+  // On a copy: a write that fails leaves `manifest` naming the files on disk, so that the next save starts over.
+  nlohmann::json next = manifest;
+  const std::int64_t generation = next.value("generation", std::int64_t{0}) + 1;
+  const std::string arch = update.encoder != nullptr ? next["descriptor"]["encoder"]["arch"].get<std::string>() : "";
+  write_state_files(bundle, generation, update, arch, next["files"]);
+  next["generation"] = generation;
+  if (update.encoder != nullptr) {
+    next["model_version"] = update.model_version;
+    next["finetune"]["epochs_run"] = update.epochs_run;
+  }
+  write_file_atomically(bundle / "manifest.json", next.dump(2) + "\n");
+  std::set<std::string> in_use;
+  for (const auto& entry : next["files"]) in_use.insert(entry["name"].get<std::string>());
+  std::error_code ignored;  // leftovers of an interrupted save are harmless: the manifest names the files in use
+  for (const auto& entry : manifest["files"])
+    if (in_use.count(entry["name"].get<std::string>()) == 0) fs::remove(bundle / entry["name"].get<std::string>(), ignored);
+  manifest = std::move(next);
 }
 
 std::vector<std::string> bundle_entries(const fs::path& folder) {
@@ -241,7 +331,7 @@ std::vector<std::string> bundle_entries(const fs::path& folder) {
   }
   // What an interrupted teach or write leaves: files of another generation, temporaries of atomic writes.
   static const std::regex kLeftover(
-      R"(memory-[0-9]+\.h5|labels-[0-9]+\.json|(manifest\.json|memory(-[0-9]+)?\.h5|labels(-[0-9]+)?\.json|encoder\.h5|vocabulary\.yml)\.tmp\.[0-9]+)");
+      R"((memory|views|encoder)-[0-9]+\.h5|labels-[0-9]+\.json|(manifest\.json|(memory|views|encoder)(-[0-9]+)?\.h5|labels(-[0-9]+)?\.json|vocabulary\.yml)\.tmp\.[0-9]+)");
   for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
     const std::string name = entry.path().filename().string();
     if (entry.is_regular_file() && std::regex_match(name, kLeftover) &&
@@ -260,11 +350,14 @@ bool is_bundle(const fs::path& folder) {
   }
 }
 
-nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, bool force) {
+nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, bool force, bool with_views) {
   const descriptors::DescriptorConfig descriptor = descriptor_config_from(checkpoint.config);
   const memory::MemoryConfig memory = memory_config_from(checkpoint.config, checkpoint.variant);
   if (is_cnn(descriptor.kind) != !checkpoint.encoder_arch.empty())
     throw std::runtime_error("checkpoint: its config says descriptor " + descriptor.kind + " but its encoder disagrees");
+  if (with_views && !is_cnn(descriptor.kind))
+    throw std::invalid_argument("--with-views: the views serve retraining an encoder, and descriptor " +
+                                descriptor.kind + " has none");
 
   StagedOutput staged(out, {"a bundle folder", true, is_bundle, bundle_entries}, force);
   const fs::path& building = staged.path();
@@ -292,6 +385,7 @@ nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, 
     fs::copy_file(descriptor.vocabulary, building / "vocabulary.yml");
     manifest["files"]["vocabulary"] = file_entry(building, "vocabulary.yml");
   }
+  BundleUpdate files{checkpoint.memory, checkpoint.label_names};
   if (is_cnn(descriptor.kind)) {
     manifest["descriptor"]["encoder"] = {
         {"arch", checkpoint.encoder_arch},
@@ -303,17 +397,26 @@ nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, 
         {"mean_rgb", encoders::kImageNetMean},
         {"std_rgb", encoders::kImageNetStd},
         {"input", "N x 3 x input_size x input_size float, RGB scaled to [0, 1], minus mean_rgb, over std_rgb"}};
-    const std::string image = hdf5::translate_errors(building / "encoder.h5", "cannot write the bundle encoder", [&] {
-      hdf5::Writer out;
-      out.attribute("/", "format", std::string(kBundleFormat) + "-encoder");
-      out.attribute("/", "version", static_cast<std::int64_t>(kBundleVersion));
-      hdf5::write_encoder_tensors(out, "/encoder", checkpoint.encoder_arch, checkpoint.encoder_tensors);
-      return out.bytes();
-    });
-    write_file_atomically(building / "encoder.h5", image);
-    manifest["files"]["encoder"] = file_entry(building, "encoder.h5");
+    files.encoder = &checkpoint.encoder_tensors;
   }
-  write_memory_files(building, 0, checkpoint.memory, checkpoint.label_names, manifest["files"]);
+  BundleViews views;
+  if (with_views) {
+    // The views of the memory's clusters: what the learner's next finetune would train on.
+    std::set<std::uint64_t> kept;
+    for (const memory::Cluster& cluster : checkpoint.memory.clusters) kept.insert(cluster.view_id);
+    for (const auto& view : checkpoint.views)
+      if (kept.count(view.first) > 0) views.views.push_back(view);
+    views.next_id = checkpoint.next_view_id;
+    views.torch_generator = checkpoint.torch_generator;
+    files.views = &views;
+    const train::FinetuneConfig f = finetune_config_from(checkpoint.config);
+    manifest["finetune"] = {{"head_epochs", f.head_epochs}, {"head_lr", f.head_lr},
+                            {"all_epochs", f.all_epochs},   {"all_lr", f.all_lr},
+                            {"batch_size", f.batch_size},   {"momentum", f.momentum},
+                            {"weight_decay", f.weight_decay}, {"seed", f.seed},
+                            {"augment", f.augment},         {"epochs_run", checkpoint.finetune_epochs_run}};
+  }
+  write_state_files(building, 0, files, checkpoint.encoder_arch, manifest["files"]);
   write_file_atomically(building / "manifest.json", manifest.dump(2) + "\n");
   staged.commit();
   return manifest;

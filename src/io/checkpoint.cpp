@@ -209,6 +209,84 @@ memory::MemoryState read_memory_state(const Reader& in, const std::string& group
   return m;
 }
 
+NamedTensors encoder_tensors_of(descriptors::EncoderDescriptor& encoder) {
+  NamedTensors tensors;
+  for (const auto& item : encoder.encoder().named_parameters(true))
+    tensors.emplace_back(item.key(), item.value().detach().clone());
+  for (const auto& item : encoder.encoder().named_buffers(true)) tensors.emplace_back(item.key(), item.value().clone());
+  return tensors;
+}
+
+void write_views(Writer& out, const std::string& group, const Views& views, std::uint64_t next_id) {
+  out.group(group);
+  std::vector<std::uint64_t> ids;
+  std::vector<std::int32_t> view_labels, shapes;
+  std::vector<std::uint8_t> pixels;
+  for (const auto& [id, view] : views) {
+    ids.push_back(id);
+    view_labels.push_back(view.label);
+    shapes.insert(shapes.end(), {view.image.rows, view.image.cols, view.image.channels()});
+    const cv::Mat image = view.image.isContinuous() ? view.image : view.image.clone();
+    pixels.insert(pixels.end(), image.data, image.data + image.total() * image.elemSize());
+  }
+  out.array(group + "/ids", {ids.size()}, ids.data());
+  out.array(group + "/labels", {ids.size()}, view_labels.data());
+  out.array(group + "/shapes", {ids.size(), 3}, shapes.data());
+  out.array(group + "/pixels", {pixels.size()}, pixels.data());
+  out.attribute(group, "next_id", static_cast<std::int64_t>(next_id));
+}
+
+std::pair<std::uint64_t, Views> read_views(const Reader& in, const std::string& group) {
+  const std::string file = in.file().string();
+  const std::vector<std::uint64_t> ids = in.array<std::uint64_t>(group + "/ids");
+  const std::vector<std::int32_t> view_labels = in.array<std::int32_t>(group + "/labels");
+  const std::vector<std::int32_t> shapes = in.array<std::int32_t>(group + "/shapes");
+  const std::vector<std::uint8_t> pixels = in.array<std::uint8_t>(group + "/pixels");
+  if (view_labels.size() != ids.size() || shapes.size() != 3 * ids.size())
+    throw std::runtime_error(file + ": view arrays of different lengths");
+  Views views;
+  std::size_t offset = 0;
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    const int rows = shapes[3 * i], cols = shapes[3 * i + 1], channels = shapes[3 * i + 2];
+    const std::size_t bytes = static_cast<std::size_t>(rows) * cols * channels;
+    if (rows <= 0 || cols <= 0 || (channels != 1 && channels != 3) || offset + bytes > pixels.size())
+      throw std::runtime_error(file + ": view " + std::to_string(ids[i]) + " has a bad shape");
+    cv::Mat image(rows, cols, CV_8UC(channels));
+    std::memcpy(image.data, pixels.data() + offset, bytes);
+    offset += bytes;
+    views.emplace_back(ids[i], learner::ViewStore::View{image, view_labels[i]});
+  }
+  const std::int64_t next_id = in.int_attribute(group, "next_id");
+  // Ids count views; one near overflow can only be damage, and would wrap after a few more batches.
+  if (next_id < 0 || next_id > (std::int64_t{1} << 53))
+    throw std::runtime_error(file + ": view id counter " + std::to_string(next_id) + " is out of range");
+  for (const auto& [id, view] : views)
+    if (id >= static_cast<std::uint64_t>(next_id))
+      throw std::runtime_error(file + ": view id " + std::to_string(id) + " is not below the counter " +
+                               std::to_string(next_id));
+  return {static_cast<std::uint64_t>(next_id), std::move(views)};
+}
+
+at::Tensor torch_generator_state() {
+  std::lock_guard<std::mutex> lock(default_generator().mutex());
+  return default_generator().get_state();
+}
+
+void set_torch_generator_state(const at::Tensor& state) {
+  std::lock_guard<std::mutex> lock(default_generator().mutex());
+  default_generator().set_state(state);
+}
+
+void write_torch_generator(Writer& out, const std::string& dataset, const at::Tensor& state) {
+  const at::Tensor bytes = state.contiguous();
+  out.array(dataset, {static_cast<hsize_t>(bytes.numel())}, bytes.data_ptr<std::uint8_t>());
+}
+
+at::Tensor read_torch_generator(const Reader& in, const std::string& dataset) {
+  std::vector<std::uint8_t> state = in.array<std::uint8_t>(dataset);
+  return torch::from_blob(state.data(), {static_cast<int64_t>(state.size())}, torch::kUInt8).clone();
+}
+
 }  // namespace hdf5
 
 Checkpoint capture_checkpoint(learner::Learner& learner, const train::TwoPhaseFinetuner* finetuner,
@@ -224,14 +302,10 @@ Checkpoint capture_checkpoint(learner::Learner& learner, const train::TwoPhaseFi
   for (std::uint64_t id : learner.views().ids()) c.views.emplace_back(id, learner.views().at(id));
   if (descriptors::EncoderDescriptor* encoder = encoder_of(learner)) {
     c.encoder_arch = encoder->encoder().arch();
-    for (const auto& item : encoder->encoder().named_parameters(true)) c.encoder_tensors.emplace_back(item.key(), item.value().detach().clone());
-    for (const auto& item : encoder->encoder().named_buffers(true)) c.encoder_tensors.emplace_back(item.key(), item.value().clone());
+    c.encoder_tensors = hdf5::encoder_tensors_of(*encoder);
   }
   if (finetuner != nullptr) c.finetune_epochs_run = finetuner->epochs_run();
-  {
-    std::lock_guard<std::mutex> lock(default_generator().mutex());
-    c.torch_generator = default_generator().get_state();
-  }
+  c.torch_generator = hdf5::torch_generator_state();
   return c;
 }
 
@@ -271,8 +345,7 @@ void restore_checkpoint(const Checkpoint& c, learner::Learner& learner, train::T
   if (encoder != nullptr) restore_encoder(*encoder, c.encoder_tensors);
   learner.restore(c.memory, c.next_view_id, c.views);
   if (finetuner != nullptr) finetuner->set_epochs_run(c.finetune_epochs_run);
-  std::lock_guard<std::mutex> lock(default_generator().mutex());
-  default_generator().set_state(c.torch_generator);
+  hdf5::set_torch_generator_state(c.torch_generator);
 }
 
 void write_checkpoint(const fs::path& file, const Checkpoint& c) {
@@ -288,27 +361,11 @@ void write_checkpoint(const fs::path& file, const Checkpoint& c) {
 
     hdf5::write_memory_state(out, "/memory", c.memory);
 
-    out.group("/views");
-    std::vector<std::uint64_t> ids;
-    std::vector<std::int32_t> view_labels, shapes;
-    std::vector<std::uint8_t> pixels;
-    for (const auto& [id, view] : c.views) {
-      ids.push_back(id);
-      view_labels.push_back(view.label);
-      shapes.insert(shapes.end(), {view.image.rows, view.image.cols, view.image.channels()});
-      const cv::Mat image = view.image.isContinuous() ? view.image : view.image.clone();
-      pixels.insert(pixels.end(), image.data, image.data + image.total() * image.elemSize());
-    }
-    out.array("/views/ids", {ids.size()}, ids.data());
-    out.array("/views/labels", {ids.size()}, view_labels.data());
-    out.array("/views/shapes", {ids.size(), 3}, shapes.data());
-    out.array("/views/pixels", {pixels.size()}, pixels.data());
-    out.attribute("/views", "next_id", static_cast<std::int64_t>(c.next_view_id));
+    hdf5::write_views(out, "/views", c.views, c.next_view_id);
 
     if (!c.encoder_arch.empty()) hdf5::write_encoder_tensors(out, "/encoder", c.encoder_arch, c.encoder_tensors);
     out.group("/rng");
-    out.array("/rng/torch_cpu", {static_cast<hsize_t>(c.torch_generator.numel())},
-              c.torch_generator.contiguous().data_ptr<std::uint8_t>());
+    hdf5::write_torch_generator(out, "/rng/torch_cpu", c.torch_generator);
     out.attribute("/rng", "finetune_epochs_run", static_cast<std::int64_t>(c.finetune_epochs_run));
     return out.bytes();
   });
@@ -338,39 +395,10 @@ Checkpoint read_checkpoint(const fs::path& file) {
 
   c.memory = hdf5::read_memory_state(in, "/memory");
 
-  const std::vector<std::uint64_t> ids = in.array<std::uint64_t>("/views/ids");
-  const std::vector<std::int32_t> view_labels = in.array<std::int32_t>("/views/labels");
-  const std::vector<std::int32_t> shapes = in.array<std::int32_t>("/views/shapes");
-  const std::vector<std::uint8_t> pixels = in.array<std::uint8_t>("/views/pixels");
-  if (view_labels.size() != ids.size() || shapes.size() != 3 * ids.size())
-    throw std::runtime_error(file.string() + ": view arrays of different lengths");
-  std::size_t offset = 0;
-  for (std::size_t i = 0; i < ids.size(); ++i) {
-    const int rows = shapes[3 * i], cols = shapes[3 * i + 1], channels = shapes[3 * i + 2];
-    const std::size_t bytes = static_cast<std::size_t>(rows) * cols * channels;
-    if (rows <= 0 || cols <= 0 || (channels != 1 && channels != 3) || offset + bytes > pixels.size())
-      throw std::runtime_error(file.string() + ": view " + std::to_string(ids[i]) + " has a bad shape");
-    cv::Mat image(rows, cols, CV_8UC(channels));
-    std::memcpy(image.data, pixels.data() + offset, bytes);
-    offset += bytes;
-    c.views.emplace_back(ids[i], learner::ViewStore::View{image, view_labels[i]});
-  }
-  const std::int64_t next_id = in.int_attribute("/views", "next_id");
-  // Ids count views; one near overflow can only be damage, and would wrap after a few more batches.
-  if (next_id < 0 || next_id > (std::int64_t{1} << 53))
-    throw std::runtime_error(file.string() + ": view id counter " + std::to_string(next_id) + " is out of range");
-  for (const auto& [id, view] : c.views)
-    if (id >= static_cast<std::uint64_t>(next_id))
-      throw std::runtime_error(file.string() + ": view id " + std::to_string(id) + " is not below the counter " +
-                               std::to_string(next_id));
-  c.next_view_id = static_cast<std::uint64_t>(next_id);
+  std::tie(c.next_view_id, c.views) = hdf5::read_views(in, "/views");
 
   if (in.exists("/encoder")) std::tie(c.encoder_arch, c.encoder_tensors) = hdf5::read_encoder_tensors(in, "/encoder");
-  std::vector<hsize_t> rng_dims;
-  const std::vector<std::uint8_t> rng = in.array<std::uint8_t>("/rng/torch_cpu", &rng_dims);
-  c.torch_generator = torch::from_blob(const_cast<std::uint8_t*>(rng.data()), {static_cast<int64_t>(rng.size())},
-                                       torch::kUInt8)
-                          .clone();
+  c.torch_generator = hdf5::read_torch_generator(in, "/rng/torch_cpu");
   c.finetune_epochs_run = static_cast<std::uint64_t>(in.int_attribute("/rng", "finetune_epochs_run"));
   return c;
 }

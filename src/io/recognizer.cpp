@@ -6,16 +6,23 @@
 #include "ile/io/bundle.h"
 #include "ile/learner/learner.h"
 
+#include "ile/data/clock.h"
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/io/checkpoint.h"
+#include "ile/train/finetuner.h"
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <fstream>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <stdexcept>
+#include <thread>
+#include <unordered_map>
 
 #include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
@@ -25,16 +32,57 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// Thrown from a retrain's progress callback when its reporter cancels; caught by retrain.
+struct RetrainCancelled {};
+
 }  // namespace
 
 struct Recognizer::State {
+  // Held by every member but for a retrain's training and re-embedding, which work on copies.
+  mutable std::mutex mutex;
   fs::path bundle;
   nlohmann::json manifest;
   std::vector<std::string> labels;
   std::unique_ptr<memory::ClusterMemory> memory;
-  std::uint64_t next_view_id = 0;
+  std::uint64_t next_view_id = 0;  // without views
   // The descriptor the run learned with: a static one, or the C++ encoder holding the bundle's tensors.
+  descriptors::DescriptorConfig descriptor_config;
   std::unique_ptr<descriptors::Descriptor> descriptor;
+
+  // A bundle with views: the views of the clusters (those taught here too), what a retrain continues from, and
+  // whether the encoder changed since the bundle's was written.
+  std::optional<learner::ViewStore> views;
+  train::FinetuneConfig finetune;
+  std::uint64_t epochs_run = 0;
+  at::Tensor torch_generator;
+  // Changes since the bundle's files were written, counted, so that a save taken while another change came in
+  // leaves that one to the next save.
+  std::uint64_t encoder_changes = 0, encoder_saved = 0, views_changes = 0, views_saved = 0;
+  std::atomic<bool> retraining{false};
+  std::atomic<bool> cancel{false};  // set when the Recognizer goes: the retrain under way stops
+  std::thread retraining_thread;
+  // One save at a time; held without `mutex` while the files are written, so that classify goes on.
+  std::mutex saving;
+
+  // What a retrain starts from, copied under the lock.
+  struct RetrainStart {
+    std::vector<std::pair<std::string, at::Tensor>> tensors;
+    std::vector<cv::Mat> views;
+    std::vector<int> labels;
+    std::vector<std::uint64_t> view_ids;
+    train::FinetuneConfig finetune;
+    std::uint64_t epochs_run = 0;
+    at::Tensor generator;
+  };
+  // Trains a copy of the encoder on `start`, re-embeds, then swaps under the lock (in the retraining thread).
+  RetrainOutcome retrain(RetrainStart& start, const RetrainReporter& progress);
+
+  ~State() {
+    if (retraining_thread.joinable()) {
+      cancel = true;
+      retraining_thread.join();
+    }
+  }
 
   // The channels the memory's descriptors were made from (1 or 3), for descriptors whose width follows them
   // (raw, hc_rgb, hog); 0 when either fits (the CNNs), -1 until known. A camera's colour frame is then described
@@ -63,6 +111,22 @@ struct Recognizer::State {
     const std::size_t gray = width(CV_8UC1), colour = width(CV_8UC3);
     if (gray == colour) return 0;
     return gray == memory->dimension() ? 1 : colour == memory->dimension() ? 3 : 0;
+  }
+  // Inserts the described views as clusters of label `id`, keeping the views' images when the bundle has views.
+  void insert(const descriptors::Matrix& described, const std::vector<cv::Mat>& images, int id) {
+    for (Eigen::Index row = 0; row < described.rows(); ++row) {
+      const std::uint64_t view_id = views ? views->add(images[static_cast<std::size_t>(row)], id) : next_view_id++;
+      for (const std::uint64_t dropped : memory->insert(described.row(row), id, view_id))
+        if (views) views->erase(dropped);
+    }
+    ++views_changes;
+  }
+  io::BundleViews bundle_views() const {
+    io::BundleViews out;
+    for (const std::uint64_t id : views->ids()) out.views.emplace_back(id, views->at(id));
+    out.next_id = views->next_id();
+    out.torch_generator = torch_generator;
+    return out;
   }
   std::string label_name(int id) const {
     return id >= 0 && id < static_cast<int>(labels.size()) ? labels[id] : "label " + std::to_string(id);
@@ -133,6 +197,7 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
     descriptor.encoder.channels_last = e.at("channels_last");
     descriptor.encoder.optimize_inference = e.at("optimize_inference");
   }
+  state->descriptor_config = descriptor;
   state->descriptor = descriptors::make_descriptor(descriptor);
   if (auto* encoder = dynamic_cast<descriptors::EncoderDescriptor*>(state->descriptor.get())) {
     const fs::path& encoder_file = files.at("encoder");
@@ -152,14 +217,36 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
       throw std::runtime_error(encoder_file.string() + ": " + e.what());
     }
   }
-  spdlog::info("bundle {}: {} labels, {} clusters, {}", bundle.string(), state->labels.size(),
-               state->memory->size(), runtime::threads_summary(threads));
+  if (files.count("views") > 0) {
+    io::BundleViews views = io::read_bundle_views(files.at("views"));
+    const std::string views_file = files.at("views").string();
+    state->views.emplace();
+    try {
+      state->views->restore(views.next_id, std::move(views.views));
+    } catch (const std::invalid_argument& e) {  // a repeated id
+      throw std::runtime_error(views_file + ": " + e.what());
+    }
+    for (const memory::Cluster& cluster : state->memory->clusters()) {
+      if (!state->views->contains(cluster.view_id))
+        throw std::runtime_error(views_file + ": the view of cluster " + std::to_string(cluster.view_id) + " is not stored");
+      if (state->views->at(cluster.view_id).label != cluster.label)
+        throw std::runtime_error(views_file + ": view " + std::to_string(cluster.view_id) + " has label " +
+                                 std::to_string(state->views->at(cluster.view_id).label) + ", its cluster " +
+                                 std::to_string(cluster.label));
+    }
+    state->torch_generator = views.torch_generator;
+    state->finetune = io::finetune_config_from({{"train", manifest.at("finetune")}});
+    state->epochs_run = manifest.at("finetune").at("epochs_run");
+  }
+  spdlog::info("bundle {}: {} labels, {} clusters{}, {}", bundle.string(), state->labels.size(),
+               state->memory->size(), state->views ? " with their views" : "", runtime::threads_summary(threads));
   return Recognizer(std::move(state));
 }
 
 std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images) {
   std::vector<Recognition> results;
   if (images.empty()) return results;
+  const std::lock_guard<std::mutex> lock(state_->mutex);
   runtime::adapt_threads();
   const descriptors::Matrix described = state_->describe(images);
   learner::require_memory_width(*state_->memory, described, "the image(s)");
@@ -174,6 +261,7 @@ std::vector<Recognition> Recognizer::classify(const std::vector<cv::Mat>& images
     }
     r.confidence = p.confidence;
     r.distance = p.distance;
+    r.model_version = state_->manifest.value("model_version", 0u);
     results.push_back(r);
   }
   return results;
@@ -186,23 +274,197 @@ void Recognizer::teach(const cv::Mat& image, const std::string& label) { teach(s
 void Recognizer::teach(const std::vector<cv::Mat>& images, const std::string& label) {
   data::check_label(label);
   if (images.empty()) return;
+  const std::lock_guard<std::mutex> lock(state_->mutex);
   runtime::adapt_threads();
   const descriptors::Matrix described = state_->describe(images);
   learner::require_memory_width(*state_->memory, described, images.size() == 1 ? "the image" : "the images");
   auto known = std::find(state_->labels.begin(), state_->labels.end(), label);
   const int id = static_cast<int>(known - state_->labels.begin());
   if (known == state_->labels.end()) state_->labels.push_back(label);
-  for (Eigen::Index row = 0; row < described.rows(); ++row)
-    state_->memory->insert(described.row(row), id, state_->next_view_id++);
+  state_->insert(described, images, id);
 }
 
 void Recognizer::save() const {
-  io::write_bundle_memory(state_->bundle, state_->manifest, state_->memory->state(), state_->labels);
+  State& s = *state_;
+  const std::lock_guard<std::mutex> saving(s.saving);
+  // What to write, taken under the lock (the views' images are shared, not copied); written without it.
+  nlohmann::json manifest;
+  memory::MemoryState memory;
+  std::vector<std::string> labels;
+  io::BundleViews views;
+  std::vector<std::pair<std::string, at::Tensor>> encoder;
+  std::uint64_t encoder_changes = 0, views_changes = 0;
+  std::uint32_t model_version = 0;
+  std::uint64_t epochs_run = 0;
+  {
+    const std::lock_guard<std::mutex> lock(s.mutex);
+    manifest = s.manifest;
+    memory = s.memory->state();
+    labels = s.labels;
+    encoder_changes = s.encoder_changes;
+    views_changes = s.views_changes;
+    if (s.views && views_changes != s.views_saved) views = s.bundle_views();
+    if (encoder_changes != s.encoder_saved)
+      encoder = io::hdf5::encoder_tensors_of(dynamic_cast<descriptors::EncoderDescriptor&>(*s.descriptor));
+    model_version = s.manifest.value("model_version", 0u);
+    epochs_run = s.epochs_run;
+  }
+  io::BundleUpdate update{memory, labels};
+  if (s.views && views_changes != s.views_saved) update.views = &views;
+  if (!encoder.empty()) {
+    update.encoder = &encoder;
+    update.model_version = model_version;
+    update.epochs_run = epochs_run;
+  }
+  io::write_bundle_update(s.bundle, manifest, update);
+  const std::lock_guard<std::mutex> lock(s.mutex);
+  s.manifest["files"] = manifest["files"];
+  s.manifest["generation"] = manifest["generation"];
+  if (manifest.contains("finetune") && !encoder.empty()) s.manifest["finetune"]["epochs_run"] = epochs_run;
+  s.encoder_saved = encoder_changes;
+  s.views_saved = views_changes;
 }
 
-const std::vector<std::string>& Recognizer::labels() const { return state_->labels; }
-std::size_t Recognizer::clusters() const { return state_->memory->size(); }
-std::uint32_t Recognizer::model_version() const { return state_->manifest.value("model_version", 0u); }
+std::future<RetrainOutcome> Recognizer::retrain(const RetrainOptions& options, RetrainReporter progress) {
+  State& s = *state_;
+  if (options.threads < 1) throw std::invalid_argument("retrain: threads must be at least 1");
+  if (options.head_epochs.value_or(0) < 0 || options.all_epochs.value_or(0) < 0)
+    throw std::invalid_argument("retrain: epochs must be >= 0");
+  if (s.retraining.exchange(true)) throw std::logic_error(s.bundle.string() + ": a retrain is already running");
+  struct Flag {  // cleared unless the retraining thread took it over
+    State& s;
+    bool armed = true;
+    ~Flag() {
+      if (armed) s.retraining = false;
+    }
+  } flag{s};
+  // What the retrain starts from, copied, so that the others go on meanwhile.
+  auto start = std::make_shared<State::RetrainStart>();
+  {
+    const std::lock_guard<std::mutex> lock(s.mutex);
+    if (!s.views)
+      throw std::logic_error(s.bundle.string() + " holds no views to retrain on: export it with `ile export --with-views`");
+    if (s.memory->size() < 2)
+      throw std::logic_error(s.bundle.string() + ": a retrain needs at least 2 views (BatchNorm), the memory has " +
+                             std::to_string(s.memory->size()));
+    start->tensors = io::hdf5::encoder_tensors_of(dynamic_cast<descriptors::EncoderDescriptor&>(*s.descriptor));
+    for (const memory::Cluster& cluster : s.memory->clusters()) {
+      const learner::ViewStore::View& view = s.views->at(cluster.view_id);
+      start->views.push_back(view.image);
+      start->labels.push_back(view.label);
+      start->view_ids.push_back(cluster.view_id);
+    }
+    start->finetune = s.finetune;
+    if (options.head_epochs) start->finetune.head_epochs = *options.head_epochs;
+    if (options.all_epochs) start->finetune.all_epochs = *options.all_epochs;
+    start->epochs_run = s.epochs_run;
+    start->generator = s.torch_generator;
+  }
+  if (s.retraining_thread.joinable()) s.retraining_thread.join();  // the last retrain's, which has ended
+  s.cancel = false;
+  std::promise<RetrainOutcome> promise;
+  std::future<RetrainOutcome> outcome = promise.get_future();
+  s.retraining_thread = std::thread([&s, start, threads = options.threads, progress = std::move(progress),
+                                     promise = std::move(promise)]() mutable {
+    runtime::set_threads_of_this_thread(threads);
+    try {
+      RetrainOutcome done = s.retrain(*start, progress);
+      s.retraining = false;  // before the caller hears: it may retrain again at once
+      promise.set_value(done);
+    } catch (...) {
+      s.retraining = false;
+      promise.set_exception(std::current_exception());
+    }
+  });
+  flag.armed = false;
+  return outcome;
+}
+
+RetrainOutcome Recognizer::State::retrain(RetrainStart& start_state, const RetrainReporter& progress) {
+  const auto start = std::chrono::steady_clock::now();
+  const std::vector<cv::Mat>& views = start_state.views;
+  const train::FinetuneConfig& finetune = start_state.finetune;
+  // Progress over the whole retrain, weighing each part by its forward passes (a backward counts two).
+  const double n = static_cast<double>(views.size());
+  const double features = n, head = 0.05 * n * finetune.head_epochs, all = 3 * n * finetune.all_epochs, reembed = n;
+  const double total = std::max(1.0, features + head + all + reembed);
+  const auto report = [&](const char* phase, double before, double part, std::size_t done_count, std::size_t of) {
+    if (cancel) throw RetrainCancelled{};
+    if (!progress) return;
+    const double fraction = std::min(1.0, (before + (of == 0 ? part : part * done_count / of)) / total);
+    const double elapsed = seconds_since(start);
+    const double eta = fraction > 0 ? elapsed * (1 - fraction) / fraction : 0;
+    if (!progress({phase, static_cast<float>(fraction), static_cast<float>(eta)})) throw RetrainCancelled{};
+  };
+
+  RetrainOutcome outcome;
+  outcome.views = views.size();
+  try {
+    auto trained = descriptors::make_descriptor(descriptor_config);
+    auto& encoder = dynamic_cast<descriptors::EncoderDescriptor&>(*trained);
+    io::restore_encoder(encoder, start_state.tensors);
+    io::hdf5::set_torch_generator_state(start_state.generator);
+    train::TwoPhaseFinetuner finetuner(encoder, finetune);
+    finetuner.set_epochs_run(start_state.epochs_run);
+    finetuner.set_progress(
+        {[&](std::size_t d, std::size_t t) { report("features", 0, features, d, t); },
+         [&](std::size_t d, std::size_t t) { report("head", features, head, d, t); },
+         [&](std::size_t d, std::size_t t) { report("all layers", features + head, all, d, t); }});
+    finetuner.update(views, start_state.labels);
+    const at::Tensor generator = io::hdf5::torch_generator_state();
+    const descriptors::Matrix embedded =
+        learner::describe_all(dist::alone(), encoder, views.size(), [&](std::size_t i) { return views[i]; },
+                              [&](std::size_t d, std::size_t t) { report("re-embedding", total - reembed, reembed, d, t); });
+    std::unordered_map<std::uint64_t, Eigen::Index> row_of;
+    for (std::size_t i = 0; i < start_state.view_ids.size(); ++i)
+      row_of[start_state.view_ids[i]] = static_cast<Eigen::Index>(i);
+
+    const std::lock_guard<std::mutex> lock(mutex);
+    // The clusters now: those taught during the retrain are described with the new encoder here.
+    const std::vector<memory::Cluster>& clusters = memory->clusters();
+    std::vector<cv::Mat> taught;
+    for (const memory::Cluster& cluster : clusters)
+      if (row_of.count(cluster.view_id) == 0) taught.push_back(this->views->at(cluster.view_id).image);
+    const descriptors::Matrix taught_embedded = taught.empty() ? descriptors::Matrix() : encoder.describe(taught);
+    descriptors::Matrix centroids(static_cast<Eigen::Index>(clusters.size()), embedded.cols());
+    Eigen::Index next_taught = 0;
+    for (std::size_t i = 0; i < clusters.size(); ++i) {
+      const auto found = row_of.find(clusters[i].view_id);
+      centroids.row(static_cast<Eigen::Index>(i)) =
+          found != row_of.end() ? embedded.row(found->second) : taught_embedded.row(next_taught++);
+    }
+    if (!centroids.allFinite()) throw std::runtime_error("retrain: the re-embedded views are not all finite");
+    memory->set_centroids(std::move(centroids));
+    descriptor = std::move(trained);
+    epochs_run = finetuner.epochs_run();
+    torch_generator = generator;
+    ++encoder_changes;
+    ++views_changes;  // the generator they keep
+    manifest["model_version"] = manifest.value("model_version", 0u) + 1;
+    outcome.completed = true;
+    outcome.model_version = manifest["model_version"];
+  } catch (const RetrainCancelled&) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    outcome.model_version = manifest.value("model_version", 0u);
+  }
+  outcome.seconds = seconds_since(start);
+  return outcome;
+}
+
+bool Recognizer::has_views() const { return state_->views.has_value(); }
+
+std::vector<std::string> Recognizer::labels() const {
+  const std::lock_guard<std::mutex> lock(state_->mutex);
+  return state_->labels;
+}
+std::size_t Recognizer::clusters() const {
+  const std::lock_guard<std::mutex> lock(state_->mutex);
+  return state_->memory->size();
+}
+std::uint32_t Recognizer::model_version() const {
+  const std::lock_guard<std::mutex> lock(state_->mutex);
+  return state_->manifest.value("model_version", 0u);
+}
 const fs::path& Recognizer::bundle() const { return state_->bundle; }
 
 }  // namespace ile

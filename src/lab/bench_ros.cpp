@@ -1,5 +1,6 @@
 // `ile bench ros`: ile-ros on a real master of its own on 127.0.0.1, fed a camera stream by the bench itself;
-// what a robot waits for from a frame's stamp to its recognition, beside Recognizer::classify's own latency.
+// what a robot waits for from a frame's stamp to its recognition, beside Recognizer::classify's own latency, and
+// the same while the node retrains itself (~retrain) on a bundle with views.
 #include "bench_ros.h"
 
 #include "bench_support.h"
@@ -11,7 +12,9 @@
 #include "ile/io/recognizer.h"
 #include "ile/runtime/threads.h"
 
+#include <actionlib/client/simple_action_client.h>
 #include <ile_msgs/Recognition.h>
+#include <ile_msgs/RetrainAction.h>
 #include <opencv2/imgproc.hpp>
 #include <ros/ros.h>
 #include <sensor_msgs/Image.h>
@@ -23,6 +26,8 @@
 
 #include <algorithm>
 #include <fstream>
+#include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <set>
@@ -45,6 +50,9 @@ struct RosBench {
   double rate = 30;
   int width = 640, height = 480;
   int repeats = 200;  // Recognizer::classify calls, for its p99
+  // The retrain row's goal: phase 1 and phase 2 epochs (0: the bundle's), and the longest it may take.
+  std::vector<int> retrain_epochs = {0, 0};
+  double retrain_limit = 1800;
   BenchJsonOut out;
 };
 
@@ -109,11 +117,20 @@ struct StreamFigures {
   std::size_t published = 0, recognised = 0;
   double node_cores = 0;       // the node's CPU time over the window / the window
   double longest_gap = 0;      // s between two recognitions
+  double seconds = 0;          // the window
 };
 
-// Publishes `b.rate` frames per second for `b.seconds` (after 2 s of warm-up, in which threads = auto follows
+// The measured window: by default b.seconds; `start` runs as it opens, and a window with `finished` lasts until
+// that returns true.
+struct Window {
+  std::function<void()> start;
+  std::function<bool()> finished;
+};
+
+// Publishes `b.rate` frames per second for the window (after 2 s of warm-up, in which threads = auto follows
 // the load) to a node already subscribed, and measures what comes back.
-StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t node, const cv::Mat& frame) {
+StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t node, const cv::Mat& frame,
+                             const Window& window = {}) {
   ros::NodeHandle handle;
   std::mutex mutex;
   std::vector<double> latencies, arrivals;
@@ -148,12 +165,17 @@ StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t n
   auto next = std::chrono::steady_clock::now();
   const auto warm_end = next + std::chrono::duration<double>(2.0);
   const auto end = warm_end + std::chrono::duration<double>(b.seconds);
-  while (std::chrono::steady_clock::now() < end) {
+  std::chrono::steady_clock::time_point opened;
+  while (window.finished ? !(measuring && window.finished()) : std::chrono::steady_clock::now() < end) {
     const bool in_window = std::chrono::steady_clock::now() >= warm_end;
     if (in_window && !measuring) {
-      std::lock_guard<std::mutex> lock(mutex);
-      measuring = true;
-      cpu_at_start = cpu_seconds(node);
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        measuring = true;
+        cpu_at_start = cpu_seconds(node);
+        opened = std::chrono::steady_clock::now();
+      }
+      if (window.start) window.start();
     }
     message.header.stamp = ros::Time::now();
     if (in_window) {
@@ -166,6 +188,7 @@ StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t n
     std::this_thread::sleep_until(next);
   }
   const double cpu_used = cpu_seconds(node) - cpu_at_start;
+  f.seconds = seconds_since(opened);
   std::this_thread::sleep_for(std::chrono::seconds(1));  // the last recognitions
   std::lock_guard<std::mutex> lock(mutex);
   measuring = false;
@@ -174,7 +197,7 @@ StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t n
   std::sort(latencies.begin(), latencies.end());
   f.p50 = latencies[latencies.size() / 2];
   f.p99 = latencies[std::min(latencies.size() - 1, latencies.size() * 99 / 100)];
-  f.node_cores = cpu_used / b.seconds;
+  f.node_cores = cpu_used / f.seconds;
   for (std::size_t i = 1; i < arrivals.size(); ++i) f.longest_gap = std::max(f.longest_gap, arrivals[i] - arrivals[i - 1]);
   return f;
 }
@@ -212,12 +235,32 @@ void bench_ros(const RosBench& b) {
               "dropped | node CPU (cores) | longest gap s |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
   nlohmann::json out = {{"bundle", b.bundle.string()}, {"width", b.width}, {"height", b.height}, {"rate", b.rate},
                         {"seconds", b.seconds}};
+  // A table row, printed, and its figures.
+  const auto row = [](const std::string& setting, const StreamFigures& f, double classify_p99) {
+    const std::size_t dropped = f.published - f.recognised;
+    const double ratio = classify_p99 > 0 ? f.p99 / classify_p99 : 0;
+    std::printf("| %s | %.2f | %.2f | %.2f | %.2f | %zu | %zu | %zu | %.2f | %.3f |\n", setting.c_str(), f.p50, f.p99,
+                classify_p99, ratio, f.published, f.recognised, dropped, f.node_cores, f.longest_gap);
+    std::fflush(stdout);
+    return nlohmann::json{{"p50_ms", f.p50},
+                          {"p99_ms", f.p99},
+                          {"classify_p99_ms", classify_p99},
+                          {"p99_ratio_to_classify", ratio},
+                          {"frames", f.published},
+                          {"recognised", f.recognised},
+                          {"dropped", dropped},
+                          {"node_cores", f.node_cores},
+                          {"longest_gap_seconds", f.longest_gap}};
+  };
+  std::map<std::string, double> classify_p99_of;
+  bool with_views = false;
   for (const std::string& threads : b.threads) {
     // Recognizer::classify alone in this process first, at the same threads, then the node.
     double classify_p99 = 0;
     {
       Recognizer recognizer = Recognizer::open(b.bundle, {threads == "auto" ? runtime::kAutoThreads : std::stoi(threads)});
       classify_p99 = classify_latencies(recognizer, {frame}, b.repeats).p99;
+      with_views = recognizer.has_views();
     }
     const std::string name = "ile_bench";
     const Child ile({node.string(), "__name:=" + name, "_bundle:=" + b.bundle.string(), "_threads:=" + threads,
@@ -226,19 +269,44 @@ void bench_ros(const RosBench& b) {
     if (!ros::service::waitForService("/" + name + "/classify", ros::Duration(60)))
       throw std::runtime_error("bench ros: ile-ros did not start:\n" + ile.log());
     const StreamFigures f = measure_stream(b, name, ile.pid(), frame);
-    const std::size_t dropped = f.published - f.recognised;
-    std::printf("| %s | %.2f | %.2f | %.2f | %.2f | %zu | %zu | %zu | %.2f | %.3f |\n", threads.c_str(), f.p50, f.p99,
-                classify_p99, f.p99 / classify_p99, f.published, f.recognised, dropped, f.node_cores, f.longest_gap);
-    std::fflush(stdout);
-    out["threads"][threads] = {{"p50_ms", f.p50},
-                               {"p99_ms", f.p99},
-                               {"classify_p99_ms", classify_p99},
-                               {"p99_ratio_to_classify", f.p99 / classify_p99},
-                               {"frames", f.published},
-                               {"recognised", f.recognised},
-                               {"dropped", dropped},
-                               {"node_cores", f.node_cores},
-                               {"longest_gap_seconds", f.longest_gap}};
+    out["threads"][threads] = row(threads, f, classify_p99);
+    classify_p99_of[threads] = classify_p99;
+  }
+
+  // The same stream while the node retrains, at its default threads (auto) and ~retrain_threads (1), on a copy of
+  // the bundle (the node does not save it): the window lasts the retrain.
+  if (!with_views) {
+    std::printf("(no retrain row: %s holds no views; export it with --with-views)\n", b.bundle.string().c_str());
+  } else {
+    const fs::path copy = dir.path() / "bundle";
+    fs::copy(b.bundle, copy);
+    const std::string name = "ile_bench";
+    const Child ile({node.string(), "__name:=" + name, "_bundle:=" + copy.string(), "_threads:=auto",
+                     "_autosave:=false", "image:=/" + name + "/camera"},
+                    dir.path() / "node-retraining.log");
+    using Client = actionlib::SimpleActionClient<ile_msgs::RetrainAction>;
+    Client client("/" + name + "/retrain", true);
+    if (!client.waitForServer(ros::Duration(60)))
+      throw std::runtime_error("bench ros: ile-ros's ~retrain did not start:\n" + ile.log());
+    ile_msgs::RetrainGoal goal;
+    goal.head_epochs = static_cast<std::uint32_t>(b.retrain_epochs[0]);
+    goal.all_epochs = static_cast<std::uint32_t>(b.retrain_epochs[1]);
+    std::chrono::steady_clock::time_point sent;
+    const StreamFigures f = measure_stream(
+        b, name, ile.pid(), frame,
+        {[&] {
+           client.sendGoal(goal);
+           sent = std::chrono::steady_clock::now();
+         },
+         [&] { return client.getState().isDone() || seconds_since(sent) > b.retrain_limit; }});
+    if (client.getState() != actionlib::SimpleClientGoalState::SUCCEEDED)
+      throw std::runtime_error("bench ros: the retrain did not succeed (" + client.getState().toString() + ": " +
+                               client.getState().getText() + ") within " + std::to_string(b.retrain_limit) + " s:\n" +
+                               ile.log());
+    const double classify_p99 = classify_p99_of.count("auto") > 0 ? classify_p99_of["auto"] : 0;
+    out["retraining"] = row("auto, during a ~retrain", f, classify_p99);
+    out["retraining"]["retrain_seconds"] = f.seconds;
+    out["retraining"]["retrain_message"] = client.getResult()->message;
   }
   spinner.stop();
   ros::shutdown();
@@ -250,7 +318,8 @@ void bench_ros(const RosBench& b) {
 void add_ros_benchmark(CLI::App& bench) {
   auto* command = bench.add_subcommand(
       "ros", "ile-ros on a master of its own on 127.0.0.1 fed a camera stream: latency from a frame's stamp to its "
-             "recognition (p50, p99) beside Recognizer::classify's p99 at the same threads, frames dropped, CPU");
+             "recognition (p50, p99) beside Recognizer::classify's p99 at the same threads, frames dropped, CPU; "
+             "then the same during a ~retrain when the bundle has views");
   auto b = std::make_shared<RosBench>();
   command->add_option("--bundle", b->bundle, "bundle folder from `ile export`")->required();
   command->add_option("--node", b->node, "the ile-ros executable (default: beside ile)");
@@ -265,6 +334,16 @@ void add_ros_benchmark(CLI::App& bench) {
   command->add_option("--height", b->height, "frame height")->check(CLI::Range(16, 8192))->capture_default_str();
   command->add_option("--repeats", b->repeats, "Recognizer::classify calls for its p99")
       ->check(count_within(1, 1e9))
+      ->capture_default_str();
+  command->add_option("--retrain-epochs", b->retrain_epochs,
+                      "the retrain row's phase 1 and phase 2 epochs (0: the bundle's); the row needs a bundle "
+                      "exported --with-views")
+      ->expected(2)
+      ->delimiter(',')
+      ->check(CLI::Range(0, 100000))
+      ->capture_default_str();
+  command->add_option("--retrain-limit", b->retrain_limit, "seconds the retrain may take")
+      ->check(CLI::Range(1.0, 86400.0))
       ->capture_default_str();
   b->out.add_options(*command);
   command->callback([b] { bench_ros(*b); });

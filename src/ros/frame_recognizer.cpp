@@ -64,15 +64,9 @@ void FrameRecognizer::recognise_frames() {
       newest_.reset();
     }
     try {
-      Recognition recognition;
-      std::uint32_t version = 0;
-      {
-        std::lock_guard<std::mutex> lock(recognizer_mutex_);
-        recognition = recognizer_.classify(frame.image);
-        version = recognizer_.model_version();
-      }
+      const Recognition recognition = recognizer_.classify(frame.image);
       last_publication = Clock::now();
-      publish_(frame, recognition, version);
+      publish_(frame, recognition);
       std::lock_guard<std::mutex> lock(frames_mutex_);
       ++counts_.recognised;
     } catch (const std::exception& e) {  // one frame's failure: the stream goes on
@@ -114,7 +108,7 @@ TeachOutcome FrameRecognizer::teach(const std::string& label, const std::vector<
     if (const std::string problem = image_problem(images[i]); !problem.empty())
       outcome.message = "view " + std::to_string(i) + ": " + problem;
 
-  std::lock_guard<std::mutex> lock(recognizer_mutex_);
+  std::lock_guard<std::mutex> lock(saving_mutex_);
   if (outcome.message.empty()) {
     recognizer_.teach(images, label);
     outcome.success = true;
@@ -133,15 +127,34 @@ TeachOutcome FrameRecognizer::teach(const std::string& label, const std::vector<
   return outcome;
 }
 
-std::pair<Recognition, std::uint32_t> FrameRecognizer::classify(const cv::Mat& image) {
+Recognition FrameRecognizer::classify(const cv::Mat& image) {
   if (const std::string problem = image_problem(image); !problem.empty()) throw std::invalid_argument(problem);
-  std::lock_guard<std::mutex> lock(recognizer_mutex_);
-  return {recognizer_.classify(image), recognizer_.model_version()};
+  return recognizer_.classify(image);
 }
 
 void FrameRecognizer::save() {
-  std::lock_guard<std::mutex> lock(recognizer_mutex_);
+  std::lock_guard<std::mutex> lock(saving_mutex_);
   recognizer_.save();
+}
+
+FrameRecognizer::RetrainResult FrameRecognizer::retrain(const RetrainOptions& options,
+                                                        const RetrainReporter& progress) {
+  RetrainResult result{recognizer_.retrain(options, progress).get(), ""};
+  const RetrainOutcome& o = result.outcome;
+  if (!o.completed) {
+    result.message = "cancelled: model version " + std::to_string(o.model_version) + " stays";
+    return result;
+  }
+  result.message = fmt::format("retrained on {} views in {:.1f} s: model version {}", o.views, o.seconds, o.model_version);
+  if (options_.autosave) {
+    try {
+      save();
+      result.message += ", saved";
+    } catch (const std::exception& e) {
+      result.message += "; not saved: " + std::string(e.what());
+    }
+  }
+  return result;
 }
 
 FrameCounts FrameRecognizer::counts() const {

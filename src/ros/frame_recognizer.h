@@ -15,8 +15,8 @@
 #include <vector>
 
 // What ile's ROS node does, apart from ROS, so that a ROS 2 node is a new thin layer over the same class: a
-// camera stream where the newest frame wins, the last frames kept for teaching, one thread recognising, and
-// every use of the Recognizer serialised (its encoder and memory are not thread-safe).
+// camera stream where the newest frame wins, the last frames kept for teaching, one thread recognising, teaching
+// and saving in turn, and a retrain beside them (the Recognizer keeps recognising meanwhile).
 namespace ile::ros {
 
 struct Frame {
@@ -47,7 +47,7 @@ struct FrameCounts {
 
 class FrameRecognizer {
  public:
-  using Publish = std::function<void(const Frame&, const Recognition&, std::uint32_t model_version)>;
+  using Publish = std::function<void(const Frame&, const Recognition&)>;
   // Starts the recognising thread, which calls `publish` for each frame it recognises.
   FrameRecognizer(Recognizer recognizer, FrameRecognizerOptions options, Publish publish);
   ~FrameRecognizer();  // stops the thread after the recognition under way
@@ -61,18 +61,26 @@ class FrameRecognizer {
   // before any is taught. With autosave, a save that fails after the teach is in the message (success stays
   // true: the views are learned).
   TeachOutcome teach(const std::string& label, const std::vector<cv::Mat>& views, std::size_t last_frames);
-  // The recognition and the model version it was made with. Throws std::invalid_argument for a bad image.
-  std::pair<Recognition, std::uint32_t> classify(const cv::Mat& image);
+  // Throws std::invalid_argument for a bad image.
+  Recognition classify(const cv::Mat& image);
   void save();
+  // Recognizer::retrain, waiting for its end, while frames go on being recognised; with autosave the retrained
+  // model is saved (a failed save is in `message`, the retrained model stays in use). Throws as retrain does.
+  struct RetrainResult {
+    RetrainOutcome outcome;
+    std::string message;
+  };
+  RetrainResult retrain(const RetrainOptions& options, const RetrainReporter& progress);
 
   FrameCounts counts() const;
+  std::uint32_t model_version() const { return recognizer_.model_version(); }
 
  private:
   void recognise_frames();
 
   FrameRecognizerOptions options_;
   Publish publish_;
-  std::mutex recognizer_mutex_;  // never held with frames_mutex_
+  std::mutex saving_mutex_;  // a teach and its autosave, a save: one at a time; never held with frames_mutex_
   Recognizer recognizer_;
   mutable std::mutex frames_mutex_;
   std::condition_variable frame_arrived_;

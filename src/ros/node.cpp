@@ -1,13 +1,15 @@
 // ile-ros: a ROS 1 node over ile::Recognizer (configs/ros/ile.launch, README "A ROS node"). It recognises the
-// frames of `image`, publishes `~recognition`, and serves `~teach`, `~classify` and `~save`. ROS only converts
-// here; the work is FrameRecognizer's.
+// frames of `image`, publishes `~recognition`, serves `~teach`, `~classify` and `~save`, and the action
+// `~retrain`. ROS only converts here; the work is FrameRecognizer's.
 #include "frame_recognizer.h"
 #include "image_message.h"
 
 #include "ile/runtime/threads.h"
 
+#include <actionlib/server/simple_action_server.h>
 #include <ile_msgs/Classify.h>
 #include <ile_msgs/Recognition.h>
+#include <ile_msgs/RetrainAction.h>
 #include <ile_msgs/Teach.h>
 #include <image_transport/image_transport.h>
 #include <ros/ros.h>
@@ -15,6 +17,7 @@
 
 #include <opencv2/core/utils/logger.hpp>
 
+#include <chrono>
 #include <memory>
 #include <stdexcept>
 
@@ -25,7 +28,7 @@ void before_the_libraries(int, char** argv, char** envp) { ile::runtime::bound_o
 __attribute__((section(".preinit_array"), used)) void (*const kBeforeTheLibraries)(int, char**, char**) =
     before_the_libraries;
 
-ile_msgs::Recognition message_of(const ile::Recognition& r, const std_msgs::Header& header, std::uint32_t version) {
+ile_msgs::Recognition message_of(const ile::Recognition& r, const std_msgs::Header& header) {
   ile_msgs::Recognition m;
   m.header = header;
   m.label = r.label;
@@ -34,7 +37,7 @@ ile_msgs::Recognition message_of(const ile::Recognition& r, const std_msgs::Head
   m.unknown = r.unknown;
   m.top_labels = r.top_labels;
   m.top_scores = r.top_scores;
-  m.model_version = version;
+  m.model_version = r.model_version;
   return m;
 }
 
@@ -50,7 +53,11 @@ int threads_parameter(ros::NodeHandle& node) {
 
 class Node {
  public:
-  explicit Node(ros::NodeHandle& node) : private_(node), public_(), transport_(public_) {
+  explicit Node(ros::NodeHandle& node)
+      : private_(node),
+        public_(),
+        transport_(public_),
+        retrain_(private_, "retrain", [this](const ile_msgs::RetrainGoalConstPtr& goal) { on_retrain(*goal); }, false) {
     std::string bundle;
     if (!private_.getParam("bundle", bundle) || bundle.empty())
       throw std::invalid_argument(private_.resolveName("bundle") + " is not set: the bundle folder `ile export` wrote");
@@ -64,15 +71,17 @@ class Node {
     const int kept = private_.param("kept_frames", static_cast<int>(frames.kept_frames));
     if (kept < 1) throw std::invalid_argument("~kept_frames must be at least 1");
     frames.kept_frames = static_cast<std::size_t>(kept);
+    retrain_threads_ = private_.param("retrain_threads", 1);
+    if (retrain_threads_ < 1) throw std::invalid_argument("~retrain_threads must be at least 1");
 
     recognitions_ = private_.advertise<ile_msgs::Recognition>("recognition", 10);
     recognizer_ = std::make_unique<ile::ros::FrameRecognizer>(
         ile::Recognizer::open(bundle, options), frames,
-        [this](const ile::ros::Frame& frame, const ile::Recognition& r, std::uint32_t version) {
+        [this](const ile::ros::Frame& frame, const ile::Recognition& r) {
           std_msgs::Header header;
           header.stamp.fromNSec(static_cast<std::uint64_t>(frame.stamp_ns));
           header.frame_id = frame.frame_id;
-          recognitions_.publish(message_of(r, header, version));
+          recognitions_.publish(message_of(r, header));
         });
     // Queue 1: the newest frame wins in ROS's queue too. No Nagle delay on the frames' connection.
     images_ = transport_.subscribe("image", 1, &Node::on_image, this,
@@ -80,6 +89,7 @@ class Node {
     teach_ = private_.advertiseService("teach", &Node::on_teach, this);
     classify_ = private_.advertiseService("classify", &Node::on_classify, this);
     save_ = private_.advertiseService("save", &Node::on_save, this);
+    retrain_.start();
     ROS_INFO("ile: bundle %s, recognising %s into %s (max_rate %g Hz, autosave %s)", bundle.c_str(),
              images_.getTopic().c_str(), recognitions_.getTopic().c_str(), frames.max_rate,
              frames.autosave ? "on" : "off");
@@ -131,9 +141,58 @@ class Node {
     std::string problem;
     const cv::Mat image = ile::ros::image_of(request.image, problem);
     if (image.empty()) throw std::invalid_argument("ile classify: " + problem);
-    const auto [recognition, version] = recognizer_->classify(image);
-    response.recognition = message_of(recognition, request.image.header, version);
+    response.recognition = message_of(recognizer_->classify(image), request.image.header);
     return true;
+  }
+
+  // In the action server's own thread, so that frames, teaches and classifies go on meanwhile. A cancel, a newer
+  // goal (SimpleActionServer's preemption) or the node's shutdown stops it at the next minibatch: the old model
+  // stays.
+  void on_retrain(const ile_msgs::RetrainGoal& goal) {
+    ile_msgs::RetrainResult result;
+    if (goal.head_epochs > kMostEpochs || goal.all_epochs > kMostEpochs) {
+      result.message = "epochs must be at most " + std::to_string(kMostEpochs);
+      result.model_version = recognizer_->model_version();
+      retrain_.setAborted(result, result.message);
+      return;
+    }
+    ile::RetrainOptions options;
+    if (goal.head_epochs > 0) options.head_epochs = static_cast<int>(goal.head_epochs);
+    if (goal.all_epochs > 0) options.all_epochs = static_cast<int>(goal.all_epochs);
+    options.threads = retrain_threads_;
+    std::string phase;
+    auto last_feedback = std::chrono::steady_clock::now() - std::chrono::seconds(1);
+    try {
+      const ile::ros::FrameRecognizer::RetrainResult done =
+          recognizer_->retrain(options, [&](const ile::RetrainProgress& p) {
+            if (retrain_.isPreemptRequested() || !ros::ok()) return false;
+            // At most 10 feedbacks a second, and each new phase at once.
+            const auto now = std::chrono::steady_clock::now();
+            if (p.phase != phase || now - last_feedback >= std::chrono::milliseconds(100)) {
+              ile_msgs::RetrainFeedback feedback;
+              feedback.phase = phase = p.phase;
+              feedback.progress = p.progress;
+              feedback.eta_seconds = p.eta_seconds;
+              retrain_.publishFeedback(feedback);
+              last_feedback = now;
+            }
+            return true;
+          });
+      result.success = done.outcome.completed;
+      result.message = done.message;
+      result.model_version = done.outcome.model_version;
+      ROS_INFO("ile: retrain: %s", result.message.c_str());
+      if (done.outcome.completed)
+        retrain_.setSucceeded(result, result.message);
+      else
+        retrain_.setPreempted(result, result.message);
+    } catch (const std::exception& e) {  // no views, a retrain under way, a failed finetune: the old model stays
+      result.success = false;
+      result.message = e.what();
+      result.model_version = recognizer_->model_version();
+      ROS_WARN("ile: retrain failed: %s", e.what());
+      retrain_.setAborted(result, result.message);
+    }
   }
 
   bool on_save(std_srvs::Trigger::Request&, std_srvs::Trigger::Response& response) {
@@ -163,6 +222,9 @@ class Node {
   std::unique_ptr<ile::ros::FrameRecognizer> recognizer_;
   image_transport::Subscriber images_;
   ros::ServiceServer teach_, classify_, save_;
+  int retrain_threads_ = 1;
+  static constexpr std::uint32_t kMostEpochs = 100000;  // as `ile retrain`
+  actionlib::SimpleActionServer<ile_msgs::RetrainAction> retrain_;  // after recognizer_: it stops first
 };
 
 }  // namespace

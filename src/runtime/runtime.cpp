@@ -5,6 +5,7 @@
 #include <ATen/Context.h>
 #include <ATen/Parallel.h>
 #include <malloc.h>
+#include <omp.h>
 #include <opencv2/core/utility.hpp>
 
 #include <algorithm>
@@ -238,6 +239,13 @@ void adapt_threads() {
 }
 
 void adopt_process_threads() { at::set_num_threads(at::get_num_threads()); }
+
+int set_threads_of_this_thread(int threads) {
+  if (threads < 1) throw std::invalid_argument("a thread's compute threads must be at least 1");
+  const int previous = at::get_num_threads();  // first, so that ATen's lazy per-thread set-up cannot undo the next
+  omp_set_num_threads(threads);
+  return previous;
+}
 
 std::string loaded_blas_library() {
   std::ifstream maps("/proc/self/maps");

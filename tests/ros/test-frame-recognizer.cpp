@@ -37,7 +37,7 @@ struct Published {
   std::vector<std::pair<std::int64_t, std::chrono::steady_clock::time_point>> stamps;
   std::vector<ile::Recognition> recognitions;
   FrameRecognizer::Publish callback() {
-    return [this](const Frame& frame, const ile::Recognition& r, std::uint32_t) {
+    return [this](const Frame& frame, const ile::Recognition& r) {
       std::lock_guard<std::mutex> lock(mutex);
       stamps.emplace_back(frame.stamp_ns, std::chrono::steady_clock::now());
       recognitions.push_back(r);
@@ -88,7 +88,7 @@ TEST(FrameRecognizer, TeachesFromTheLastKeptFramesAndRefusesMoreThanAreKept) {
   EXPECT_EQ(taught.clusters, clusters + 3);
   EXPECT_EQ(taught.labels, 11u);
   // The kept frames were 2, 3 and 4: frame 4 itself is now its own nearest cluster.
-  EXPECT_EQ(recognizer.classify(frame_image(4)).first.label, "gray ramp");
+  EXPECT_EQ(recognizer.classify(frame_image(4)).label, "gray ramp");
   const ile::ros::TeachOutcome empty = recognizer.teach("x", {cv::Mat()}, 0);
   EXPECT_FALSE(empty.success);
   EXPECT_EQ(empty.message, "view 0: the image is empty");
@@ -101,11 +101,11 @@ TEST(FrameRecognizer, TheUnknownDistanceOptionOverridesTheBundlesAndMaxRateIsChe
   strict.threads = 1;
   strict.unknown_distance = 1e-6f;
   FrameRecognizer recognizer(ile::Recognizer::open(bundle(), strict), {}, published.callback());
-  const auto [recognition, version] = recognizer.classify(frame_image(3));
+  const ile::Recognition recognition = recognizer.classify(frame_image(3));
   EXPECT_TRUE(recognition.unknown);
   EXPECT_EQ(recognition.label, "unknown");
   EXPECT_FALSE(recognition.top_labels.empty());  // the runners-up are still reported
-  EXPECT_EQ(version, 0u);
+  EXPECT_EQ(recognition.model_version, 0u);
 
   for (const double rate : {-1.0, 1e-9, 2e6}) {
     FrameRecognizerOptions options;

@@ -1,12 +1,15 @@
 // ile-ros against a real ROS master of its own on 127.0.0.1 (a free port): recognitions of published frames,
-// teaching from the last frames, classify as `ile classify`, save and restart, bad input, a kill during teach.
+// teaching from the last frames, classify as `ile classify`, save and restart, bad input, a kill during teach,
+// the ~retrain action.
 #include "cli/ile_command.h"
 #include "ile/dist/world.h"
 #include "support.h"
 #include "ile/data/temp_dir.h"
 
+#include <actionlib/client/simple_action_client.h>
 #include <gtest/gtest.h>
 #include <ile_msgs/Classify.h>
+#include <ile_msgs/RetrainAction.h>
 #include <ile_msgs/Recognition.h>
 #include <ile_msgs/Teach.h>
 #include <opencv2/imgcodecs.hpp>
@@ -438,6 +441,125 @@ TEST(RosNode, AKillDuringTeachOrSaveLeavesTheOldOrTheNewMemory) {
     labels = reported.labels;
   }
   std::printf("kills during a save that kept the new memory: %d of 3\n", kept_new);
+}
+
+// A ResNet50 at 32 px (inc+d, 2 clusters a label) exported with its views, for ~retrain.
+fs::path retrainable_bundle(std::string& failure) {
+  const fs::path folder = RosWorld::instance->dir.path() / "retrainable";
+  const auto trained = run_ile("run --data.train_per_class 10 --data.test_per_class 2 --data.classes_per_batch 5"
+                               " --descriptor.kind resnet50 --encoder.input_size 32 --learner.variant inc+d"
+                               " --memory.cap 2 --quiet --output.dir " + (folder / "run").string());
+  if (trained.status != 0) failure = trained.output;
+  const auto exported = run_ile("export --with-views --checkpoint " +
+                                (folder / "run" / "checkpoints" / "step-000002.h5").string() + " --out " +
+                                (folder / "bundle").string());
+  if (exported.status != 0) failure += exported.output;
+  return folder / "bundle";
+}
+
+TEST(RosNode, RetrainsOnTheActionWhileRecognisingAndACancelKeepsTheModel) {
+  std::string failure;
+  const fs::path bundle = retrainable_bundle(failure);
+  ASSERT_EQ(failure, "");
+  using Client = actionlib::SimpleActionClient<ile_msgs::RetrainAction>;
+  {
+    NodeProcess node("ile_retrains", bundle);
+    ASSERT_TRUE(node.ready()) << node.log();
+    Recognitions recognitions(node);
+    ASSERT_TRUE(recognitions.connected()) << node.log();
+    Camera camera(node);
+    ASSERT_TRUE(camera.connected()) << node.log();
+    Client client(node.topic("retrain"), true);
+    ASSERT_TRUE(client.waitForServer(ros::Duration(30))) << node.log();
+
+    // Frames at 10 Hz all along, stamped with their index.
+    std::atomic<bool> showing{true};
+    std::thread frames([&] {
+      const std::vector<cv::Mat> images = ile::testing::small_fashion_mnist_test_images();
+      for (std::uint32_t i = 0; showing; ++i) {
+        camera.show(images[i % images.size()], i);  // sleeps 120 ms
+      }
+    });
+    struct Shown {  // the frames stopped however the test ends
+      std::atomic<bool>& showing;
+      std::thread& frames;
+      ~Shown() {
+        showing = false;
+        if (frames.joinable()) frames.join();
+      }
+    } shown{showing, frames};
+    ASSERT_FALSE(recognitions.at_least(3).empty()) << node.log();
+
+    std::mutex mutex;
+    std::vector<ile_msgs::RetrainFeedback> feedback;
+    std::size_t recognised_at_first_feedback = 0;
+    ile_msgs::RetrainGoal goal;
+    goal.head_epochs = 1;
+    goal.all_epochs = 3;
+    client.sendGoal(goal, Client::SimpleDoneCallback(), Client::SimpleActiveCallback(),
+                    [&](const ile_msgs::RetrainFeedbackConstPtr& f) {
+                      std::lock_guard<std::mutex> lock(mutex);
+                      if (feedback.empty()) recognised_at_first_feedback = recognitions.at_least(0).size();
+                      feedback.push_back(*f);
+                    });
+    ASSERT_TRUE(client.waitForResult(ros::Duration(300))) << node.log();
+    const std::size_t recognised_at_result = recognitions.at_least(0).size();
+    EXPECT_EQ(client.getState(), actionlib::SimpleClientGoalState::SUCCEEDED) << node.log();
+    const ile_msgs::RetrainResultConstPtr result = client.getResult();
+    EXPECT_TRUE(result->success) << result->message;
+    EXPECT_EQ(result->model_version, 1u);
+    EXPECT_NE(result->message.find("saved"), std::string::npos) << result->message;  // autosave
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      ASSERT_FALSE(feedback.empty());
+      std::set<std::string> phases;
+      for (const auto& f : feedback) {
+        phases.insert(f.phase);
+        EXPECT_GE(f.progress, 0);
+        EXPECT_LE(f.progress, 1);
+      }
+      EXPECT_EQ(phases.count("all layers"), 1u);
+      // Recognitions kept coming while it trained.
+      EXPECT_GT(recognised_at_result, recognised_at_first_feedback + 2) << node.log();
+    }
+    // The frames after it are recognised by the new model.
+    const auto later = recognitions.at_least(recognised_at_result + 3);
+    ASSERT_GE(later.size(), recognised_at_result + 3) << node.log();
+    EXPECT_EQ(later.back().model_version, 1u);
+
+    // A cancelled retrain keeps model version 1.
+    goal.head_epochs = 1;
+    goal.all_epochs = 1000;
+    std::atomic<bool> training{false};
+    client.sendGoal(goal, Client::SimpleDoneCallback(), Client::SimpleActiveCallback(),
+                    [&](const ile_msgs::RetrainFeedbackConstPtr& f) {
+                      if (f->phase == "all layers") training = true;
+                    });
+    for (int i = 0; i < 600 && !training; ++i) std::this_thread::sleep_for(100ms);
+    ASSERT_TRUE(training) << node.log();
+    client.cancelGoal();
+    ASSERT_TRUE(client.waitForResult(ros::Duration(60))) << node.log();
+    EXPECT_EQ(client.getState(), actionlib::SimpleClientGoalState::PREEMPTED) << node.log();
+    EXPECT_FALSE(client.getResult()->success);
+    EXPECT_EQ(client.getResult()->model_version, 1u);
+  }
+  // The retrained model was saved: a restarted node classifies with version 1.
+  NodeProcess restarted("ile_retrains", bundle);
+  ASSERT_TRUE(restarted.ready()) << restarted.log();
+  ile_msgs::Classify classify;
+  classify.request.image = message_of(checkerboard(3), 9);
+  ASSERT_TRUE(ros::service::call(restarted.service("classify"), classify)) << restarted.log();
+  EXPECT_EQ(classify.response.recognition.model_version, 1u);
+
+  // A bundle without views: the action aborts, naming why.
+  NodeProcess plain("ile_no_views", RosWorld::instance->bundle);
+  ASSERT_TRUE(plain.ready()) << plain.log();
+  Client client(plain.topic("retrain"), true);
+  ASSERT_TRUE(client.waitForServer(ros::Duration(30))) << plain.log();
+  client.sendGoal(ile_msgs::RetrainGoal());
+  ASSERT_TRUE(client.waitForResult(ros::Duration(30))) << plain.log();
+  EXPECT_EQ(client.getState(), actionlib::SimpleClientGoalState::ABORTED);
+  EXPECT_NE(client.getResult()->message.find("--with-views"), std::string::npos) << client.getResult()->message;
 }
 
 }  // namespace

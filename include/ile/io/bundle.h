@@ -2,6 +2,7 @@
 #include "ile/descriptors/factory.h"
 #include "ile/io/checkpoint.h"
 #include "ile/memory/cluster_memory.h"
+#include "ile/train/finetuner.h"
 
 #include <nlohmann/json.hpp>
 
@@ -12,7 +13,8 @@
 // The export bundle a robot pipeline loads (format in checkpoints/README.md): manifest.json, memory.h5
 // (the memory and the label names, in one file so that teaching saves atomically), labels.json (the names,
 // for people) and, for CNN descriptors, encoder.h5 (the network's tensors by name; ile::Recognizer rebuilds
-// the C++ encoder of the manifest's arch around them, so neither export nor deployment needs Python).
+// the C++ encoder of the manifest's arch around them, so neither export nor deployment needs Python) and, when
+// exported with views, views.h5 (the views the memory's clusters came from, for Recognizer::retrain).
 namespace ile::io {
 
 inline constexpr const char* kBundleFormat = "ile-bundle";
@@ -23,6 +25,8 @@ inline constexpr int kBundleVersion = 4;
 // The descriptor and memory a run's effective config describes (what `ile run` built).
 descriptors::DescriptorConfig descriptor_config_from(const nlohmann::json& config);
 memory::MemoryConfig memory_config_from(const nlohmann::json& config, const std::string& variant);
+// The two-phase finetune of a run's effective config (train.*) or of a bundle manifest's "finetune" section.
+train::FinetuneConfig finetune_config_from(const nlohmann::json& config);
 
 // Reads `bundle`/manifest.json and checks every field a reader uses (format, version, types and ranges, that
 // file entries are plain names inside the folder); throws std::runtime_error naming the file and the key.
@@ -32,11 +36,31 @@ nlohmann::json read_bundle_manifest(const std::filesystem::path& bundle);
 std::filesystem::path verified_bundle_file(const std::filesystem::path& bundle, const nlohmann::json& manifest,
                                            const std::string& role);
 
-// Writes the memory state and label names of a bundle as new files, then the manifest that names them and
-// their hashes (atomically: that rename is the commit), then removes the files they replace. `manifest` is
-// updated to what was written.
-void write_bundle_memory(const std::filesystem::path& bundle, nlohmann::json& manifest,
-                         const memory::MemoryState& memory, const std::vector<std::string>& label_names);
+// What a bundle exported with views keeps for retraining (views.h5): the views the memory's clusters came from
+// (by view id), the view id counter, and LibTorch's generator as the run left it, so that a retrain continues the
+// run as its learner would. The finetune's settings and epochs run are the manifest's "finetune" section.
+struct BundleViews {
+  std::vector<std::pair<std::uint64_t, learner::ViewStore::View>> views;
+  std::uint64_t next_id = 0;
+  at::Tensor torch_generator;
+};
+// Reads the views file of a bundle (verified_bundle_file(..., "views")); throws std::runtime_error naming it.
+BundleViews read_bundle_views(const std::filesystem::path& file);
+
+// What ile::Recognizer writes back into its bundle.
+struct BundleUpdate {
+  const memory::MemoryState& memory;
+  const std::vector<std::string>& labels;
+  const BundleViews* views = nullptr;  // a bundle with views: the views now
+  // A retrained encoder's tensors (by name) and the manifest's new model_version and finetune.epochs_run; null
+  // keeps the bundle's encoder.
+  const std::vector<std::pair<std::string, at::Tensor>>* encoder = nullptr;
+  std::uint32_t model_version = 0;
+  std::uint64_t epochs_run = 0;
+};
+// Writes the update's files under new names, then the manifest that names them and their hashes (atomically:
+// that rename is the commit), then removes the files they replace. `manifest` is updated to what was written.
+void write_bundle_update(const std::filesystem::path& bundle, nlohmann::json& manifest, const BundleUpdate& update);
 
 // The names in `folder` that its bundle consists of: manifest.json and the files it lists, after checking the
 // manifest (read_bundle_manifest) and every file's size and SHA-256; throws std::runtime_error otherwise.
@@ -46,7 +70,9 @@ bool is_bundle(const std::filesystem::path& folder);
 
 // Writes the bundle of `checkpoint` into `out`: a new folder, or one holding a valid bundle and nothing else,
 // which is replaced only once the new one is complete (removing just the old bundle's files). Anything else at
-// `out` is refused unless `force`. Returns the manifest.
-nlohmann::json export_bundle(const Checkpoint& checkpoint, const std::filesystem::path& out, bool force = false);
+// `out` is refused unless `force`. `with_views` adds views.h5 and the manifest's "finetune" section (a CNN
+// descriptor only: std::invalid_argument otherwise). Returns the manifest.
+nlohmann::json export_bundle(const Checkpoint& checkpoint, const std::filesystem::path& out, bool force = false,
+                             bool with_views = false);
 
 }  // namespace ile::io

@@ -5,6 +5,8 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <future>
 #include <memory>
 #include <optional>
 #include <string>
@@ -21,6 +23,7 @@ struct Recognition {
   bool unknown = false;  // nothing learned yet, or nearest centroid beyond the bundle's unknown threshold
   std::vector<std::string> top_labels;  // every label among the k nearest centroids, most votes first
   std::vector<float> top_scores;        // their votes / k
+  std::uint32_t model_version = 0;      // of the encoder and memory that made it (Recognizer::model_version)
 };
 
 struct RecognizerOptions {
@@ -32,6 +35,34 @@ struct RecognizerOptions {
   std::optional<float> unknown_distance = std::nullopt;
 };
 
+struct RetrainOptions {
+  // The epochs of the two phases; by default the bundle's (its run's train.head_epochs and train.all_epochs).
+  std::optional<int> head_epochs = std::nullopt;
+  std::optional<int> all_epochs = std::nullopt;
+  // The retraining thread's compute threads, its own (runtime::set_threads_of_this_thread): classify and teach
+  // keep the process's.
+  int threads = 1;
+};
+
+struct RetrainProgress {
+  std::string phase;      // "features", "head", "all layers" or "re-embedding"
+  float progress = 0;     // of the whole retrain, from 0 to 1
+  float eta_seconds = 0;  // left, at the pace so far
+};
+// Hears a retrain's progress (after each epoch of phase 1, each minibatch of phase 2, each chunk re-embedded);
+// returning false cancels it, and the model stays as it was.
+using RetrainReporter = std::function<bool(const RetrainProgress&)>;
+
+struct RetrainOutcome {
+  bool completed = false;  // false: cancelled
+  std::uint32_t model_version = 0;
+  std::size_t views = 0;  // trained on
+  double seconds = 0;
+};
+
+// Every member but moving and destroying may be called from several threads at once: they take turns, except for
+// a retrain's training and re-embedding and a save's writing, during which the others keep working on the model as
+// it was. Destroying a Recognizer cancels a retrain under way and waits for its thread.
 class Recognizer {
  public:
   // Reads a bundle written by `ile export` and applies `options`; throws std::runtime_error naming a missing,
@@ -52,12 +83,30 @@ class Recognizer {
   // Every view as a cluster of `label`, in turn; all are described before any is inserted, so a view that cannot
   // be described leaves the memory (and the labels) as they were.
   void teach(const std::vector<cv::Mat>& images, const std::string& label);
-  // Writes the taught memory back into the bundle, atomically with the manifest's hashes of it.
+  // Writes the taught memory back into the bundle (and its views, when they changed, and after a retrain its
+  // encoder), atomically with the manifest's hashes of them. A save that fails leaves the bundle as it was and
+  // the next save starts over.
   void save() const;
 
-  const std::vector<std::string>& labels() const;
+  // Thesis Ch. 8's two-phase finetune on the bundle's views, then every centroid re-embedded from its view, as the
+  // learner does after a batch: with the same views, settings, epochs run and LibTorch generator, the same
+  // network. It runs in a background thread with compute threads of its own (options.threads), training a copy of
+  // the encoder, while classify, teach and save keep answering with the old model; the new encoder and memory
+  // then replace the old together (no call sees a mix), views taught meanwhile are re-embedded too, and
+  // model_version increments; save() persists it. `progress` is called from that thread. The future yields the
+  // outcome, or the exception that ended the retrain (std::runtime_error for a non-finite loss), the old model
+  // staying. Checked at once, throwing here: a bundle without views (`ile export --with-views`) or with fewer than
+  // 2, or a retrain under way (std::logic_error); bad options (std::invalid_argument). It draws on and leaves
+  // changed LibTorch's default CPU generator (dropout, flips, a new label's head rows), set to the bundle's first:
+  // building another encoder in the process meanwhile (Recognizer::open of a CNN bundle seeds it) changes that
+  // retrain's numbers, though not its correctness.
+  std::future<RetrainOutcome> retrain(const RetrainOptions& options = {}, RetrainReporter progress = {});
+  // Whether the bundle holds views to retrain on.
+  bool has_views() const;
+
+  std::vector<std::string> labels() const;
   std::size_t clusters() const;
-  // The encoder's version: 0 as exported (the manifest's model_version).
+  // The encoder's version: 0 as exported (the manifest's model_version), incremented by each retrain.
   std::uint32_t model_version() const;
   const std::filesystem::path& bundle() const;
 

@@ -56,6 +56,10 @@ int configure_threads(int threads);
 // configure_threads, calls this first, so that its parallel regions (ATen's, the cluster memory's) use the
 // process's count instead of OpenMP's default.
 void adopt_process_threads();
+// Sets the compute threads of the calling thread alone (OpenMP's count is each thread's, and ATen's parallel
+// regions follow it), for work with a budget of its own beside the process's, such as Recognizer::retrain.
+// Returns the count the thread had, to set back.
+int set_threads_of_this_thread(int threads);
 // Whether configure_threads was given kAutoThreads.
 bool threads_follow_load();
 // "N thread(s)", with " (auto: following the load)" when they do: what a command logs of its threads.
