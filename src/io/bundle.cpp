@@ -94,49 +94,44 @@ nlohmann::json file_entry(const fs::path& folder, const std::string& name) {
   return {{"name", name}, {"bytes", fs::file_size(file)}, {"sha256", data::sha256_of_file(file)}};
 }
 
+// Writes `folder`/`role`<suffix>.h5, the sealed HDF5 file of `role` ("memory", "views", "encoder") that `fill`
+// fills, and enters it in `files`.
+template <typename Fill>
+void write_role_file(const fs::path& folder, const std::string& role, const std::string& suffix, nlohmann::json& files,
+                     Fill&& fill) {
+  const std::string name = role + suffix + ".h5";
+  const std::string image = hdf5::translate_errors(folder / name, "cannot write the bundle " + role, [&] {
+    hdf5::Writer out;
+    out.attribute("/", "format", std::string(kBundleFormat) + "-" + role);
+    out.attribute("/", "version", std::int64_t{kBundleVersion});
+    fill(out);
+    return out.bytes();
+  });
+  write_file_atomically(folder / name, image);
+  files[role] = file_entry(folder, name);
+}
+
 // The files of save generation `generation` (0 = as exported): memory and labels always, views and the encoder
 // when given (`arch` names the encoder's), each with its manifest entry in `files`.
 void write_state_files(const fs::path& folder, std::int64_t generation, const BundleUpdate& update,
                        const std::string& arch, nlohmann::json& files) {
   const std::string suffix = generation == 0 ? "" : "-" + std::to_string(generation);
-  const std::string memory_name = "memory" + suffix + ".h5", labels_name = "labels" + suffix + ".json";
-  const std::string image = hdf5::translate_errors(folder / memory_name, "cannot write the bundle memory", [&] {
-    hdf5::Writer out;
-    out.attribute("/", "format", std::string(kBundleFormat) + "-memory");
-    out.attribute("/", "version", std::int64_t{kBundleVersion});
+  write_role_file(folder, "memory", suffix, files, [&](hdf5::Writer& out) {
     hdf5::write_memory_state(out, "/memory", update.memory);
     out.text("/labels.json", nlohmann::json(update.labels).dump());
-    return out.bytes();
   });
-  write_file_atomically(folder / memory_name, image);
+  const std::string labels_name = "labels" + suffix + ".json";
   write_file_atomically(folder / labels_name, nlohmann::json({{"labels", update.labels}}).dump(2) + "\n");
-  files["memory"] = file_entry(folder, memory_name);
   files["labels"] = file_entry(folder, labels_name);
-  if (update.views != nullptr) {
-    const std::string name = "views" + suffix + ".h5";
-    const std::string views = hdf5::translate_errors(folder / name, "cannot write the bundle views", [&] {
-      hdf5::Writer out;
-      out.attribute("/", "format", std::string(kBundleFormat) + "-views");
-      out.attribute("/", "version", std::int64_t{kBundleVersion});
+  if (update.views != nullptr)
+    write_role_file(folder, "views", suffix, files, [&](hdf5::Writer& out) {
       hdf5::write_views(out, "/views", update.views->views, update.views->next_id);
       hdf5::write_torch_generator(out, "/torch_generator", update.views->torch_generator);
-      return out.bytes();
     });
-    write_file_atomically(folder / name, views);
-    files["views"] = file_entry(folder, name);
-  }
-  if (update.encoder != nullptr) {
-    const std::string name = "encoder" + suffix + ".h5";
-    const std::string encoder = hdf5::translate_errors(folder / name, "cannot write the bundle encoder", [&] {
-      hdf5::Writer out;
-      out.attribute("/", "format", std::string(kBundleFormat) + "-encoder");
-      out.attribute("/", "version", std::int64_t{kBundleVersion});
+  if (update.encoder != nullptr)
+    write_role_file(folder, "encoder", suffix, files, [&](hdf5::Writer& out) {
       hdf5::write_encoder_tensors(out, "/encoder", arch, *update.encoder);
-      return out.bytes();
     });
-    write_file_atomically(folder / name, encoder);
-    files["encoder"] = file_entry(folder, name);
-  }
 }
 
 [[noreturn]] void bad_manifest(const fs::path& file, const std::string& key, const std::string& what) {
