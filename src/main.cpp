@@ -3,12 +3,12 @@
 
 #include "ile/experiment/spec_error.h"
 #include "ile/lab/commands.h"
+#include "ile/runtime/process.h"
 #ifdef ILE_WITH_ROS
 #include "lab/bench_ros.h"
 #include "ros/bag_command.h"
 #endif
 
-#include <opencv2/core/utils/logger.hpp>
 #include <spdlog/cfg/env.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -25,15 +25,11 @@ __attribute__((section(".preinit_array"), used)) void (*const kBeforeTheLibrarie
 }  // namespace
 
 int main(int argc, char** argv) {
-  ile::runtime::restore_openmp_environment();
-  ile::runtime::configure_allocator();
-  ile::runtime::configure_numerics();
+  ile::runtime::configure_process();
   // Logs and errors go to stderr, so that stdout carries only results (classify's CSV, bench figures).
   spdlog::set_default_logger(spdlog::stderr_color_mt("ile"));
   // SPDLOG_LEVEL=debug also logs the start of each phase of each step.
   spdlog::cfg::load_env_levels();
-  // ILE reports unreadable images itself, naming where they were listed; OpenCV's own warnings would repeat it.
-  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
   CLI::App app{"ILE: incrementally learned embeddings, continual object learning on CPUs", "ile"};
   app.set_version_flag("--version", std::string("ile ") + ILE_VERSION);
   app.require_subcommand(1);

@@ -10,6 +10,7 @@
 #include "ile/data/temp_dir.h"
 #include "ile/dist/world.h"
 #include "ile/io/recognizer.h"
+#include "ile/runtime/process.h"
 #include "ile/runtime/threads.h"
 
 #include <actionlib/client/simple_action_client.h>
@@ -99,19 +100,6 @@ class Child {
   fs::path log_;
 };
 
-// CPU seconds (user + system) that process `pid` has used.
-double cpu_seconds(pid_t pid) {
-  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
-  std::string line;
-  std::getline(stat, line);
-  std::istringstream fields(line.substr(line.rfind(')') + 2));
-  std::string field;
-  double ticks = 0;
-  for (int i = 3; i <= 15 && fields >> field; ++i)
-    if (i == 14 || i == 15) ticks += std::stod(field);  // utime, stime
-  return ticks / static_cast<double>(sysconf(_SC_CLK_TCK));
-}
-
 struct StreamFigures {
   double p50 = 0, p99 = 0;     // ms from a frame's stamp to its recognition's arrival here
   std::size_t published = 0, recognised = 0;
@@ -172,7 +160,7 @@ StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t n
       {
         std::lock_guard<std::mutex> lock(mutex);
         measuring = true;
-        cpu_at_start = cpu_seconds(node);
+        cpu_at_start = runtime::cpu_seconds_of(node);
         opened = std::chrono::steady_clock::now();
       }
       if (window.start) window.start();
@@ -187,7 +175,7 @@ StreamFigures measure_stream(const RosBench& b, const std::string& name, pid_t n
     next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
     std::this_thread::sleep_until(next);
   }
-  const double cpu_used = cpu_seconds(node) - cpu_at_start;
+  const double cpu_used = runtime::cpu_seconds_of(node) - cpu_at_start;
   f.seconds = seconds_since(opened);
   std::this_thread::sleep_for(std::chrono::seconds(1));  // the last recognitions
   std::lock_guard<std::mutex> lock(mutex);

@@ -4,6 +4,7 @@
 #include "frame_recognizer.h"
 #include "image_message.h"
 
+#include "ile/runtime/process.h"
 #include "ile/runtime/threads.h"
 
 #include <actionlib/server/simple_action_server.h>
@@ -14,8 +15,6 @@
 #include <image_transport/image_transport.h>
 #include <ros/ros.h>
 #include <std_srvs/Trigger.h>
-
-#include <opencv2/core/utils/logger.hpp>
 
 #include <chrono>
 #include <memory>
@@ -230,10 +229,7 @@ class Node {
 }  // namespace
 
 int main(int argc, char** argv) {
-  ile::runtime::restore_openmp_environment();
-  ile::runtime::configure_allocator();
-  ile::runtime::configure_numerics();
-  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
+  ile::runtime::configure_process();
   ros::init(argc, argv, "ile");
   ros::NodeHandle private_node("~");
   try {

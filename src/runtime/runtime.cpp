@@ -1,4 +1,5 @@
 #include "ile/runtime/threads.h"
+#include "ile/runtime/process.h"
 
 #include <spdlog/spdlog.h>
 
@@ -7,6 +8,7 @@
 #include <malloc.h>
 #include <omp.h>
 #include <opencv2/core/utility.hpp>
+#include <opencv2/core/utils/logger.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -130,6 +132,20 @@ struct CpuTimes {
   std::chrono::steady_clock::time_point at;
 };
 
+// utime + stime of a /proc/PID/stat file, in clock ticks: the command name in parentheses may hold spaces; they
+// are fields 14 and 15.
+double process_ticks(const std::string& stat_file) {
+  std::ifstream stat(stat_file);
+  const std::string line((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
+  if (line.rfind(')') == std::string::npos) return 0;  // the process is gone
+  std::istringstream fields(line.substr(line.rfind(')') + 2));
+  std::string field;
+  for (int i = 3; i <= 13; ++i) fields >> field;
+  double utime = 0, stime = 0;
+  fields >> utime >> stime;
+  return utime + stime;
+}
+
 CpuTimes read_cpu_times() {
   CpuTimes times;
   times.at = std::chrono::steady_clock::now();
@@ -138,15 +154,7 @@ CpuTimes read_cpu_times() {
   double user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
   stat >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
   times.all_busy = user + nice + system + irq + softirq + steal;
-  // /proc/self/stat: the command name in parentheses may hold spaces; utime and stime are fields 14 and 15.
-  std::ifstream self("/proc/self/stat");
-  const std::string line((std::istreambuf_iterator<char>(self)), std::istreambuf_iterator<char>());
-  std::istringstream fields(line.substr(line.rfind(')') + 2));
-  std::string field;
-  for (int i = 3; i <= 13; ++i) fields >> field;
-  double utime = 0, stime = 0;
-  fields >> utime >> stime;
-  times.own = utime + stime;
+  times.own = process_ticks("/proc/self/stat");
   return times;
 }
 
@@ -259,6 +267,17 @@ std::string loaded_blas_library() {
       return path;
   }
   return "none mapped";
+}
+
+void configure_process() {
+  restore_openmp_environment();
+  configure_allocator();
+  configure_numerics();
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_ERROR);
+}
+
+double cpu_seconds_of(pid_t pid) {
+  return process_ticks("/proc/" + std::to_string(pid) + "/stat") / static_cast<double>(sysconf(_SC_CLK_TCK));
 }
 
 }  // namespace ile::runtime
