@@ -304,10 +304,6 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
   const std::string arch = update.encoder != nullptr ? next["descriptor"]["encoder"]["arch"].get<std::string>() : "";
   write_state_files(bundle, generation, update, arch, next["files"]);
   next["generation"] = generation;
-  if (update.encoder != nullptr) {
-    next["model_version"] = update.model_version;
-    next["finetune"]["epochs_run"] = update.epochs_run;
-  }
   write_file_atomically(bundle / "manifest.json", next.dump(2) + "\n");
   std::set<std::string> in_use;
   for (const auto& entry : next["files"]) in_use.insert(entry["name"].get<std::string>());

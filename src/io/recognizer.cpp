@@ -52,8 +52,7 @@ struct Recognizer::State {
   // A bundle with views: the views of the clusters (those taught here too), what a retrain continues from, and
   // whether the encoder changed since the bundle's was written.
   std::optional<learner::ViewStore> views;
-  train::FinetuneConfig finetune;
-  std::uint64_t epochs_run = 0;
+  train::FinetuneConfig finetune;  // its epochs run so far: the manifest's finetune.epochs_run
   at::Tensor torch_generator;
   // Changes since the bundle's files were written, counted, so that a save taken while another change came in
   // leaves that one to the next save.
@@ -236,7 +235,6 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
     }
     state->torch_generator = views.torch_generator;
     state->finetune = io::finetune_config_from({{"train", manifest.at("finetune")}});
-    state->epochs_run = manifest.at("finetune").at("epochs_run");
   }
   spdlog::info("bundle {}: {} labels, {} clusters{}, {}", bundle.string(), state->labels.size(),
                state->memory->size(), state->views ? " with their views" : "", runtime::threads_summary(threads));
@@ -287,15 +285,15 @@ void Recognizer::teach(const std::vector<cv::Mat>& images, const std::string& la
 void Recognizer::save() const {
   State& s = *state_;
   const std::lock_guard<std::mutex> saving(s.saving);
-  // What to write, taken under the lock (the views' images are shared, not copied); written without it.
+  // What to write, taken under the lock (the views' images are shared, not copied); written without it. The
+  // manifest's model_version and finetune.epochs_run change only with the encoder, which is written with them.
   nlohmann::json manifest;
   memory::MemoryState memory;
   std::vector<std::string> labels;
   io::BundleViews views;
   std::vector<std::pair<std::string, at::Tensor>> encoder;
   std::uint64_t encoder_changes = 0, views_changes = 0;
-  std::uint32_t model_version = 0;
-  std::uint64_t epochs_run = 0;
+  bool write_views = false;
   {
     const std::lock_guard<std::mutex> lock(s.mutex);
     manifest = s.manifest;
@@ -303,24 +301,18 @@ void Recognizer::save() const {
     labels = s.labels;
     encoder_changes = s.encoder_changes;
     views_changes = s.views_changes;
-    if (s.views && views_changes != s.views_saved) views = s.bundle_views();
+    write_views = s.views && views_changes != s.views_saved;
+    if (write_views) views = s.bundle_views();
     if (encoder_changes != s.encoder_saved)
       encoder = io::hdf5::encoder_tensors_of(dynamic_cast<descriptors::EncoderDescriptor&>(*s.descriptor));
-    model_version = s.manifest.value("model_version", 0u);
-    epochs_run = s.epochs_run;
   }
   io::BundleUpdate update{memory, labels};
-  if (s.views && views_changes != s.views_saved) update.views = &views;
-  if (!encoder.empty()) {
-    update.encoder = &encoder;
-    update.model_version = model_version;
-    update.epochs_run = epochs_run;
-  }
+  if (write_views) update.views = &views;
+  if (!encoder.empty()) update.encoder = &encoder;
   io::write_bundle_update(s.bundle, manifest, update);
   const std::lock_guard<std::mutex> lock(s.mutex);
   s.manifest["files"] = manifest["files"];
   s.manifest["generation"] = manifest["generation"];
-  if (manifest.contains("finetune") && !encoder.empty()) s.manifest["finetune"]["epochs_run"] = epochs_run;
   s.encoder_saved = encoder_changes;
   s.views_saved = views_changes;
 }
@@ -357,7 +349,7 @@ std::future<RetrainOutcome> Recognizer::retrain(const RetrainOptions& options, R
     start->finetune = s.finetune;
     if (options.head_epochs) start->finetune.head_epochs = *options.head_epochs;
     if (options.all_epochs) start->finetune.all_epochs = *options.all_epochs;
-    start->epochs_run = s.epochs_run;
+    start->epochs_run = s.manifest.at("finetune").at("epochs_run");
     start->generator = s.torch_generator;
   }
   if (s.retraining_thread.joinable()) s.retraining_thread.join();  // the last retrain's, which has ended
@@ -436,7 +428,7 @@ RetrainOutcome Recognizer::State::retrain(RetrainStart& start_state, const Retra
     if (!centroids.allFinite()) throw std::runtime_error("retrain: the re-embedded views are not all finite");
     memory->set_centroids(std::move(centroids));
     descriptor = std::move(trained);
-    epochs_run = finetuner.epochs_run();
+    manifest["finetune"]["epochs_run"] = finetuner.epochs_run();
     torch_generator = generator;
     ++encoder_changes;
     ++views_changes;  // the generator they keep

@@ -108,19 +108,10 @@ TeachOutcome FrameRecognizer::teach(const std::string& label, const std::vector<
     if (const std::string problem = image_problem(images[i]); !problem.empty())
       outcome.message = "view " + std::to_string(i) + ": " + problem;
 
-  std::lock_guard<std::mutex> lock(saving_mutex_);
   if (outcome.message.empty()) {
     recognizer_.teach(images, label);
     outcome.success = true;
-    outcome.message = "taught " + std::to_string(images.size()) + " view(s) of \"" + label + "\"";
-    if (options_.autosave) {
-      try {
-        recognizer_.save();
-        outcome.message += ", saved";
-      } catch (const std::exception& e) {
-        outcome.message += "; not saved: " + std::string(e.what());
-      }
-    }
+    outcome.message = "taught " + std::to_string(images.size()) + " view(s) of \"" + label + "\"" + autosave();
   }
   outcome.clusters = recognizer_.clusters();
   outcome.labels = recognizer_.labels().size();
@@ -132,9 +123,16 @@ Recognition FrameRecognizer::classify(const cv::Mat& image) {
   return recognizer_.classify(image);
 }
 
-void FrameRecognizer::save() {
-  std::lock_guard<std::mutex> lock(saving_mutex_);
-  recognizer_.save();
+void FrameRecognizer::save() { recognizer_.save(); }
+
+std::string FrameRecognizer::autosave() {
+  if (!options_.autosave) return "";
+  try {
+    recognizer_.save();
+    return ", saved";
+  } catch (const std::exception& e) {
+    return "; not saved: " + std::string(e.what());
+  }
 }
 
 FrameRecognizer::RetrainResult FrameRecognizer::retrain(const RetrainOptions& options,
@@ -145,15 +143,8 @@ FrameRecognizer::RetrainResult FrameRecognizer::retrain(const RetrainOptions& op
     result.message = "cancelled: model version " + std::to_string(o.model_version) + " stays";
     return result;
   }
-  result.message = fmt::format("retrained on {} views in {:.1f} s: model version {}", o.views, o.seconds, o.model_version);
-  if (options_.autosave) {
-    try {
-      save();
-      result.message += ", saved";
-    } catch (const std::exception& e) {
-      result.message += "; not saved: " + std::string(e.what());
-    }
-  }
+  result.message = fmt::format("retrained on {} views in {:.1f} s: model version {}", o.views, o.seconds,
+                               o.model_version) + autosave();
   return result;
 }
 

@@ -77,10 +77,11 @@ class FrameRecognizer {
 
  private:
   void recognise_frames();
+  // With options_.autosave, saves and says how it went (", saved" or "; not saved: why"); else "".
+  std::string autosave();
 
   FrameRecognizerOptions options_;
   Publish publish_;
-  std::mutex saving_mutex_;  // a teach and its autosave, a save: one at a time; never held with frames_mutex_
   Recognizer recognizer_;
   mutable std::mutex frames_mutex_;
   std::condition_variable frame_arrived_;

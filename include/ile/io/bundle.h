@@ -52,14 +52,12 @@ struct BundleUpdate {
   const memory::MemoryState& memory;
   const std::vector<std::string>& labels;
   const BundleViews* views = nullptr;  // a bundle with views: the views now
-  // A retrained encoder's tensors (by name) and the manifest's new model_version and finetune.epochs_run; null
-  // keeps the bundle's encoder.
+  // A retrained encoder's tensors (by name); null keeps the bundle's encoder.
   const std::vector<std::pair<std::string, at::Tensor>>* encoder = nullptr;
-  std::uint32_t model_version = 0;
-  std::uint64_t epochs_run = 0;
 };
-// Writes the update's files under new names, then the manifest that names them and their hashes (atomically:
-// that rename is the commit), then removes the files they replace. `manifest` is updated to what was written.
+// Writes the update's files under new names, then `manifest` (its other keys as given: model_version and
+// finetune.epochs_run go with a retrained encoder) naming them and their hashes (atomically: that rename is the
+// commit), then removes the files they replace. `manifest` is updated to what was written.
 void write_bundle_update(const std::filesystem::path& bundle, nlohmann::json& manifest, const BundleUpdate& update);
 
 // The names in `folder` that its bundle consists of: manifest.json and the files it lists, after checking the
