@@ -24,6 +24,7 @@
 #include <thread>
 #include <unordered_map>
 
+#include <ATen/Parallel.h>
 #include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
 
@@ -138,7 +139,7 @@ Recognizer& Recognizer::operator=(Recognizer&&) noexcept = default;
 Recognizer::~Recognizer() = default;
 
 Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& options) {
-  const int threads = runtime::configure_threads(options.threads);
+  runtime::configure_threads(options.threads);
   auto state = std::make_unique<State>();
   state->bundle = bundle;
   state->manifest = io::read_bundle_manifest(bundle);
@@ -236,8 +237,18 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
     state->torch_generator = views.torch_generator;
     state->finetune = io::finetune_config_from({{"train", manifest.at("finetune")}});
   }
+  if (runtime::threads_follow_load()) {  // auto: no more threads than make one classify faster
+    cv::Mat probe(128, 128, CV_8UC3);
+    cv::randu(probe, 0, 255);
+    runtime::limit_auto_threads(runtime::fastest_threads([&] {
+      const descriptors::Matrix described = state->describe({probe});
+      if (state->memory->size() > 0 && static_cast<std::size_t>(described.cols()) == state->memory->dimension())
+        state->memory->predict(described);
+    }));
+  }
   spdlog::info("bundle {}: {} labels, {} clusters{}, {}", bundle.string(), state->labels.size(),
-               state->memory->size(), state->views ? " with their views" : "", runtime::threads_summary(threads));
+               state->memory->size(), state->views ? " with their views" : "",
+               runtime::threads_summary(at::get_num_threads()));
   return Recognizer(std::move(state));
 }
 

@@ -174,6 +174,7 @@ int threads_beside(double others) {
 
 struct LoadFollower {
   bool on = false;
+  int most = std::numeric_limits<int>::max();  // limit_auto_threads's
   CpuTimes last;
 };
 
@@ -210,6 +211,7 @@ int configure_threads(int threads) {
   if (threads < kAutoThreads) throw std::invalid_argument("threads must be auto, 0 (all cores) or positive");
   cv::setNumThreads(1);
   load_follower().on = threads == kAutoThreads;
+  load_follower().most = std::numeric_limits<int>::max();
   if (threads == kAutoThreads) {
     threads = threads_beside(cores_used_by_others(std::chrono::milliseconds(250)));
     load_follower().last = read_cpu_times();
@@ -231,8 +233,52 @@ int configure_threads(int threads) {
 
 bool threads_follow_load() { return load_follower().on; }
 
+int fastest_threads(const std::function<void()>& work) {
+  const int kept = at::get_num_threads();
+  std::vector<int> counts = {1};
+  while (counts.back() * 2 <= machine_cores()) counts.push_back(counts.back() * 2);
+  const auto seconds_of = [&](int threads) {
+    at::set_num_threads(threads);
+    const auto start = std::chrono::steady_clock::now();
+    work();
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
+  int fastest = machine_cores();  // also when the most threads measured are the fastest
+  seconds_of(1);
+  if (counts.size() > 1 && seconds_of(1) <= 0.030) {
+    constexpr int kRuns = 5;
+    for (std::size_t c = 1; c < counts.size(); ++c) seconds_of(counts[c]);
+    std::vector<std::vector<double>> runs(counts.size());
+    for (int run = 0; run < kRuns; ++run)
+      for (std::size_t c = 0; c < counts.size(); ++c) runs[c].push_back(seconds_of(counts[c]));
+    const auto median = [](std::vector<double> v) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    std::size_t best = 0;
+    for (std::size_t c = 1; c < counts.size(); ++c)
+      if (median(runs[c]) < 0.9 * median(runs[best])) best = c;
+    if (best + 1 < counts.size()) fastest = counts[best];
+  }
+  at::set_num_threads(kept);
+  return fastest;
+}
+
+void limit_auto_threads(int most) {
+  if (most < 1) throw std::invalid_argument("an auto thread limit must be at least 1");
+  LoadFollower& follower = load_follower();
+  if (!follower.on) return;
+  follower.most = most;
+  if (at::get_num_threads() > most) at::set_num_threads(most);
+}
+
 std::string threads_summary(int threads) {
-  return std::to_string(threads) + " thread(s)" + (threads_follow_load() ? " (auto: following the load)" : "");
+  const LoadFollower& follower = load_follower();
+  std::string summary = std::to_string(threads) + " thread(s)";
+  if (follower.on)
+    summary += follower.most < machine_cores() ? " (auto: following the load, at most " + std::to_string(follower.most) + ")"
+                                               : " (auto: following the load)";
+  return summary;
 }
 
 void adapt_threads() {
@@ -241,7 +287,7 @@ void adapt_threads() {
   // Called between every chunk and minibatch: the clock first, /proc only once a second.
   if (std::chrono::steady_clock::now() - follower.last.at < std::chrono::seconds(1)) return;
   const CpuTimes now = read_cpu_times();
-  const int threads = threads_beside(cores_used_between(follower.last, now));
+  const int threads = std::min(follower.most, threads_beside(cores_used_between(follower.last, now)));
   follower.last = now;
   at::set_num_threads(threads);  // also when unchanged: another thread may have set it, and OpenMP's is per thread
 }

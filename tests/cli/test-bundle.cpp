@@ -16,6 +16,7 @@
 #include <iterator>
 #include <functional>
 #include <set>
+#include <thread>
 
 namespace {
 
@@ -173,7 +174,7 @@ TEST_F(Bundle, InferenceCommandsFollowTheLoadByDefaultAndTrainingKeepsItsThreads
   const auto trained = run_ile("run" + kData + " --descriptor.kind raw --descriptor.size 16 --output.dir " + out.string());
   ASSERT_EQ(trained.status, 0) << trained.output;
   EXPECT_NE(trained.output.find("1 thread(s), output in"), std::string::npos) << trained.output;  // OMP_NUM_THREADS
-  EXPECT_EQ(trained.output.find("(auto: following the load)"), std::string::npos) << trained.output;
+  EXPECT_EQ(trained.output.find("(auto: following the load"), std::string::npos) << trained.output;
   const fs::path bundle = export_bundle(out / "checkpoints" / "step-000002.h5");
   const fs::path image = dir_.path() / "gray.png";
   cv::imwrite(image.string(), cv::Mat(28, 28, CV_8UC1, cv::Scalar(90)));
@@ -183,8 +184,12 @@ TEST_F(Bundle, InferenceCommandsFollowTheLoadByDefaultAndTrainingKeepsItsThreads
         "embed --size 32 --out " + (dir_.path() / "embedded.csv").string() + " " + image.string()}) {
     const auto inferred = run_ile(command);
     ASSERT_EQ(inferred.status, 0) << command << "\n" << inferred.output;
-    EXPECT_NE(inferred.output.find("thread(s) (auto: following the load)"), std::string::npos)
+    EXPECT_NE(inferred.output.find("thread(s) (auto: following the load"), std::string::npos)
         << command << "\n" << inferred.output;
+    // A bundle's classify of a 16-value descriptor is no faster on two threads: auto stays at one.
+    if (command.rfind("embed", 0) != 0 && std::thread::hardware_concurrency() > 1)
+      EXPECT_NE(inferred.output.find("1 thread(s) (auto: following the load, at most 1)"), std::string::npos)
+          << command << "\n" << inferred.output;
   }
   const auto fixed = run_ile("classify --threads 1 --bundle " + bundle.string() + " " + image.string());
   ASSERT_EQ(fixed.status, 0) << fixed.output;

@@ -11,6 +11,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
+#include <string>
 #include <stdexcept>
 #include <thread>
 
@@ -18,6 +20,9 @@ namespace {
 
 using ile::runtime::adapt_threads;
 using ile::runtime::configure_threads;
+using ile::runtime::fastest_threads;
+using ile::runtime::limit_auto_threads;
+using ile::runtime::threads_summary;
 using ile::runtime::kAutoThreads;
 using ile::runtime::threads_follow_load;
 
@@ -69,6 +74,44 @@ TEST(Threads, AutoTakesTheCoresOthersLeaveAndFollowsThemAsTheyChange) {
     adapt_threads();
     EXPECT_EQ(at::get_num_threads(), kCores);
   }
+}
+
+// Work that takes `per_thread_count` ms times LibTorch's threads when it runs (a small network's fork and join
+// outweighing its work), or that shares `total` ms among them (a large one).
+std::function<void()> sleeping_work(double per_thread_count, double total) {
+  return [=] {
+    const double ms = per_thread_count * at::get_num_threads() + total / at::get_num_threads();
+    std::this_thread::sleep_for(std::chrono::duration<double, std::milli>(ms));
+  };
+}
+
+TEST(Threads, FastestThreadsAreTheFewestThatRunTheWorkFastest) {
+  configure_threads(kCores);
+  EXPECT_EQ(fastest_threads(sleeping_work(2, 0)), 1);  // slower on more threads
+  EXPECT_EQ(fastest_threads(sleeping_work(0, 8)), kCores);  // faster on each doubling
+  // Two threads 5 % faster than one: not enough to count.
+  EXPECT_EQ(fastest_threads([] {
+              std::this_thread::sleep_for(std::chrono::microseconds(at::get_num_threads() == 1 ? 4000 : 3800));
+            }),
+            1);
+  EXPECT_EQ(fastest_threads(sleeping_work(0, 40)), kCores);  // over 30 ms on one thread: not measured
+  EXPECT_EQ(at::get_num_threads(), kCores);  // as it was
+}
+
+TEST(Threads, AnAutoLimitCapsTheLoadFollowerUntilTheNextConfiguration) {
+  EXPECT_EQ(configure_threads(kAutoThreads), kCores);
+  limit_auto_threads(1);
+  EXPECT_EQ(at::get_num_threads(), 1);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  adapt_threads();
+  EXPECT_EQ(at::get_num_threads(), 1);  // alone, but limited
+  if (kCores > 1) EXPECT_NE(threads_summary(1).find("at most 1"), std::string::npos) << threads_summary(1);
+  EXPECT_EQ(configure_threads(kAutoThreads), kCores);  // a new configuration has no limit
+  EXPECT_EQ(threads_summary(kCores).find("at most"), std::string::npos);
+  configure_threads(2);
+  limit_auto_threads(1);  // a fixed count is not auto's to limit
+  EXPECT_EQ(at::get_num_threads(), 2);
+  EXPECT_THROW(limit_auto_threads(0), std::invalid_argument);
 }
 
 TEST(Threads, BelowAutoIsRefused) {

@@ -29,7 +29,9 @@ struct Recognition {
 struct RecognizerOptions {
   // The process's compute threads (runtime::configure_threads, process-wide): by default `auto`, the cores that
   // other processes leave idle, followed between calls, since a robot's CPU is always shared and a fixed count
-  // collapses beside other work. Embeddings then differ from a fixed count's only in the last bits.
+  // collapses beside other work. Embeddings then differ from a fixed count's only in the last bits. With auto,
+  // open() also measures how many threads make one classify faster (runtime::fastest_threads, a few ms for a
+  // small network) and never uses more: a 32 px MobileNetV2 is slower on two threads than on one.
   int threads = runtime::kAutoThreads;
   // Views whose nearest centroid is farther are unknown; by default the bundle's memory.unknown_distance.
   std::optional<float> unknown_distance = std::nullopt;

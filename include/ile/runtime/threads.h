@@ -1,5 +1,6 @@
 #pragma once
 #include <chrono>
+#include <functional>
 #include <string>
 
 // The process settings every computation of ILE runs under, whoever starts it (the `ile` command, a library
@@ -62,12 +63,25 @@ void adopt_process_threads();
 int set_threads_of_this_thread(int threads);
 // Whether configure_threads was given kAutoThreads.
 bool threads_follow_load();
-// "N thread(s)", with " (auto: following the load)" when they do: what a command logs of its threads.
+// The fewest threads, of 1 and the powers of two up to the machine's cores, that run `work` fastest (all the
+// cores when the most measured are): a count counts as faster only when the median of its timed runs is 10 %
+// below the best so far (5 timed runs each, taken in turns, after an untimed one each, which also warms oneDNN's
+// kernels for that count). A small network runs slower on more threads (a 32 px MobileNetV2 classify: 1.7 ms on
+// one thread, 2.6 ms on two here), since each layer's fork and join then outweighs its work. Work whose first
+// timed run on one thread takes over 30 ms is taken to use every core without measuring (its threads' overhead
+// is small beside it, and measuring would take seconds). Leaves LibTorch's threads as it found them.
+int fastest_threads(const std::function<void()>& work);
+// With threads = auto, the most threads the load follower gives from now on (what fastest_threads found for the
+// work at hand; Recognizer::open measures its classify); lowers LibTorch's threads to it at once. Until the
+// next configure_threads.
+void limit_auto_threads(int most);
+// "N thread(s)", with " (auto: following the load)" when they do, and ", at most M" under limit_auto_threads:
+// what a command logs of its threads.
 std::string threads_summary(int threads);
 // With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
-// idle since the last call (at least 1), for the calling thread too (OpenMP's count is each thread's). OpenMP
-// threads that outnumber the free cores spin waiting for peers the scheduler parked (about 30x slower here); one
-// fewer thread only loses that core. Otherwise nothing. Call it only between parallel regions (between
+// idle since the last call (at least 1, at most limit_auto_threads's), for the calling thread too (OpenMP's count
+// is each thread's). OpenMP threads that outnumber the free cores spin waiting for peers the scheduler parked
+// (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call it only between parallel regions (between
 // minibatches and chunks).
 void adapt_threads();
 // Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
