@@ -153,15 +153,17 @@ def shared_cpu(runs):
 
 def ros_node(runs):
     ros = load(runs / "ros.json")
-    rows = ["| ~threads | p50 ms | p99 ms | Recognizer::classify p99 ms | p99 / classify p99 | frames | recognised | "
-            "dropped | node CPU (cores) | longest gap s |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    rows = [f"| ~threads | p50 ms | p99 ms | Recognizer::classify p99 ms | p99 / classify p99 | "
+            f"classify p99 at {ros['rate']:.0f} Hz ms | p99 / it | frames | recognised | dropped | node CPU (cores) | "
+            "longest gap s |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     settings = list(ros["threads"].items())
     if "retraining" in ros:
         settings.append(("auto, during a ~retrain", ros["retraining"]))
     for setting, f in settings:
         rows.append(f"| {setting} | {f['p50_ms']:.2f} | {f['p99_ms']:.2f} | {f['classify_p99_ms']:.2f} | "
-                    f"{f['p99_ratio_to_classify']:.2f} | {f['frames']} | {f['recognised']} | {f['dropped']} | "
+                    f"{f['p99_ratio_to_classify']:.2f} | {f['classify_at_rate_p99_ms']:.2f} | "
+                    f"{f['p99_ratio_to_classify_at_rate']:.2f} | {f['frames']} | {f['recognised']} | {f['dropped']} | "
                     f"{f['node_cores']:.2f} | {f['longest_gap_seconds']:.3f} |")
     rows.append("")
     text = (f"`bench ros` on the main job's bundle (exported `--with-views`): {ros['width']}x{ros['height']} bgr8 "

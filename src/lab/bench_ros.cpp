@@ -219,35 +219,48 @@ void bench_ros(const RosBench& b) {
   std::printf("bundle %s; ile-ros on a master at %s, %dx%d bgr8 frames at %.0f Hz for %.0f s (after 2 s of "
               "warm-up); latency from a frame's stamp to its recognition's arrival here\n",
               b.bundle.string().c_str(), uri.c_str(), b.width, b.height, b.rate, b.seconds);
-  std::printf("| ~threads | p50 ms | p99 ms | Recognizer::classify p99 ms | p99 / classify p99 | frames | recognised | "
-              "dropped | node CPU (cores) | longest gap s |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+  std::printf("| ~threads | p50 ms | p99 ms | Recognizer::classify p99 ms | p99 / classify p99 | classify p99 at %.0f Hz "
+              "ms | p99 / it | frames | recognised | dropped | node CPU (cores) | longest gap s |\n"
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+              b.rate);
   nlohmann::json out = {{"bundle", b.bundle.string()}, {"width", b.width}, {"height", b.height}, {"rate", b.rate},
                         {"seconds", b.seconds}};
+  // Recognizer::classify's p99 in this process at the node's threads: calls one after another, and one a frame
+  // apart (between frames other work takes the caches, as it does in the node).
+  struct ClassifyP99 {
+    double back_to_back = 0, at_rate = 0;
+  };
   // A table row, printed, and its figures.
-  const auto row = [](const std::string& setting, const StreamFigures& f, double classify_p99) {
+  const auto row = [](const std::string& setting, const StreamFigures& f, const ClassifyP99& classify) {
     const std::size_t dropped = f.published - f.recognised;
-    const double ratio = classify_p99 > 0 ? f.p99 / classify_p99 : 0;
-    std::printf("| %s | %.2f | %.2f | %.2f | %.2f | %zu | %zu | %zu | %.2f | %.3f |\n", setting.c_str(), f.p50, f.p99,
-                classify_p99, ratio, f.published, f.recognised, dropped, f.node_cores, f.longest_gap);
+    const auto over = [&](double classify_p99) { return classify_p99 > 0 ? f.p99 / classify_p99 : 0; };
+    const double ratio = over(classify.back_to_back), ratio_at_rate = over(classify.at_rate);
+    std::printf("| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %zu | %zu | %zu | %.2f | %.3f |\n", setting.c_str(),
+                f.p50, f.p99, classify.back_to_back, ratio, classify.at_rate, ratio_at_rate, f.published, f.recognised,
+                dropped, f.node_cores, f.longest_gap);
     std::fflush(stdout);
     return nlohmann::json{{"p50_ms", f.p50},
                           {"p99_ms", f.p99},
-                          {"classify_p99_ms", classify_p99},
+                          {"classify_p99_ms", classify.back_to_back},
                           {"p99_ratio_to_classify", ratio},
+                          {"classify_at_rate_p99_ms", classify.at_rate},
+                          {"p99_ratio_to_classify_at_rate", ratio_at_rate},
                           {"frames", f.published},
                           {"recognised", f.recognised},
                           {"dropped", dropped},
                           {"node_cores", f.node_cores},
                           {"longest_gap_seconds", f.longest_gap}};
   };
-  std::map<std::string, double> classify_p99_of;
+  std::map<std::string, ClassifyP99> classify_p99_of;
   bool with_views = false;
   for (const std::string& threads : b.threads) {
     // Recognizer::classify alone in this process first, at the same threads, then the node.
-    double classify_p99 = 0;
+    ClassifyP99 classify_p99;
     {
       Recognizer recognizer = Recognizer::open(b.bundle, {threads == "auto" ? runtime::kAutoThreads : std::stoi(threads)});
-      classify_p99 = classify_latencies(recognizer, {frame}, b.repeats).p99;
+      classify_p99.back_to_back = classify_latencies(recognizer, {frame}, b.repeats).p99;
+      classify_p99.at_rate =
+          classify_latencies(recognizer, {frame}, b.repeats, std::chrono::duration<double>(1.0 / b.rate)).p99;
       with_views = recognizer.has_views();
     }
     const std::string name = "ile_bench";
@@ -291,8 +304,7 @@ void bench_ros(const RosBench& b) {
       throw std::runtime_error("bench ros: the retrain did not succeed (" + client.getState().toString() + ": " +
                                client.getState().getText() + ") within " + std::to_string(b.retrain_limit) + " s:\n" +
                                ile.log());
-    const double classify_p99 = classify_p99_of.count("auto") > 0 ? classify_p99_of["auto"] : 0;
-    out["retraining"] = row("auto, during a ~retrain", f, classify_p99);
+    out["retraining"] = row("auto, during a ~retrain", f, classify_p99_of.count("auto") > 0 ? classify_p99_of["auto"] : ClassifyP99{});
     out["retraining"]["retrain_seconds"] = f.seconds;
     out["retraining"]["retrain_message"] = client.getResult()->message;
   }
@@ -320,7 +332,7 @@ void add_ros_benchmark(CLI::App& bench) {
       ->capture_default_str();
   command->add_option("--width", b->width, "frame width")->check(CLI::Range(16, 8192))->capture_default_str();
   command->add_option("--height", b->height, "frame height")->check(CLI::Range(16, 8192))->capture_default_str();
-  command->add_option("--repeats", b->repeats, "Recognizer::classify calls for its p99")
+  command->add_option("--repeats", b->repeats, "Recognizer::classify calls for its p99s (back to back, then one a frame apart)")
       ->check(count_within(1, 1e9))
       ->capture_default_str();
   command->add_option("--retrain-epochs", b->retrain_epochs,

@@ -150,7 +150,8 @@ void run_competitor(const std::string& kind) {
   for (;;) counter = counter + 1;
 }
 
-Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats) {
+Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats,
+                             std::chrono::duration<double> period) {
   const auto warm = std::chrono::steady_clock::now();
   for (std::size_t i = 0; seconds_since(warm) < 1.5; ++i) recognizer.classify(images[i % images.size()]);
   std::vector<double> latencies;
@@ -159,6 +160,7 @@ Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>&
     const auto one = std::chrono::steady_clock::now();
     recognizer.classify(images[static_cast<std::size_t>(r) % images.size()]);
     latencies.push_back(seconds_since(one) * 1e3);
+    std::this_thread::sleep_until(one + std::chrono::duration_cast<std::chrono::steady_clock::duration>(period));
   }
   const double total = seconds_since(start);
   std::sort(latencies.begin(), latencies.end());

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core/mat.hpp>
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -83,11 +84,13 @@ class Competitors {
 
 // A Recognizer's per-call latency, ms: `repeats` timed classify calls, one image each, after 1.5 s of untimed ones
 // in which threads = auto has followed the load (it looks once a second), as a robot's recogniser that has been
-// running beside that load.
+// running beside that load. The calls follow one another, or start one `period` apart (a camera's rate: between
+// frames other work takes the caches, so each call starts colder).
 struct Latencies {
   double p50 = 0, p99 = 0, images_per_second = 0;
   int threads_at_end = 0;
 };
-Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats);
+Latencies classify_latencies(Recognizer& recognizer, const std::vector<cv::Mat>& images, int repeats,
+                             std::chrono::duration<double> period = {});
 
 }  // namespace ile::lab

@@ -95,8 +95,9 @@ TeachOutcome FrameRecognizer::teach(const std::string& label, const std::vector<
       outcome.message = "last_frames is " + std::to_string(last_frames) + ", but " + std::to_string(kept_.size()) +
                         " frame(s) are kept (at most " + std::to_string(options_.kept_frames) + ")";
     } else {
+      // Copies: the Recognizer keeps its views, and a frame's pixels may be a message's.
       for (auto frame = kept_.end() - static_cast<std::ptrdiff_t>(last_frames); frame != kept_.end(); ++frame)
-        images.push_back(frame->image);
+        images.push_back(frame->image.clone());
     }
   }
   try {

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -23,6 +24,7 @@ struct Frame {
   cv::Mat image;  // BGR or gray uint8
   std::int64_t stamp_ns = 0;
   std::string frame_id;
+  std::shared_ptr<const void> pixels;  // keeps the image's pixels alive when it refers to a message's
 };
 
 struct FrameRecognizerOptions {

@@ -104,12 +104,13 @@ class Node {
  private:
   void on_image(const sensor_msgs::ImageConstPtr& message) {
     std::string problem;
-    cv::Mat image = ile::ros::image_of(*message, problem);
-    if (image.empty()) {
+    const cv_bridge::CvImageConstPtr image = ile::ros::shared_image_of(message, problem);
+    if (!image) {
       ROS_WARN_THROTTLE(5, "ile: frame refused: %s", problem.c_str());
       return;
     }
-    recognizer_->receive({image, static_cast<std::int64_t>(message->header.stamp.toNSec()), message->header.frame_id});
+    recognizer_->receive({image->image, static_cast<std::int64_t>(message->header.stamp.toNSec()),
+                          message->header.frame_id, std::shared_ptr<const void>(image.get(), [image](const void*) {})});
   }
 
   bool on_teach(ile_msgs::Teach::Request& request, ile_msgs::Teach::Response& response) {

@@ -30,6 +30,9 @@ TEST(BenchRos, MeasuresTheNodesLatencyBesideTheRecognizersAndStopsWhatItStarted)
     EXPECT_GT(f["p50_ms"].get<double>(), 0) << threads;
     EXPECT_LE(f["p50_ms"].get<double>(), f["p99_ms"].get<double>()) << threads;
     EXPECT_GT(f["classify_p99_ms"].get<double>(), 0) << threads;
+    EXPECT_GT(f["classify_at_rate_p99_ms"].get<double>(), 0) << threads;
+    EXPECT_DOUBLE_EQ(f["p99_ratio_to_classify_at_rate"].get<double>(),
+                     f["p99_ms"].get<double>() / f["classify_at_rate_p99_ms"].get<double>()) << threads;
     EXPECT_GE(f["node_cores"].get<double>(), 0) << threads;  // clock ticks: may be 0 over 1.5 s
     EXPECT_LT(f["longest_gap_seconds"].get<double>(), 1.0) << threads;
   }
