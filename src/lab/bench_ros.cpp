@@ -304,7 +304,8 @@ void bench_ros(const RosBench& b) {
       throw std::runtime_error("bench ros: the retrain did not succeed (" + client.getState().toString() + ": " +
                                client.getState().getText() + ") within " + std::to_string(b.retrain_limit) + " s:\n" +
                                ile.log());
-    out["retraining"] = row("auto, during a ~retrain", f, classify_p99_of.count("auto") > 0 ? classify_p99_of["auto"] : ClassifyP99{});
+    out["retraining"] =
+        row("auto, during a ~retrain", f, classify_p99_of.count("auto") > 0 ? classify_p99_of["auto"] : ClassifyP99{});
     out["retraining"]["retrain_seconds"] = f.seconds;
     out["retraining"]["retrain_message"] = client.getResult()->message;
   }
@@ -332,7 +333,8 @@ void add_ros_benchmark(CLI::App& bench) {
       ->capture_default_str();
   command->add_option("--width", b->width, "frame width")->check(CLI::Range(16, 8192))->capture_default_str();
   command->add_option("--height", b->height, "frame height")->check(CLI::Range(16, 8192))->capture_default_str();
-  command->add_option("--repeats", b->repeats, "Recognizer::classify calls for its p99s (back to back, then one a frame apart)")
+  command->add_option("--repeats", b->repeats,
+                      "Recognizer::classify calls for its p99s (back to back, then one a frame apart)")
       ->check(count_within(1, 1e9))
       ->capture_default_str();
   command->add_option("--retrain-epochs", b->retrain_epochs,

@@ -275,9 +275,10 @@ void limit_auto_threads(int most) {
 std::string threads_summary(int threads) {
   const LoadFollower& follower = load_follower();
   std::string summary = std::to_string(threads) + " thread(s)";
-  if (follower.on)
-    summary += follower.most < machine_cores() ? " (auto: following the load, at most " + std::to_string(follower.most) + ")"
-                                               : " (auto: following the load)";
+  if (follower.on && follower.most < machine_cores())
+    summary += " (auto: following the load, at most " + std::to_string(follower.most) + ")";
+  else if (follower.on)
+    summary += " (auto: following the load)";
   return summary;
 }
 

@@ -81,8 +81,8 @@ std::string threads_summary(int threads);
 // With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
 // idle since the last call (at least 1, at most limit_auto_threads's), for the calling thread too (OpenMP's count
 // is each thread's). OpenMP threads that outnumber the free cores spin waiting for peers the scheduler parked
-// (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call it only between parallel regions (between
-// minibatches and chunks).
+// (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call it only between
+// parallel regions (between minibatches and chunks).
 void adapt_threads();
 // Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
 // less this process's own time (/proc/self/stat).
