@@ -54,7 +54,8 @@ struct ContentionBench {
   bool python = true;
   std::vector<std::string> loads = {"busy-thread", "two-busy-threads", "libtorch-job"};
   // Environment settings of the OpenMP runtime, each a subject (libgomp reads them when it starts).
-  std::vector<std::string> settings = {"GOMP_SPINCOUNT=0", "GOMP_SPINCOUNT=300000"};
+  std::vector<std::string> settings = {"GOMP_SPINCOUNT=0", "GOMP_SPINCOUNT=" + std::to_string(runtime::kSpinCount),
+                                       "GOMP_SPINCOUNT=300000"};
   BenchJsonOut out;
   // Internal modes: --worker measures one subject and prints its JSON; --competitor runs one competitor.
   bool worker = false;
@@ -120,7 +121,8 @@ std::vector<Subject> subjects(const ContentionBench& b) {
   // Each subject under its own OpenMP wait settings only: this process runs under ile's.
   const std::string clean = "env -u GOMP_SPINCOUNT -u OMP_WAIT_POLICY ";
   const std::string worker = self + " bench contention --worker" + shape.str();
-  const std::string ile_default = "ile, 2 threads (default: GOMP_SPINCOUNT=" + std::to_string(runtime::kSpinCount) + ")";
+  // This process runs under ile's own wait, as the default subject does.
+  const std::string ile_default = "ile, 2 threads (default: " + runtime::openmp_wait_summary() + ")";
   std::vector<Subject> list = {
       {ile_default, [=] { return clean + worker + " --threads 2"; }},
       {"ile, 2 threads, OMP_WAIT_POLICY=PASSIVE",
@@ -243,7 +245,9 @@ void add_contention_benchmark(CLI::App& bench) {
   command->add_option("--settings", b->settings,
                       "environment settings, each a subject of ile at 2 threads: GOMP_SPINCOUNT=N (libgomp's own "
                       "default is 300000 when OMP_WAIT_POLICY is unset, ile's " + std::to_string(runtime::kSpinCount) +
-                      "; 0 is the passive policy), OMP_PROC_BIND=true (threads pinned), ...")
+                      ", and a setting given holds under load too, where ile's default spins " +
+                      std::to_string(runtime::kShortSpinCount) +
+                      " times; 0 is the passive policy), OMP_PROC_BIND=true (threads pinned), ...")
       ->delimiter(',')
       ->check(CLI::Validator(
           [](const std::string& setting) {

@@ -13,11 +13,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <mutex>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -115,13 +117,24 @@ void restore_openmp_environment() {
   ::unsetenv("ILE_BOUNDED_OPENMP_SPINNING");
 }
 
-std::string openmp_wait_summary() {
-  if (spinning_bounded_by_ile) return "GOMP_SPINCOUNT=" + std::to_string(kSpinCount);
-  std::string summary;
+namespace {
+
+// The OpenMP wait settings the user gave in the environment ("" when none): ILE's own is out of it by now.
+std::string users_openmp_wait() {
+  std::string settings;
   for (const char* name : {"GOMP_SPINCOUNT", "OMP_WAIT_POLICY"})
     if (const char* value = std::getenv(name); value != nullptr)
-      summary += (summary.empty() ? "" : " ") + std::string(name) + "=" + value;
-  return summary.empty() ? "libgomp's defaults" : summary;
+      settings += (settings.empty() ? "" : " ") + std::string(name) + "=" + value;
+  return settings;
+}
+
+}  // namespace
+
+std::string openmp_wait_summary() {
+  const std::string users = users_openmp_wait();
+  if (!users.empty()) return users;
+  return (spinning_bounded_by_ile ? "GOMP_SPINCOUNT=" + std::to_string(kSpinCount) : std::string("libgomp's defaults")) +
+         ", " + std::to_string(kShortSpinCount) + " spins while other processes take the cores";
 }
 
 namespace {
@@ -172,10 +185,48 @@ int threads_beside(double others) {
   return std::max(1, machine_cores() - static_cast<int>(std::floor(others + 0.4)));
 }
 
+// A thread parked in an OpenMP team of its own, whose threads sleep in its pool until it ends: libgomp counts
+// them, so that its threads outnumber the cores and it waits by its short spin count (see
+// openmp_waits_briefly). Never destroyed: at exit the parked thread stays blocked, as the process ends.
+class ParkedOpenMPTeam {
+ public:
+  bool parked() const { return thread_.joinable(); }
+  void set(bool park) {
+    if (park == parked()) return;
+    if (park) {
+      release_ = false;
+      thread_ = std::thread([this] {
+#pragma omp parallel num_threads(machine_cores() + 1)
+        {
+          volatile int formed = omp_get_num_threads();  // a region with an effect: an empty one is compiled away
+          (void)formed;
+        }
+        std::unique_lock<std::mutex> lock(mutex_);
+        released_.wait(lock, [this] { return release_; });
+      });
+    } else {
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        release_ = true;
+      }
+      released_.notify_one();
+      thread_.join();  // its end frees its pool, which libgomp uncounts
+    }
+  }
+
+ private:
+  std::thread thread_;
+  std::mutex mutex_;
+  std::condition_variable released_;
+  bool release_ = false;
+};
+
 struct LoadFollower {
+  std::mutex mutex;  // threads of several Recognizers adapt; one looks at a time
   bool on = false;
   int most = std::numeric_limits<int>::max();  // limit_auto_threads's
   CpuTimes last;
+  ParkedOpenMPTeam& parked_team = *new ParkedOpenMPTeam;
 };
 
 LoadFollower& load_follower() {
@@ -210,11 +261,15 @@ double cores_used_by_others(std::chrono::milliseconds window) {
 int configure_threads(int threads) {
   if (threads < kAutoThreads) throw std::invalid_argument("threads must be auto, 0 (all cores) or positive");
   cv::setNumThreads(1);
-  load_follower().on = threads == kAutoThreads;
-  load_follower().most = std::numeric_limits<int>::max();
+  LoadFollower& follower = load_follower();
+  const std::lock_guard<std::mutex> lock(follower.mutex);
+  follower.on = threads == kAutoThreads;
+  follower.most = std::numeric_limits<int>::max();
+  follower.last = read_cpu_times();  // what adapt_threads measures from
+  follower.parked_team.set(false);   // spinning as usual until adapt_threads sees a load
   if (threads == kAutoThreads) {
     threads = threads_beside(cores_used_by_others(std::chrono::milliseconds(250)));
-    load_follower().last = read_cpu_times();
+    follower.last = read_cpu_times();
   } else if (threads == 0) {
     // `ile launch` (as torchrun) gives each rank its share of the cores in OMP_NUM_THREADS.
     const char* launched = std::getenv("OMP_NUM_THREADS");
@@ -223,7 +278,7 @@ int configure_threads(int threads) {
   }
   at::set_num_threads(threads);  // also sets OpenMP's count, which OpenBLAS follows
   const int others = threads_running_elsewhere();
-  if (!load_follower().on && threads > 1 && threads + others > machine_cores())
+  if (!follower.on && threads > 1 && threads + others > machine_cores())
     spdlog::warn("{} other thread(s) are running on this machine's {} cores: {} threads of ile wait for each other "
                  "whenever one is parked, which can make it many times slower; --run.threads auto (or --threads auto) "
                  "follows the load",
@@ -267,6 +322,7 @@ int fastest_threads(const std::function<void()>& work) {
 void limit_auto_threads(int most) {
   if (most < 1) throw std::invalid_argument("an auto thread limit must be at least 1");
   LoadFollower& follower = load_follower();
+  const std::lock_guard<std::mutex> lock(follower.mutex);
   if (!follower.on) return;
   follower.most = most;
   if (at::get_num_threads() > most) at::set_num_threads(most);
@@ -284,14 +340,24 @@ std::string threads_summary(int threads) {
 
 void adapt_threads() {
   LoadFollower& follower = load_follower();
-  if (!follower.on) return;
+  const std::unique_lock<std::mutex> lock(follower.mutex, std::try_to_lock);
+  if (!lock.owns_lock()) return;  // another thread is looking
   // Called between every chunk and minibatch: the clock first, /proc only once a second.
   if (std::chrono::steady_clock::now() - follower.last.at < std::chrono::seconds(1)) return;
   const CpuTimes now = read_cpu_times();
-  const int threads = std::min(follower.most, threads_beside(cores_used_between(follower.last, now)));
+  const double others = cores_used_between(follower.last, now);
+  const int free_cores = threads_beside(others);
   follower.last = now;
-  at::set_num_threads(threads);  // also when unchanged: another thread may have set it, and OpenMP's is per thread
+  if (follower.on)  // also when unchanged: another thread may have set it, and OpenMP's is per thread
+    at::set_num_threads(std::min(follower.most, free_cores));
+  const bool brief = users_openmp_wait().empty() && at::get_num_threads() > free_cores;
+  if (brief != follower.parked_team.parked())
+    spdlog::debug("other processes used {:.1f} cores: OpenMP's threads now wait by {} spins", others,
+                  brief ? kShortSpinCount : spinning_bounded_by_ile ? kSpinCount : kLibgompSpinCount);
+  follower.parked_team.set(brief);
 }
+
+bool openmp_waits_briefly() { return load_follower().parked_team.parked(); }
 
 void adopt_process_threads() { at::set_num_threads(at::get_num_threads()); }
 

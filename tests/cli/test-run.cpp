@@ -252,11 +252,13 @@ TEST(InfoCommand, ReportsThreadsAndTheLoadedBlas) {
 }
 
 // ile bounds OpenMP's spinning by itself (it starts itself again with GOMP_SPINCOUNT set, which libgomp reads as
-// it loads); a wait setting in the environment is the user's and is kept.
+// it loads) and spins less under load; a wait setting in the environment is the user's and is kept.
 TEST(InfoCommand, RunsUnderBoundedOpenMpSpinningUnlessTheUserSetsTheWait) {
   const Command bounded = run_ile("info");
   ASSERT_EQ(bounded.status, 0) << bounded.output;
-  EXPECT_NE(bounded.output.find("OpenMP wait GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount) + "\n"),
+  EXPECT_NE(bounded.output.find("OpenMP wait GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount) + ", " +
+                                std::to_string(ile::runtime::kShortSpinCount) +
+                                " spins while other processes take the cores\n"),
             std::string::npos)
       << bounded.output;
   const Command passive = run_ile("info", "OMP_WAIT_POLICY=PASSIVE");

@@ -140,12 +140,14 @@ TEST(BenchContention, MeasuresEverySubjectUnderEveryLoadWithTheThreadsItsPolicyG
       << command.output;
   const nlohmann::json figures = read_json(out);
   EXPECT_EQ(figures["bench"], "contention");
-  const std::string ile_default =
-      "ile, 2 threads (default: GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount) + ")";
+  const std::string bounded = "GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount);
+  const std::string ile_default = "ile, 2 threads (default: " + bounded + ", " +
+                                  std::to_string(ile::runtime::kShortSpinCount) +
+                                  " spins while other processes take the cores)";
   for (const char* load : {"alone", "busy-thread", "libtorch-job"})
     for (const std::string subject : {ile_default, std::string("ile, 2 threads, OMP_WAIT_POLICY=PASSIVE"),
                                       std::string("ile, threads auto"), std::string("ile, 2 threads, GOMP_SPINCOUNT=0"),
-                                      std::string("ile, 2 threads, GOMP_SPINCOUNT=300000")}) {
+                                      "ile, 2 threads, " + bounded, std::string("ile, 2 threads, GOMP_SPINCOUNT=300000")}) {
       const nlohmann::json& r = figures["loads"][load][subject];
       const nlohmann::json& alone = figures["loads"]["alone"][subject];
       EXPECT_GT(r["describe"].get<double>(), 0) << load << ", " << subject;
@@ -155,9 +157,10 @@ TEST(BenchContention, MeasuresEverySubjectUnderEveryLoadWithTheThreadsItsPolicyG
       if (subject != "ile, threads auto") EXPECT_EQ(r["threads_at_start"], 2) << load << ", " << subject;
     }
   // Each subject ran under the OpenMP wait it is named after: ile bounds the spinning by itself (it starts itself
-  // again with GOMP_SPINCOUNT set), a setting given to it wins.
+  // again with GOMP_SPINCOUNT set) and spins less under load, a setting given to it wins (also under load).
   const nlohmann::json& alone = figures["loads"]["alone"];
-  EXPECT_EQ(alone[ile_default]["openmp_wait"], "GOMP_SPINCOUNT=" + std::to_string(ile::runtime::kSpinCount));
+  EXPECT_EQ("ile, 2 threads (default: " + alone[ile_default]["openmp_wait"].get<std::string>() + ")", ile_default);
+  EXPECT_EQ(alone["ile, 2 threads, " + bounded]["openmp_wait"], bounded);
   EXPECT_EQ(alone["ile, 2 threads, OMP_WAIT_POLICY=PASSIVE"]["openmp_wait"], "OMP_WAIT_POLICY=PASSIVE");
   EXPECT_EQ(alone["ile, 2 threads, GOMP_SPINCOUNT=0"]["openmp_wait"], "GOMP_SPINCOUNT=0");
   const nlohmann::json& loads = figures["loads"];

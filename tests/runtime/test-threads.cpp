@@ -1,5 +1,6 @@
-// The thread policy every caller gets: a fixed count is kept whatever the load; `auto` takes the cores other
-// processes leave idle and follows them as they change. Run alone: the test makes the load it measures.
+// The thread policy every caller gets: a fixed count is kept whatever the load (OpenMP's threads then wait by
+// short spins); `auto` takes the cores other processes leave idle and follows them as they change. Run alone: the
+// test makes the load it measures.
 #include "ile/runtime/threads.h"
 
 #include <ATen/Parallel.h>
@@ -11,6 +12,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
+#include <iterator>
 #include <functional>
 #include <string>
 #include <stdexcept>
@@ -25,6 +28,9 @@ using ile::runtime::limit_auto_threads;
 using ile::runtime::threads_summary;
 using ile::runtime::kAutoThreads;
 using ile::runtime::threads_follow_load;
+using ile::runtime::openmp_wait_summary;
+using ile::runtime::openmp_waits_briefly;
+namespace fs = std::filesystem;
 
 // A process that keeps one core busy until it is destroyed.
 class BusyProcess {
@@ -53,6 +59,59 @@ TEST(Threads, AFixedCountIsKeptWhateverTheLoad) {
   std::this_thread::sleep_for(std::chrono::milliseconds(1100));
   adapt_threads();
   EXPECT_EQ(at::get_num_threads(), 3);
+}
+
+// The threads of this process (/proc/self/task).
+int threads_of_this_process() {
+  return static_cast<int>(std::distance(fs::directory_iterator("/proc/self/task"), fs::directory_iterator()));
+}
+// The same once it is `expected`, or after 2 s: an ended team's threads exit a little after it.
+int threads_of_this_process_once(int expected) {
+  int count = threads_of_this_process();
+  for (int look = 0; look < 40 && count != expected; ++look) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    count = threads_of_this_process();
+  }
+  return count;
+}
+
+// A fixed count beside a load keeps its threads, and libgomp waits by its short spin count meanwhile (libgomp
+// does so while its threads outnumber the cores, which a parked team of kCores + 1 makes them do): a parked
+// thread and kCores others are there while the load is, gone after it. A wait the user set is left alone.
+TEST(Threads, AFixedCountBesideALoadWaitsBrieflyUntilTheCoresAreFree) {
+  if (kCores < 2) GTEST_SKIP() << "one core: a fixed count of 1 has no peer to wait for";
+  EXPECT_EQ(configure_threads(kCores), kCores);
+  at::parallel_for(0, 64, 1, [](int64_t, int64_t) {});  // OpenMP's own team of kCores formed first
+  EXPECT_FALSE(openmp_waits_briefly());
+  const int alone = threads_of_this_process();
+  {
+    const BusyProcess busy;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+    adapt_threads();
+    EXPECT_TRUE(openmp_waits_briefly());
+    EXPECT_EQ(at::get_num_threads(), kCores);
+    EXPECT_EQ(threads_of_this_process_once(alone + kCores + 1), alone + kCores + 1);
+    EXPECT_NE(openmp_wait_summary().find(std::to_string(ile::runtime::kShortSpinCount) +
+                                         " spins while other processes take the cores"),
+              std::string::npos)
+        << openmp_wait_summary();
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  adapt_threads();
+  EXPECT_FALSE(openmp_waits_briefly());
+  EXPECT_EQ(threads_of_this_process_once(alone), alone);
+  EXPECT_EQ(at::get_num_threads(), kCores);
+
+  // The user's wait setting (libgomp read it as it loaded; ILE reads it from the environment too).
+  setenv("OMP_WAIT_POLICY", "ACTIVE", 1);
+  {
+    const BusyProcess busy;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+    adapt_threads();
+    EXPECT_FALSE(openmp_waits_briefly());
+    EXPECT_EQ(openmp_wait_summary(), "OMP_WAIT_POLICY=ACTIVE");
+  }
+  unsetenv("OMP_WAIT_POLICY");
 }
 
 TEST(Threads, AutoTakesTheCoresOthersLeaveAndFollowsThemAsTheyChange) {

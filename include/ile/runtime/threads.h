@@ -37,8 +37,19 @@ bool flush_denormals();
 inline constexpr long kSpinCount = 2000;
 void bound_openmp_spinning(char** argv, char** envp);
 void restore_openmp_environment();
-// The OpenMP wait settings this process runs under ("GOMP_SPINCOUNT=2000", "OMP_WAIT_POLICY=PASSIVE") or
-// "libgomp's defaults".
+// Spinning still costs beside other processes (phase 2 beside one busy thread at 0.32x its solo speed here), and
+// spinning less costs alone (100 spins: 18-28 % slower). So the spin follows the load: while other processes
+// take cores that this process's threads need (adapt_threads sees it), libgomp waits by the short count its
+// manual gives for "more OpenMP threads than available CPUs" (kShortSpinCount, unless the user set the wait): a
+// thread of ILE's parks in an OpenMP team of its own, which sleeps, for libgomp to count. Waiting alone changes,
+// no thread count: results stay those of the fixed count.
+inline constexpr long kShortSpinCount = 100;
+inline constexpr long kLibgompSpinCount = 300000;  // libgomp's default with OMP_WAIT_POLICY unset
+// Whether libgomp waits by kShortSpinCount now.
+bool openmp_waits_briefly();
+// The OpenMP wait settings this process runs under: the user's ("OMP_WAIT_POLICY=PASSIVE"), else ILE's or
+// libgomp's spin count and the short one under load ("GOMP_SPINCOUNT=2000, 100 spins while other processes take
+// the cores").
 std::string openmp_wait_summary();
 
 // The thread count that means `auto`.
@@ -78,11 +89,12 @@ void limit_auto_threads(int most);
 // "N thread(s)", with " (auto: following the load)" when they do, and ", at most M" under limit_auto_threads:
 // what a command logs of its threads.
 std::string threads_summary(int threads);
-// With threads = auto, at most once a second: sets LibTorch's threads to the cores that other processes left
-// idle since the last call (at least 1, at most limit_auto_threads's), for the calling thread too (OpenMP's count
-// is each thread's). OpenMP threads that outnumber the free cores spin waiting for peers the scheduler parked
-// (about 30x slower here); one fewer thread only loses that core. Otherwise nothing. Call it only between
-// parallel regions (between minibatches and chunks).
+// At most once a second, from the cores that other processes used since the last call: with threads = auto, sets
+// LibTorch's threads to the cores they left idle (at least 1, at most limit_auto_threads's), for the calling
+// thread too (OpenMP's count is each thread's): OpenMP threads that outnumber the free cores spin waiting for
+// peers the scheduler parked (about 30x slower here); one fewer thread only loses that core. With a fixed count
+// that outnumbers them, OpenMP's threads wait by kShortSpinCount until the cores are free again. Call it only
+// between parallel regions (between minibatches and chunks).
 void adapt_threads();
 // Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
 // less this process's own time (/proc/self/stat).
