@@ -297,6 +297,25 @@ BundleViews read_bundle_views(const fs::path& file) {
   return views;
 }
 
+namespace {
+
+// What an interrupted teach, save or write leaves in a bundle folder, other than the names `in_use`: files of
+// another generation, temporaries of atomic writes.
+std::vector<std::string> leftovers(const fs::path& folder, const std::vector<std::string>& in_use) {
+  static const std::regex kLeftover(
+      R"((memory|views|encoder)-[0-9]+\.h5|labels-[0-9]+\.json|(manifest\.json|(memory|views|encoder)(-[0-9]+)?\.h5|labels(-[0-9]+)?\.json|vocabulary\.yml)\.tmp\.[0-9]+)");
+  std::vector<std::string> found;
+  for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
+    const std::string name = entry.path().filename().string();
+    if (entry.is_regular_file() && std::regex_match(name, kLeftover) &&
+        std::find(in_use.begin(), in_use.end(), name) == in_use.end())
+      found.push_back(name);
+  }
+  return found;
+}
+
+}  // namespace
+
 void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const BundleUpdate& update) {
   // On a copy: a write that fails leaves `manifest` naming the files on disk, so that the next save starts over.
   nlohmann::json next = manifest;
@@ -305,11 +324,15 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
   write_state_files(bundle, generation, update, arch, next["files"]);
   next["generation"] = generation;
   write_file_atomically(bundle / "manifest.json", next.dump(2) + "\n");
-  std::set<std::string> in_use;
-  for (const auto& entry : next["files"]) in_use.insert(entry["name"].get<std::string>());
-  std::error_code ignored;  // leftovers of an interrupted save are harmless: the manifest names the files in use
+  // The files replaced, and what an interrupted save left (an encoder-N.h5 is as large as the network): a
+  // removal that fails is harmless, since the manifest names the files in use.
+  std::vector<std::string> in_use{"manifest.json"};
+  for (const auto& entry : next["files"]) in_use.push_back(entry["name"].get<std::string>());
+  std::error_code ignored;
   for (const auto& entry : manifest["files"])
-    if (in_use.count(entry["name"].get<std::string>()) == 0) fs::remove(bundle / entry["name"].get<std::string>(), ignored);
+    if (std::find(in_use.begin(), in_use.end(), entry["name"].get<std::string>()) == in_use.end())
+      fs::remove(bundle / entry["name"].get<std::string>(), ignored);
+  for (const std::string& name : leftovers(bundle, in_use)) fs::remove(bundle / name, ignored);
   manifest = std::move(next);
 }
 
@@ -320,15 +343,7 @@ std::vector<std::string> bundle_entries(const fs::path& folder) {
     verified_bundle_file(folder, manifest, role);
     entries.push_back(entry.at("name").get<std::string>());
   }
-  // What an interrupted teach or write leaves: files of another generation, temporaries of atomic writes.
-  static const std::regex kLeftover(
-      R"((memory|views|encoder)-[0-9]+\.h5|labels-[0-9]+\.json|(manifest\.json|(memory|views|encoder)(-[0-9]+)?\.h5|labels(-[0-9]+)?\.json|vocabulary\.yml)\.tmp\.[0-9]+)");
-  for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
-    const std::string name = entry.path().filename().string();
-    if (entry.is_regular_file() && std::regex_match(name, kLeftover) &&
-        std::find(entries.begin(), entries.end(), name) == entries.end())
-      entries.push_back(name);
-  }
+  for (const std::string& name : leftovers(folder, entries)) entries.push_back(name);
   return entries;
 }
 

@@ -126,8 +126,17 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
   cv::imwrite(image.string(), checker);
   std::string five;
   for (int i = 0; i < 5; ++i) five += " " + image.string();
+  // What interrupted saves left (an encoder's file is as large as the network) goes with the next save; a file of
+  // the user's stays.
+  std::ofstream(bundle / "encoder-9.h5") << "leftover";
+  std::ofstream(bundle / "memory-3.h5.tmp.99") << "leftover";
+  std::ofstream(bundle / "notes.txt") << "precious";
   const auto taught = run_ile("teach --bundle " + bundle.string() + " --label checkerboard" + five);
   ASSERT_EQ(taught.status, 0) << taught.output;
+  EXPECT_FALSE(fs::exists(bundle / "encoder-9.h5"));
+  EXPECT_FALSE(fs::exists(bundle / "memory-3.h5.tmp.99"));
+  EXPECT_EQ(read_text(bundle / "notes.txt"), "precious");
+  fs::remove(bundle / "notes.txt");
   const auto classified = run_ile("classify --bundle " + bundle.string() + " " + image.string());
   ASSERT_EQ(classified.status, 0) << classified.output;
   EXPECT_NE(classified.output.find("path,label,confidence,distance\r\n" + image.string() + ",checkerboard,1.000,"),

@@ -57,7 +57,8 @@ struct BundleUpdate {
 };
 // Writes the update's files under new names, then `manifest` (its other keys as given: model_version and
 // finetune.epochs_run go with a retrained encoder) naming them and their hashes (atomically: that rename is the
-// commit), then removes the files they replace. `manifest` is updated to what was written.
+// commit), then removes the files they replace and what interrupted saves left (bundle_entries's leftovers).
+// `manifest` is updated to what was written.
 void write_bundle_update(const std::filesystem::path& bundle, nlohmann::json& manifest, const BundleUpdate& update);
 
 // The names in `folder` that its bundle consists of: manifest.json and the files it lists, after checking the
