@@ -14,6 +14,7 @@
 #include <ile_msgs/Teach.h>
 #include <image_transport/image_transport.h>
 #include <ros/ros.h>
+#include <spdlog/spdlog.h>
 #include <std_srvs/Trigger.h>
 
 #include <chrono>
@@ -94,11 +95,11 @@ class Node {
              frames.autosave ? "on" : "off");
   }
 
+  // By spdlog, as the Recognizer logs: ROS_INFO printed nothing here, ROS having shut down by now.
   ~Node() {
     const ile::ros::FrameCounts counts = recognizer_->counts();
-    ROS_INFO("ile: %lu frames received, %lu recognised, %lu dropped for newer ones, %lu failed",
-             static_cast<unsigned long>(counts.received), static_cast<unsigned long>(counts.recognised),
-             static_cast<unsigned long>(counts.dropped), static_cast<unsigned long>(counts.failed));
+    spdlog::info("ile: {} frames received, {} recognised, {} dropped for newer ones, {} failed", counts.received,
+                 counts.recognised, counts.dropped, counts.failed);
   }
 
  private:

@@ -375,6 +375,7 @@ TEST(RosNode, RefusesBadInputAndKeepsRunning) {
   EXPECT_TRUE(ros::service::call(node.service("classify"), classify)) << node.log();
   EXPECT_EQ(node.stop(SIGINT), 0) << node.log();
   EXPECT_NE(node.log().find("frame refused"), std::string::npos) << node.log();
+  EXPECT_NE(node.log().find(" frames received, "), std::string::npos) << node.log();  // its summary as it ends
 }
 
 TEST(RosNode, AMissingOrDamagedBundleStopsTheNodeAtStartNamingTheFile) {
