@@ -54,6 +54,11 @@ class RosWorld : public ::testing::Environment {
   std::unique_ptr<ros::AsyncSpinner> spinner;  // made after ros::init, which makes the queue it spins
 
   void SetUp() override {
+    // First what may throw (no ILE_BINARY outside ctest): the master started below is stopped by TearDown only.
+    std::string failure;
+    bundle = ile::testing::make_raw_bundle(dir.path(), 20, failure);
+    ASSERT_EQ(failure, "");
+
     const int port = ile::dist::free_port();
     const std::string uri = "http://127.0.0.1:" + std::to_string(port);
     setenv("ROS_MASTER_URI", uri.c_str(), 1);
@@ -69,10 +74,6 @@ class RosWorld : public ::testing::Environment {
     ros::start();
     spinner = std::make_unique<ros::AsyncSpinner>(1);
     spinner->start();  // the subscribers' callbacks
-
-    std::string failure;
-    bundle = ile::testing::make_raw_bundle(dir.path(), 20, failure);
-    ASSERT_EQ(failure, "");
   }
 
   void TearDown() override {
