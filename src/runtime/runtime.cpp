@@ -198,7 +198,7 @@ class ParkedOpenMPTeam {
       thread_ = std::thread([this] {
 #pragma omp parallel num_threads(machine_cores() + 1)
         {
-          volatile int formed = omp_get_num_threads();  // a region with an effect: an empty one is compiled away
+          volatile int formed = omp_get_num_threads();  // an empty region formed no team libgomp counted here
           (void)formed;
         }
         std::unique_lock<std::mutex> lock(mutex_);
