@@ -43,13 +43,19 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& images) {
   return head_->forward(dropout(head_input(images), head_dropout()));
 }
 
+torch::Tensor dropout(const torch::Tensor& x, double p, at::Generator& generator) {
+  // What torch::dropout does on the CPU (ATen's _dropout_impl), with the generator given.
+  if (p == 0 || x.numel() == 0) return x;
+  return x * torch::empty_like(x).bernoulli_(1 - p, generator).div_(1 - p);
+}
+
 torch::Tensor EncoderImpl::dropout(const torch::Tensor& x, double p) {
-  if (!is_training() || p == 0 || slice_.size == 0 || slice_.size == x.size(0))
-    return torch::dropout(x, p, is_training());
+  if (!is_training() || p == 0) return x;
+  if (slice_.size == 0 || slice_.size == x.size(0)) return encoders::dropout(x, p, generator_);
   // What torch::dropout draws for the whole minibatch (a Bernoulli mask scaled by 1 / (1 - p)), this slice's rows.
   std::vector<int64_t> shape = x.sizes().vec();
   shape[0] = slice_.size;
-  const torch::Tensor noise = torch::empty(shape, x.options()).bernoulli_(1 - p).div_(1 - p);
+  const torch::Tensor noise = torch::empty(shape, x.options()).bernoulli_(1 - p, generator_).div_(1 - p);
   return x * noise.slice(0, slice_.begin, slice_.end);
 }
 
@@ -63,6 +69,12 @@ void EncoderImpl::set_num_classes(int64_t n) {
   new_head->train(is_training());
   {
     torch::NoGradGuard no_grad;
+    // Linear's constructor initialised the new head from the default generator, and every value is set below:
+    // another generator draws as many, so that its stream stays where the default's would be.
+    if (!(generator_ == at::detail::getDefaultCPUGenerator())) {
+      torch::empty_like(new_head->weight).uniform_(0, 1, generator_);
+      torch::empty_like(new_head->bias).uniform_(0, 1, generator_);
+    }
     const int64_t kept = std::min(old_head->weight.size(0), n);
     new_head->weight.narrow(0, 0, kept).copy_(old_head->weight.narrow(0, 0, kept));
     new_head->bias.narrow(0, 0, kept).copy_(old_head->bias.narrow(0, 0, kept));

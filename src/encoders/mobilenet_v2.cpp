@@ -151,8 +151,9 @@ std::function<torch::Tensor(const torch::Tensor&)> MobileNetV2Impl::optimized_em
 }
 
 void MobileNetV2Impl::init_head_rows(torch::Tensor weight, torch::Tensor bias) {
-  torch::nn::init::normal_(weight, 0, 0.01);
-  torch::nn::init::zeros_(bias);
+  torch::NoGradGuard no_grad;
+  weight.normal_(0, 0.01, generator());
+  bias.zero_();
 }
 
 }  // namespace ile::encoders

@@ -119,10 +119,15 @@ std::function<torch::Tensor(const torch::Tensor&)> ResNet50Impl::optimized_embed
 }
 
 void ResNet50Impl::init_head_rows(torch::Tensor weight, torch::Tensor bias) {
-  // torch's default Linear initialisation, as torchvision keeps it for fc.
-  torch::nn::init::kaiming_uniform_(weight, std::sqrt(5.0));
-  const double bound = 1.0 / std::sqrt(static_cast<double>(weight.size(1)));
-  torch::nn::init::uniform_(bias, -bound, bound);
+  // torch's default Linear initialisation (kaiming_uniform_ with a = sqrt(5), as torch::nn::init computes its
+  // bound), as torchvision keeps it for fc.
+  torch::NoGradGuard no_grad;
+  const double fan_in = static_cast<double>(weight.size(1));
+  const double gain = torch::nn::init::calculate_gain(torch::kLeakyReLU, std::sqrt(5.0));
+  const double weight_bound = std::sqrt(3.0) * (gain / std::sqrt(fan_in));
+  weight.uniform_(-weight_bound, weight_bound, generator());
+  const double bound = 1.0 / std::sqrt(fan_in);
+  bias.uniform_(-bound, bound, generator());
 }
 
 }  // namespace ile::encoders

@@ -67,8 +67,9 @@ torch::Tensor Vgg16Impl::embed(const torch::Tensor& images) {
 
 void Vgg16Impl::init_head_rows(torch::Tensor weight, torch::Tensor bias) {
   // torchvision initialises every Linear of VGG this way, fc6 and fc7 too.
-  torch::nn::init::normal_(weight, 0, 0.01);
-  torch::nn::init::zeros_(bias);
+  torch::NoGradGuard no_grad;
+  weight.normal_(0, 0.01, generator());
+  bias.zero_();
 }
 
 }  // namespace ile::encoders

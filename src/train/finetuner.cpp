@@ -176,7 +176,7 @@ void TwoPhaseFinetuner::train_head(const at::Tensor& inputs, const at::Tensor& t
     for (std::size_t b = 0; b < batches.size(); ++b) {
       const at::Tensor& batch = batches[b];
       clear_gradients(optimizer);
-      const at::Tensor input = torch::dropout(features.index_select(0, batch), encoder.head_dropout(), true);
+      const at::Tensor input = encoders::dropout(features.index_select(0, batch), encoder.head_dropout(), encoder.generator());
       const at::Tensor loss = torch::nn::functional::cross_entropy(head(input), targets.index_select(0, batch));
       loss.backward();
       require_finite_step(*head, loss, [&] { return position("phase 1 (head)", epoch, config_.head_epochs, b, batches.size()); });
@@ -205,7 +205,7 @@ void TwoPhaseFinetuner::train_all(const at::Tensor& inputs, const at::Tensor& ta
     for (std::size_t b = 0; b < minibatches.size(); ++b) {
       const at::Tensor& minibatch = minibatches[b];
       // Every rank draws the whole minibatch's flips, so that the random stream stays the same on all.
-      const at::Tensor flip = config_.augment ? torch::rand({minibatch.size(0)}) < 0.5 : at::Tensor();
+      const at::Tensor flip = config_.augment ? torch::rand({minibatch.size(0)}, encoder.generator()) < 0.5 : at::Tensor();
       const Slice slice = rank_slice(minibatch.size(0), world);
       const at::Tensor batch = minibatch.slice(0, slice.begin, slice.end);
       at::Tensor input = inputs.index_select(0, batch);

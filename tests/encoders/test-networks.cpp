@@ -230,6 +230,39 @@ TEST_P(ArchTest, BackpropagatesThroughBackboneAndHeadInTrainingMode) {
   EXPECT_GT(encoder->backbone_parameters().front().grad().abs().sum().item<double>(), 0);
 }
 
+// A retrain beside other work draws from a generator of its own: in the default's state, it makes what the default
+// would have (new head rows, dropout masks) and ends in the state the default would be in, whatever else draws
+// from the default meanwhile.
+TEST_P(ArchTest, AGeneratorOfItsOwnDrawsWhatTheDefaultWouldHave) {
+  const torch::Tensor batch = images(2, spec(GetParam()).image_side);
+  torch::manual_seed(1);
+  const Encoder with_default = make_encoder(GetParam(), options(10));
+  torch::manual_seed(1);
+  const Encoder with_own = make_encoder(GetParam(), options(10));
+
+  at::Generator default_generator = at::detail::getDefaultCPUGenerator();
+  torch::manual_seed(5);
+  const torch::Tensor start = default_generator.get_state();
+  with_default->set_num_classes(50);
+  with_default->train();
+  const torch::Tensor expected = with_default->forward(batch);
+  const torch::Tensor expected_end = default_generator.get_state();
+  EXPECT_FALSE(torch::equal(expected_end, start));
+
+  at::Generator own = at::detail::createCPUGenerator();
+  own.set_state(start);
+  with_own->set_generator(own);
+  torch::manual_seed(99);
+  with_own->set_num_classes(50);
+  with_own->train();
+  torch::rand({1000});  // another draw from the default
+  const torch::Tensor got = with_own->forward(batch);
+  EXPECT_TRUE(torch::equal(with_own->head()->weight, with_default->head()->weight));
+  EXPECT_TRUE(torch::equal(with_own->head()->bias, with_default->head()->bias));
+  EXPECT_TRUE(torch::equal(got, expected));
+  EXPECT_TRUE(torch::equal(own.get_state(), expected_end));
+}
+
 INSTANTIATE_TEST_SUITE_P(Encoders, ArchTest, ::testing::ValuesIn(encoder_archs()),
                          [](const ::testing::TestParamInfo<std::string>& info) { return info.param; });
 

@@ -1,4 +1,5 @@
 #pragma once
+#include <ATen/CPUGeneratorImpl.h>
 #include <torch/nn/module.h>
 #include <torch/nn/modules/linear.h>
 
@@ -48,11 +49,16 @@ class EncoderImpl : public torch::nn::Module {
     int64_t size = 0, begin = 0, end = 0;
   };
   void set_minibatch_slice(MinibatchSlice slice) { slice_ = slice; }
+  // The generator of its draws in training (dropout, new head rows, and the finetuner's flips): LibTorch's
+  // default CPU generator, whose state a run's checkpoints keep, unless set. A retrain beside other work sets one
+  // of its own, so that nothing else the process draws changes its numbers.
+  void set_generator(at::Generator generator) { generator_ = std::move(generator); }
+  at::Generator& generator() { return generator_; }
 
  protected:
   // Registers `head` under `name` inside `owner` (the module holding it in torchvision, e.g. `classifier`).
   void set_head(torch::nn::Module& owner, const std::string& name, torch::nn::Linear head);
-  // How torchvision initialises new head rows for this network.
+  // How torchvision initialises new head rows for this network, drawing from generator().
   virtual void init_head_rows(torch::Tensor weight, torch::Tensor bias) = 0;
   // Throws std::invalid_argument unless `images` is an N x 3 x H x W batch of the network's type: float32, or
   // float64 for a network converted to double (tests that take rounding out of a comparison).
@@ -68,7 +74,11 @@ class EncoderImpl : public torch::nn::Module {
   torch::nn::Module* head_owner_ = nullptr;
   std::string head_name_;
   MinibatchSlice slice_;
+  at::Generator generator_ = at::detail::getDefaultCPUGenerator();
 };
+
+// torch::dropout(x, p, true) drawing its mask from `generator`.
+torch::Tensor dropout(const torch::Tensor& x, double p, at::Generator& generator);
 
 using Encoder = std::shared_ptr<EncoderImpl>;
 
