@@ -18,16 +18,16 @@ at::Tensor to_input_batch(const std::vector<cv::Mat>& images, int side, bool cha
     const cv::Mat& image = images[i];
     if (image.empty() || image.depth() != CV_8U)
       throw std::invalid_argument("image " + std::to_string(i) + " is empty or not 8-bit");
+    if (image.channels() != 1 && image.channels() != 3 && image.channels() != 4)
+      throw std::invalid_argument("image " + std::to_string(i) + " has an unsupported channel count");
+    // Resized first: resizing works on each channel alone, so this equals converting first, and a camera's 640 x
+    // 480 frame is then converted at the input's size.
+    const cv::Mat resized = vision::resize_square(image, side);
     cv::Mat rgb;
-    switch (image.channels()) {
-      case 1: cv::cvtColor(image, rgb, cv::COLOR_GRAY2RGB); break;
-      case 3: cv::cvtColor(image, rgb, cv::COLOR_BGR2RGB); break;
-      case 4: cv::cvtColor(image, rgb, cv::COLOR_BGRA2RGB); break;
-      default: throw std::invalid_argument("image " + std::to_string(i) + " has an unsupported channel count");
-    }
-    const cv::Mat resized = vision::resize_square(rgb, side);
+    cv::cvtColor(resized, rgb, image.channels() == 1 ? cv::COLOR_GRAY2RGB
+                               : image.channels() == 3 ? cv::COLOR_BGR2RGB : cv::COLOR_BGRA2RGB);
     cv::Mat normalized(side, side, CV_32FC3, batch[static_cast<int64_t>(i)].data_ptr<float>());
-    resized.convertTo(normalized, CV_32FC3, 1.0 / 255.0);
+    rgb.convertTo(normalized, CV_32FC3, 1.0 / 255.0);
     cv::subtract(normalized, cv::Scalar(kImageNetMean[0], kImageNetMean[1], kImageNetMean[2]), normalized);
     cv::divide(normalized, cv::Scalar(kImageNetStd[0], kImageNetStd[1], kImageNetStd[2]), normalized);
   }

@@ -1,7 +1,9 @@
 #include "ile/encoders/preprocess.h"
+#include "ile/vision/image.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <torch/torch.h>
 
 using ile::encoders::kImageNetMean;
@@ -33,6 +35,24 @@ TEST(Preprocess, ChannelsLastIsOnlyALayout) {
   EXPECT_TRUE(last.is_contiguous(at::MemoryFormat::ChannelsLast));
   EXPECT_TRUE(first.is_contiguous());
   EXPECT_TRUE(torch::equal(last, first));
+}
+
+// It resizes before it converts colour (a camera frame is converted at the input's size): the same input as
+// converting first, to the bit, for every channel count and for shrinking by whole and by fractional factors,
+// growing, and both at once.
+TEST(Preprocess, ResizingBeforeConvertingEqualsConvertingFirst) {
+  for (const int type : {CV_8UC1, CV_8UC3, CV_8UC4})
+    for (const auto& [size, side] : {std::pair{cv::Size(640, 480), 32}, {cv::Size(70, 100), 64},
+                                     {cv::Size(24, 20), 32}, {cv::Size(20, 300), 64}}) {
+      cv::Mat image(size, type);
+      cv::randu(image, 0, 255);
+      const int to_rgb = type == CV_8UC1 ? cv::COLOR_GRAY2RGB : type == CV_8UC3 ? cv::COLOR_BGR2RGB : cv::COLOR_BGRA2RGB;
+      cv::Mat rgb, converted_first;
+      cv::cvtColor(image, rgb, to_rgb);
+      cv::cvtColor(ile::vision::resize_square(rgb, side), converted_first, cv::COLOR_RGB2BGR);
+      EXPECT_TRUE(torch::equal(to_input_batch({image}, side), to_input_batch({converted_first}, side)))
+          << image.channels() << " channel(s), " << size << " to " << side;
+    }
 }
 
 TEST(Preprocess, RejectsBadInput) {
