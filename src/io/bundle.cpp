@@ -94,21 +94,26 @@ nlohmann::json file_entry(const fs::path& folder, const std::string& name) {
   return {{"name", name}, {"bytes", fs::file_size(file)}, {"sha256", data::sha256_of_file(file)}};
 }
 
-// Writes `folder`/`role`<suffix>.h5, the sealed HDF5 file of `role` ("memory", "views", "encoder") that `fill`
-// fills, and enters it in `files`.
+// The role of the views a save added, "views-<generation>", named as its file is.
+bool is_added_views_role(const std::string& role) {
+  static const std::regex kAddedViews("views-[0-9]{1,9}");  // a generation fits an int32
+  return std::regex_match(role, kAddedViews);
+}
+
+// Writes `folder`/`name`.h5, the sealed HDF5 file of a `kind` ("memory", "views", "encoder") that `fill` fills, and
+// enters it in `files` as `role`.
 template <typename Fill>
-void write_role_file(const fs::path& folder, const std::string& role, const std::string& suffix, nlohmann::json& files,
-                     Fill&& fill) {
-  const std::string name = role + suffix + ".h5";
-  const std::string image = hdf5::translate_errors(folder / name, "cannot write the bundle " + role, [&] {
+void write_role_file(const fs::path& folder, const std::string& kind, const std::string& name, const std::string& role,
+                     nlohmann::json& files, Fill&& fill) {
+  const std::string image = hdf5::translate_errors(folder / (name + ".h5"), "cannot write the bundle " + kind, [&] {
     hdf5::Writer out;
-    out.attribute("/", "format", std::string(kBundleFormat) + "-" + role);
+    out.attribute("/", "format", std::string(kBundleFormat) + "-" + kind);
     out.attribute("/", "version", std::int64_t{kBundleVersion});
     fill(out);
     return out.bytes();
   });
-  write_file_atomically(folder / name, image);
-  files[role] = file_entry(folder, name);
+  write_file_atomically(folder / (name + ".h5"), image);
+  files[role] = file_entry(folder, name + ".h5");
 }
 
 // The files of save generation `generation` (0 = as exported): memory and labels always, views and the encoder
@@ -116,20 +121,27 @@ void write_role_file(const fs::path& folder, const std::string& role, const std:
 void write_state_files(const fs::path& folder, std::int64_t generation, const BundleUpdate& update,
                        const std::string& arch, nlohmann::json& files) {
   const std::string suffix = generation == 0 ? "" : "-" + std::to_string(generation);
-  write_role_file(folder, "memory", suffix, files, [&](hdf5::Writer& out) {
+  write_role_file(folder, "memory", "memory" + suffix, "memory", files, [&](hdf5::Writer& out) {
     hdf5::write_memory_state(out, "/memory", update.memory);
     out.text("/labels.json", nlohmann::json(update.labels).dump());
   });
   const std::string labels_name = "labels" + suffix + ".json";
   write_file_atomically(folder / labels_name, nlohmann::json({{"labels", update.labels}}).dump(2) + "\n");
   files["labels"] = file_entry(folder, labels_name);
-  if (update.views != nullptr)
-    write_role_file(folder, "views", suffix, files, [&](hdf5::Writer& out) {
+  if (update.views != nullptr) {
+    for (const std::string& role : views_roles({{"files", files}}))
+      if (role != "views") files.erase(role);
+    write_role_file(folder, "views", "views" + suffix, "views", files, [&](hdf5::Writer& out) {
       hdf5::write_views(out, "/views", update.views->views, update.views->next_id);
       hdf5::write_torch_generator(out, "/torch_generator", update.views->torch_generator);
     });
+  }
+  if (update.added_views != nullptr)
+    write_role_file(folder, "views", "views" + suffix, "views" + suffix, files, [&](hdf5::Writer& out) {
+      hdf5::write_views(out, "/views", update.added_views->views, update.added_views->next_id);
+    });
   if (update.encoder != nullptr)
-    write_role_file(folder, "encoder", suffix, files, [&](hdf5::Writer& out) {
+    write_role_file(folder, "encoder", "encoder" + suffix, "encoder", files, [&](hdf5::Writer& out) {
       hdf5::write_encoder_tensors(out, "/encoder", arch, *update.encoder);
     });
 }
@@ -200,26 +212,41 @@ void check_finetune_section(const nlohmann::json& manifest, const fs::path& file
   integer_in(f, file, "epochs_run", "finetune.epochs_run", 0, std::numeric_limits<std::int64_t>::max());
 }
 
-}  // namespace
-
-nlohmann::json read_bundle_manifest(const fs::path& bundle) {
+// `bundle`/manifest.json if it is a bundle manifest, of a version in [oldest, kBundleVersion], whose file entries
+// are sound (check_file_entry); throws std::runtime_error naming the file and the key otherwise.
+nlohmann::json read_manifest_files(const fs::path& bundle, int oldest) {
   const fs::path file = bundle / "manifest.json";
   if (!fs::exists(file))
     throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
   nlohmann::json manifest = read_json_file(file);
   if (!manifest.is_object() || !manifest.contains("format") || manifest["format"] != kBundleFormat)
     throw std::runtime_error(file.string() + ": not an ILE bundle manifest");
-  if (!manifest.contains("version") || manifest["version"] != kBundleVersion)
-    throw std::runtime_error(file.string() + ": bundle format version " + manifest.value("version", nlohmann::json()).dump() +
-                             "; this ile reads version " + std::to_string(kBundleVersion) +
-                             " (export it again with this ile)");
+  const nlohmann::json version = manifest.value("version", nlohmann::json());
+  if (!version.is_number_integer() || version.get<std::int64_t>() < oldest || version.get<std::int64_t>() > kBundleVersion)
+    throw std::runtime_error(file.string() + ": bundle format version " + version.dump() + "; this ile reads version " +
+                             std::to_string(kBundleVersion) + " (export it again with this ile)");
+  const nlohmann::json& files = field(manifest, file, "files", "files");
+  if (!files.is_object()) bad_manifest(file, "files", "must be an object");
+  for (const auto& [role, entry] : files.items()) {
+    check_file_entry(entry, file, "files." + role);
+    if (is_added_views_role(role) && !files.contains("views")) bad_manifest(file, "files." + role, "is given without files.views");
+  }
+  return manifest;
+}
+
+// The first version whose manifest records every file's size and SHA-256: a bundle since then may be replaced.
+constexpr int kFirstHashedBundleVersion = 2;
+
+}  // namespace
+
+nlohmann::json read_bundle_manifest(const fs::path& bundle) {
+  const fs::path file = bundle / "manifest.json";
+  nlohmann::json manifest = read_manifest_files(bundle, kBundleVersion);
   integer_in(manifest, file, "generation", "generation", 0, std::numeric_limits<std::int32_t>::max());
   if (manifest.contains("model_version"))  // bundles exported before it are version 0
     integer_in(manifest, file, "model_version", "model_version", 0, std::numeric_limits<std::uint32_t>::max());
 
-  const nlohmann::json& files = field(manifest, file, "files", "files");
-  if (!files.is_object()) bad_manifest(file, "files", "must be an object");
-  for (const auto& [role, entry] : files.items()) check_file_entry(entry, file, "files." + role);
+  const nlohmann::json& files = manifest.at("files");
   for (const char* role : {"memory", "labels"}) field(files, file, role, std::string("files.") + role);
 
   const nlohmann::json& m = field(manifest, file, "memory", "memory");
@@ -285,15 +312,37 @@ fs::path verified_bundle_file(const fs::path& bundle, const nlohmann::json& mani
   return file;
 }
 
-BundleViews read_bundle_views(const fs::path& file) {
-  const hdf5::Reader in(file);
-  if (!in.has_attribute("/", "format") || in.string_attribute("/", "format") != std::string(kBundleFormat) + "-views")
-    throw std::runtime_error(file.string() + ": not an ILE bundle views file");
-  if (in.int_attribute("/", "version") != kBundleVersion)
-    throw std::runtime_error(file.string() + ": bundle views of another format version");
+std::vector<std::string> views_roles(const nlohmann::json& manifest) {
+  std::vector<std::pair<std::int64_t, std::string>> added;
+  const nlohmann::json& files = manifest.at("files");
+  for (const auto& [role, entry] : files.items())
+    if (is_added_views_role(role)) added.emplace_back(std::stoll(role.substr(6)), role);
+  std::sort(added.begin(), added.end());
+  std::vector<std::string> roles;
+  if (files.contains("views")) roles.push_back("views");
+  for (const auto& generation_role : added) roles.push_back(generation_role.second);
+  return roles;
+}
+
+BundleViews read_bundle_views(const std::vector<fs::path>& files) {
   BundleViews views;
-  std::tie(views.next_id, views.views) = hdf5::read_views(in, "/views");
-  views.torch_generator = hdf5::read_torch_generator(in, "/torch_generator");
+  std::set<std::uint64_t> ids;
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const fs::path& file = files[i];
+    const hdf5::Reader in(file);
+    if (!in.has_attribute("/", "format") || in.string_attribute("/", "format") != std::string(kBundleFormat) + "-views")
+      throw std::runtime_error(file.string() + ": not an ILE bundle views file");
+    if (in.int_attribute("/", "version") != kBundleVersion)
+      throw std::runtime_error(file.string() + ": bundle views of another format version");
+    auto [next_id, read] = hdf5::read_views(in, "/views");
+    for (auto& view : read) {
+      if (!ids.insert(view.first).second)
+        throw std::runtime_error(file.string() + ": view " + std::to_string(view.first) + " is in an earlier views file too");
+      views.views.push_back(std::move(view));
+    }
+    views.next_id = std::max(views.next_id, next_id);
+    if (i == 0) views.torch_generator = hdf5::read_torch_generator(in, "/torch_generator");
+  }
   return views;
 }
 
@@ -337,7 +386,8 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
 }
 
 std::vector<std::string> bundle_entries(const fs::path& folder) {
-  const nlohmann::json manifest = read_bundle_manifest(folder);
+  // Of an older version too: a newer ile's export replaces it.
+  const nlohmann::json manifest = read_manifest_files(folder, kFirstHashedBundleVersion);
   std::vector<std::string> entries{"manifest.json"};
   for (const auto& [role, entry] : manifest.at("files").items()) {
     verified_bundle_file(folder, manifest, role);

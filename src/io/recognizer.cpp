@@ -10,6 +10,7 @@
 #include "ile/descriptors/encoder_descriptor.h"
 #include "ile/io/checkpoint.h"
 #include "ile/train/finetuner.h"
+#include "ile/vision/image.h"
 
 #include <algorithm>
 #include <atomic>
@@ -20,6 +21,7 @@
 #include <map>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <stdexcept>
 #include <thread>
 #include <unordered_map>
@@ -35,6 +37,8 @@ namespace fs = std::filesystem;
 
 // Thrown from a retrain's progress callback when its reporter cancels; caught by retrain.
 struct RetrainCancelled {};
+
+std::size_t pixel_bytes(const cv::Mat& image) { return image.total() * image.elemSize(); }
 
 }  // namespace
 
@@ -57,7 +61,10 @@ struct Recognizer::State {
   at::Tensor torch_generator;
   // Changes since the bundle's files were written, counted, so that a save taken while another change came in
   // leaves that one to the next save.
-  std::uint64_t encoder_changes = 0, encoder_saved = 0, views_changes = 0, views_saved = 0;
+  std::uint64_t encoder_changes = 0, encoder_saved = 0, generator_changes = 0, generator_saved = 0;
+  // The pixel bytes of each view in the bundle's views files, by id, those no cluster refers to any more too: a
+  // save writes only the views not among them, or all (the files replaced) once the others outweigh the live.
+  std::unordered_map<std::uint64_t, std::size_t> views_on_disk;
   std::atomic<bool> retraining{false};
   std::atomic<bool> cancel{false};  // set when the Recognizer goes: the retrain under way stops
   std::thread retraining_thread;
@@ -115,15 +122,22 @@ struct Recognizer::State {
   // Inserts the described views as clusters of label `id`, keeping the views' images when the bundle has views.
   void insert(const descriptors::Matrix& described, const std::vector<cv::Mat>& images, int id) {
     for (Eigen::Index row = 0; row < described.rows(); ++row) {
-      const std::uint64_t view_id = views ? views->add(images[static_cast<std::size_t>(row)], id) : next_view_id++;
+      const std::uint64_t view_id =
+          views ? views->add(as_encoded(images[static_cast<std::size_t>(row)]), id) : next_view_id++;
       for (const std::uint64_t dropped : memory->insert(described.row(row), id, view_id))
         if (views) views->erase(dropped);
     }
-    ++views_changes;
   }
-  io::BundleViews bundle_views() const {
+  // A view to keep for retraining, at the size the encoder resizes it to when that is smaller (a camera's 640 x
+  // 480 frame is 300 times a 32 px view): the encoder's preprocessing converts colour, then resizes, per channel,
+  // so it makes the same input of either.
+  cv::Mat as_encoded(const cv::Mat& image) const {
+    const int side = descriptor_config.encoder.input_size;
+    return image.total() > static_cast<std::size_t>(side) * side ? vision::resize_square(image, side) : image;
+  }
+  io::BundleViews bundle_views(const std::vector<std::uint64_t>& ids) const {
     io::BundleViews out;
-    for (const std::uint64_t id : views->ids()) out.views.emplace_back(id, views->at(id));
+    for (const std::uint64_t id : ids) out.views.emplace_back(id, views->at(id));
     out.next_id = views->next_id();
     out.torch_generator = torch_generator;
     return out;
@@ -218,12 +232,21 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
     }
   }
   if (files.count("views") > 0) {
-    io::BundleViews views = io::read_bundle_views(files.at("views"));
+    std::vector<fs::path> views_files;
+    for (const std::string& role : io::views_roles(manifest)) views_files.push_back(files.at(role));
+    io::BundleViews views = io::read_bundle_views(views_files);
     const std::string views_file = files.at("views").string();
+    std::set<std::uint64_t> referenced;
+    for (const memory::Cluster& cluster : state->memory->clusters()) referenced.insert(cluster.view_id);
+    std::vector<std::pair<std::uint64_t, learner::ViewStore::View>> live;
+    for (auto& view : views.views) {
+      state->views_on_disk[view.first] = pixel_bytes(view.second.image);
+      if (referenced.count(view.first) > 0) live.push_back(std::move(view));
+    }
     state->views.emplace();
     try {
-      state->views->restore(views.next_id, std::move(views.views));
-    } catch (const std::invalid_argument& e) {  // a repeated id
+      state->views->restore(views.next_id, std::move(live));
+    } catch (const std::invalid_argument& e) {  // an id above the counter
       throw std::runtime_error(views_file + ": " + e.what());
     }
     for (const memory::Cluster& cluster : state->memory->clusters()) {
@@ -301,31 +324,46 @@ void Recognizer::save() const {
   nlohmann::json manifest;
   memory::MemoryState memory;
   std::vector<std::string> labels;
-  io::BundleViews views;
+  io::BundleViews views;  // all, or those added
+  bool all_views = false;
   std::vector<std::pair<std::string, at::Tensor>> encoder;
-  std::uint64_t encoder_changes = 0, views_changes = 0;
-  bool write_views = false;
+  std::uint64_t encoder_changes = 0, generator_changes = 0;
   {
     const std::lock_guard<std::mutex> lock(s.mutex);
     manifest = s.manifest;
     memory = s.memory->state();
     labels = s.labels;
     encoder_changes = s.encoder_changes;
-    views_changes = s.views_changes;
-    write_views = s.views && views_changes != s.views_saved;
-    if (write_views) views = s.bundle_views();
+    generator_changes = s.generator_changes;
+    if (s.views) {
+      std::size_t on_disk = 0, live_on_disk = 0;
+      for (const auto& view : s.views_on_disk) on_disk += view.second;
+      std::vector<std::uint64_t> added;
+      const std::vector<std::uint64_t> ids = s.views->ids();
+      for (const std::uint64_t id : ids) {
+        const auto found = s.views_on_disk.find(id);
+        if (found == s.views_on_disk.end()) added.push_back(id);
+        else live_on_disk += found->second;
+      }
+      // The generator is kept with all the views (a retrain changes it, and retraining costs far more).
+      all_views = generator_changes != s.generator_saved || on_disk - live_on_disk > live_on_disk;
+      views = s.bundle_views(all_views ? ids : added);
+    }
     if (encoder_changes != s.encoder_saved)
       encoder = io::hdf5::encoder_tensors_of(dynamic_cast<descriptors::EncoderDescriptor&>(*s.descriptor));
   }
   io::BundleUpdate update{memory, labels};
-  if (write_views) update.views = &views;
+  if (all_views) update.views = &views;
+  else if (!views.views.empty()) update.added_views = &views;
   if (!encoder.empty()) update.encoder = &encoder;
   io::write_bundle_update(s.bundle, manifest, update);
   const std::lock_guard<std::mutex> lock(s.mutex);
   s.manifest["files"] = manifest["files"];
   s.manifest["generation"] = manifest["generation"];
   s.encoder_saved = encoder_changes;
-  s.views_saved = views_changes;
+  s.generator_saved = generator_changes;
+  if (all_views) s.views_on_disk.clear();
+  for (const auto& [id, view] : views.views) s.views_on_disk[id] = pixel_bytes(view.image);
 }
 
 std::future<RetrainOutcome> Recognizer::retrain(const RetrainOptions& options, RetrainReporter progress) {
@@ -406,7 +444,9 @@ RetrainOutcome Recognizer::State::retrain(RetrainStart& start_state, const Retra
     auto trained = descriptors::make_descriptor(descriptor_config);
     auto& encoder = dynamic_cast<descriptors::EncoderDescriptor&>(*trained);
     io::restore_encoder(encoder, start_state.tensors);
-    io::hdf5::set_torch_generator_state(start_state.generator);
+    at::Generator generator = at::detail::createCPUGenerator();
+    generator.set_state(start_state.generator);
+    encoder.encoder().set_generator(generator);
     train::TwoPhaseFinetuner finetuner(encoder, finetune);
     finetuner.set_epochs_run(start_state.epochs_run);
     finetuner.set_progress(
@@ -414,7 +454,7 @@ RetrainOutcome Recognizer::State::retrain(RetrainStart& start_state, const Retra
          [&](std::size_t d, std::size_t t) { report("head", features, head, d, t); },
          [&](std::size_t d, std::size_t t) { report("all layers", features + head, all, d, t); }});
     finetuner.update(views, start_state.labels);
-    const at::Tensor generator = io::hdf5::torch_generator_state();
+    const at::Tensor generator_state = generator.get_state();
     const descriptors::Matrix embedded =
         learner::describe_all(dist::alone(), encoder, views.size(), [&](std::size_t i) { return views[i]; },
                               [&](std::size_t d, std::size_t t) { report("re-embedding", total - reembed, reembed, d, t); });
@@ -440,9 +480,9 @@ RetrainOutcome Recognizer::State::retrain(RetrainStart& start_state, const Retra
     memory->set_centroids(std::move(centroids));
     descriptor = std::move(trained);
     manifest["finetune"]["epochs_run"] = finetuner.epochs_run();
-    torch_generator = generator;
+    torch_generator = generator_state;
     ++encoder_changes;
-    ++views_changes;  // the generator they keep
+    ++generator_changes;
     manifest["model_version"] = manifest.value("model_version", 0u) + 1;
     outcome.completed = true;
     outcome.model_version = manifest["model_version"];

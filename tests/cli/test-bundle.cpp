@@ -388,6 +388,18 @@ TEST_F(Bundle, ExportReplacesOnlyABundle) {
   ASSERT_EQ(forced.status, 0) << forced.output;
   EXPECT_TRUE(ile::io::is_bundle(out));
   EXPECT_FALSE(fs::exists(out / "holiday.jpg"));
+  // A bundle of an older version is ile's too: a newer ile's export replaces it (opening it is refused).
+  {
+    std::ifstream in(bundle / "manifest.json");
+    nlohmann::json manifest = nlohmann::json::parse(in);
+    manifest["version"] = ile::io::kBundleVersion - 1;
+    std::ofstream(bundle / "manifest.json") << manifest.dump();
+  }
+  EXPECT_TRUE(ile::io::is_bundle(bundle));
+  EXPECT_THROW(ile::Recognizer::open(bundle), std::runtime_error);
+  const auto upgraded = run_ile("export --checkpoint " + checkpoint.string() + " --out " + bundle.string());
+  ASSERT_EQ(upgraded.status, 0) << upgraded.output;
+  EXPECT_NO_THROW(ile::Recognizer::open(bundle));
   std::vector<fs::path> leftovers;
   for (const auto& entry : fs::directory_iterator(dir_.path()))
     if (entry.path().filename().string().find("tmp") != std::string::npos) leftovers.push_back(entry.path());

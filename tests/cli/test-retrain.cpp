@@ -13,7 +13,10 @@
 #include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <torch/torch.h>
 
+#include <algorithm>
 #include <atomic>
 #include <future>
 #include <fstream>
@@ -75,6 +78,22 @@ std::vector<ile::memory::Prediction> learner_after_finetune(const fs::path& chec
   const ile::learner::StepTimings step = learner.learn({});
   EXPECT_GT(step.update, 0) << "the learner did not finetune";
   return learner.predict(descriptor->describe(images));
+}
+
+// The views in a bundle's views files, and in the one of the views a save added (read after the first, which
+// holds the generator).
+ile::io::BundleViews views_in(const fs::path& bundle) {
+  const nlohmann::json manifest = manifest_of(bundle);
+  std::vector<fs::path> files;
+  for (const std::string& role : ile::io::views_roles(manifest))
+    files.push_back(bundle / manifest["files"][role]["name"].get<std::string>());
+  return ile::io::read_bundle_views(files);
+}
+std::size_t views_added_in(const fs::path& bundle, const std::string& role) {
+  const nlohmann::json files = manifest_of(bundle)["files"];
+  const fs::path first = bundle / files["views"]["name"].get<std::string>();
+  return ile::io::read_bundle_views({first, bundle / files[role]["name"].get<std::string>()}).views.size() -
+         ile::io::read_bundle_views({first}).views.size();
 }
 
 TEST_F(Retrain, TheRetrainedRecognizerPredictsLikeTheLearnerAfterTheSameFinetune) {
@@ -183,6 +202,119 @@ TEST_F(Retrain, ClassifyAndTeachGoOnDuringARetrainAndTheTaughtViewsAreReembedded
   EXPECT_EQ(reopened.classify(gray).label, "gray");
   EXPECT_EQ(reopened.model_version(), 1u);
   EXPECT_EQ(recognizer.retrain({0, 1, 1}).get().model_version, 2u);  // the next may start once one has ended
+}
+
+// Its draws come from a generator of its own: LibTorch's default generator seeded and drawn from all along in
+// another thread (as Recognizer::open or a learner would) leaves the retrained network as it was. With flips on
+// (augment), which draw, and a label taught first, whose new head row is drawn.
+TEST_F(Retrain, ARetrainDrawsFromAGeneratorOfItsOwn) {
+  at::set_num_threads(1);
+  const std::vector<cv::Mat> images = ile::testing::small_fashion_mnist_test_images();
+  const cv::Mat gray(32, 32, CV_8UC1, cv::Scalar(90));
+  const auto retrained = [&](const std::string& name, bool augment, bool draw_meanwhile) {
+    const fs::path folder = bundle(name);
+    nlohmann::json manifest = manifest_of(folder);
+    manifest["finetune"]["augment"] = augment;
+    std::ofstream(folder / "manifest.json") << manifest.dump(2) << "\n";
+    ile::Recognizer recognizer = ile::Recognizer::open(folder, {1});
+    recognizer.teach(std::vector<cv::Mat>(2, gray), "gray");
+    std::future<ile::RetrainOutcome> retraining = recognizer.retrain();
+    std::uint64_t draws = 0;
+    while (retraining.wait_for(std::chrono::milliseconds(draw_meanwhile ? 0 : 5)) != std::future_status::ready)
+      if (draw_meanwhile) {
+        torch::manual_seed(draws++);
+        torch::rand({256});
+      }
+    EXPECT_TRUE(retraining.get().completed);
+    if (draw_meanwhile) EXPECT_GT(draws, 0u);
+    std::vector<float> distances;
+    for (const ile::Recognition& r : recognizer.classify(images)) distances.push_back(r.distance);
+    return distances;
+  };
+  const std::vector<float> alone = retrained("generator-alone", true, false);
+  EXPECT_EQ(retrained("generator-beside-draws", true, true), alone);
+  EXPECT_NE(retrained("generator-no-flips", false, false), alone) << "the flips changed nothing: the test proves little";
+}
+
+// A taught camera frame is kept at the encoder's input size (32 px here), a smaller view as it came; the encoder
+// makes the same input of the frame and of what is kept.
+TEST_F(Retrain, TaughtFramesAreKeptAtTheEncodersInputSize) {
+  at::set_num_threads(1);
+  const fs::path folder = bundle("frames");
+  ile::Recognizer recognizer = ile::Recognizer::open(folder, {1});
+  cv::Mat frame(480, 640, CV_8UC3), small(20, 24, CV_8UC3);
+  cv::randu(frame, 0, 255);
+  cv::randu(small, 0, 255);
+  recognizer.teach(frame, "frame");
+  recognizer.teach(small, "small");
+  recognizer.save();
+  const ile::io::BundleViews saved = views_in(folder);
+  const std::vector<std::string> labels = recognizer.labels();
+  const auto kept = [&](const std::string& label) {
+    const int id = static_cast<int>(std::find(labels.begin(), labels.end(), label) - labels.begin());
+    for (const auto& [view_id, view] : saved.views)
+      if (view.label == id) return view.image;
+    ADD_FAILURE() << "no view of " << label << " in the bundle";
+    return cv::Mat();
+  };
+  const cv::Mat kept_frame = kept("frame"), kept_small = kept("small");
+  EXPECT_EQ(kept_frame.size(), cv::Size(32, 32));
+  EXPECT_EQ(kept_frame.channels(), 3);
+  EXPECT_EQ(kept_small.size(), small.size());
+  EXPECT_EQ(cv::norm(kept_small, small, cv::NORM_INF), 0);
+  const ile::Recognition of_frame = recognizer.classify(frame), of_kept = recognizer.classify(kept_frame);
+  EXPECT_EQ(of_frame.label, "frame");
+  EXPECT_EQ(of_kept.label, "frame");
+  EXPECT_FLOAT_EQ(of_kept.distance, of_frame.distance);
+}
+
+// A teach's save writes the views taught since the last save, in a file of their own, not all views again; once
+// the views no cluster refers to any more outweigh the rest, a save writes the live ones alone and removes the
+// other files. Each reopened bundle has the views of its clusters. (With cap 2 and the random policy, a teach
+// drops one of the label's 3 views at random: views on disk die often.)
+TEST_F(Retrain, ASaveWritesTheNewViewsAndAllOnceMostAreGone) {
+  const fs::path folder = bundle("incremental");
+  nlohmann::json manifest = manifest_of(folder);
+  manifest["memory"]["policy"] = "random";
+  std::ofstream(folder / "manifest.json") << manifest.dump(2) << "\n";
+  ile::Recognizer recognizer = ile::Recognizer::open(folder, {1});
+  const std::size_t exported = views_in(folder).views.size();
+  ASSERT_EQ(exported, recognizer.clusters());
+  bool rewrote = false;
+  std::size_t most_files = 1;
+  for (int taught = 1; taught <= 60 && !rewrote; ++taught) {
+    recognizer.teach(cv::Mat(32, 32, CV_8UC1, cv::Scalar(4 * taught)), "shade");
+    recognizer.save();
+    manifest = manifest_of(folder);
+    const std::vector<std::string> roles = ile::io::views_roles(manifest);
+    const std::string added = "views-" + std::to_string(manifest["generation"].get<int>());
+    rewrote = manifest["files"]["views"]["name"] != "views.h5";
+    if (rewrote) {  // every views file replaced by one of the live views
+      EXPECT_EQ(roles, std::vector<std::string>{"views"});
+      EXPECT_EQ(views_in(folder).views.size(), recognizer.clusters());
+      EXPECT_GT(taught, 2);
+    } else if (roles.size() > most_files) {  // the taught view stays: a file of that view alone
+      ASSERT_EQ(roles.size(), most_files + 1);
+      EXPECT_EQ(roles.back(), added);
+      EXPECT_EQ(views_added_in(folder, added), 1u) << "save " << taught;
+      most_files = roles.size();
+    } else {  // the taught view was dropped at once: no views file
+      EXPECT_EQ(roles.size(), most_files);
+    }
+    ile::Recognizer reopened = ile::Recognizer::open(folder, {1});
+    EXPECT_EQ(reopened.clusters(), recognizer.clusters());
+    const cv::Mat probe(32, 32, CV_8UC1, cv::Scalar(2 * taught));
+    const ile::Recognition expected = recognizer.classify(probe), got = reopened.classify(probe);
+    EXPECT_EQ(got.label, expected.label);
+    EXPECT_FLOAT_EQ(got.distance, expected.distance);
+  }
+  EXPECT_TRUE(rewrote) << "60 saves and the dead views never outweighed the live";
+  EXPECT_GT(most_files, 2u);
+  std::size_t files = 0;
+  for (const auto& entry : fs::directory_iterator(folder))
+    if (entry.path().filename().string().rfind("views", 0) == 0) ++files;
+  EXPECT_EQ(files, 1u);
+  EXPECT_TRUE(recognizer.retrain({1, 0, 1}).get().completed);  // retrains on what it keeps
 }
 
 TEST_F(Retrain, ACancelledRetrainKeepsTheModel) {

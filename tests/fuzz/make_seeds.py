@@ -110,7 +110,7 @@ def write_bundle_seeds():
         "self-named.json": json.dumps(self_named) + "\n",
         "old-version.json": json.dumps(old_version) + "\n",
         "static-with-encoder.json": json.dumps(static_with_encoder) + "\n",
-        "not-json.json": '{"format": "ile-bundle", "version": 4,\n',
+        "not-json.json": '{"format": "ile-bundle", "version": 5,\n',
     }
     for name, text in seeds.items():
         (folder / name).write_text(text)

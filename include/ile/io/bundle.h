@@ -20,7 +20,9 @@ namespace ile::io {
 inline constexpr const char* kBundleFormat = "ile-bundle";
 // 2: every file's size and SHA-256 in the manifest; the memory and labels files renamed at each teach.
 // 3: encoder.h5 (tensors) instead of a TorchScript encoder.pt. 4: its HDF5 files sealed (ile/data/hdf5.h).
-inline constexpr int kBundleVersion = 4;
+// 5: views files (views.h5, and views-<generation>.h5 of the views later saves added) and the manifest's finetune
+// section (retraining) and model_version: an older ile, which would drop the views at its first save, refuses it.
+inline constexpr int kBundleVersion = 5;
 
 // The descriptor and memory a run's effective config describes (what `ile run` built).
 descriptors::DescriptorConfig descriptor_config_from(const nlohmann::json& config);
@@ -44,14 +46,23 @@ struct BundleViews {
   std::uint64_t next_id = 0;
   at::Tensor torch_generator;
 };
-// Reads the views file of a bundle (verified_bundle_file(..., "views")); throws std::runtime_error naming it.
-BundleViews read_bundle_views(const std::filesystem::path& file);
+// The roles of a bundle's views files in the order they were written: "views" (as exported, or as a save last
+// wrote them all), then "views-<generation>" for the views each later save added (so that a teach's save writes
+// its new views, not all of them). Empty without views.
+std::vector<std::string> views_roles(const nlohmann::json& manifest);
+// Reads a bundle's views files (verified_bundle_file of views_roles, in that order): their views together, the
+// counter the last leaves and the generator of the first. Views that no cluster refers to any more may be among
+// them. Throws std::runtime_error naming the file.
+BundleViews read_bundle_views(const std::vector<std::filesystem::path>& files);
 
 // What ile::Recognizer writes back into its bundle.
 struct BundleUpdate {
   const memory::MemoryState& memory;
   const std::vector<std::string>& labels;
-  const BundleViews* views = nullptr;  // a bundle with views: the views now
+  // A bundle with views: all its views, which replace its views files, or only those added since they were
+  // written (their generator is not written), a views file beside them.
+  const BundleViews* views = nullptr;
+  const BundleViews* added_views = nullptr;
   // A retrained encoder's tensors (by name); null keeps the bundle's encoder.
   const std::vector<std::pair<std::string, at::Tensor>>* encoder = nullptr;
 };
@@ -62,7 +73,8 @@ struct BundleUpdate {
 void write_bundle_update(const std::filesystem::path& bundle, nlohmann::json& manifest, const BundleUpdate& update);
 
 // The names in `folder` that its bundle consists of: manifest.json and the files it lists, after checking the
-// manifest (read_bundle_manifest) and every file's size and SHA-256; throws std::runtime_error otherwise.
+// manifest's file entries (of this or an older version since 2, which records them all) and every file's size
+// and SHA-256; throws std::runtime_error otherwise.
 std::vector<std::string> bundle_entries(const std::filesystem::path& folder);
 // Whether bundle_entries succeeds: a valid bundle that `ile export` may replace.
 bool is_bundle(const std::filesystem::path& folder);

@@ -80,12 +80,14 @@ class Recognizer {
   Recognition classify(const cv::Mat& image);
   std::vector<Recognition> classify(const std::vector<cv::Mat>& images);
   // Inserts the view as a cluster of `label` (new labels are added) with the memory's policy; no retraining.
-  // Throws std::invalid_argument for a label that data::check_label refuses.
+  // Throws std::invalid_argument for a label that data::check_label refuses. A bundle with views keeps the view
+  // for retraining, shrunk to the encoder's input size when larger (the encoder sees the same either way).
   void teach(const cv::Mat& image, const std::string& label);
   // Every view as a cluster of `label`, in turn; all are described before any is inserted, so a view that cannot
   // be described leaves the memory (and the labels) as they were.
   void teach(const std::vector<cv::Mat>& images, const std::string& label);
-  // Writes the taught memory back into the bundle (and its views, when they changed, and after a retrain its
+  // Writes the taught memory back into the bundle (and the views taught since the last save, in a file of their
+  // own: all views once those of no cluster outweigh the rest, or after a retrain; and after a retrain its
   // encoder), atomically with the manifest's hashes of them. A save that fails leaves the bundle as it was and
   // the next save starts over.
   void save() const;
@@ -98,10 +100,9 @@ class Recognizer {
   // model_version increments; save() persists it. `progress` is called from that thread. The future yields the
   // outcome, or the exception that ended the retrain (std::runtime_error for a non-finite loss), the old model
   // staying. Checked at once, throwing here: a bundle without views (`ile export --with-views`) or with fewer than
-  // 2, or a retrain under way (std::logic_error); bad options (std::invalid_argument). It draws on and leaves
-  // changed LibTorch's default CPU generator (dropout, flips, a new label's head rows), set to the bundle's first:
-  // building another encoder in the process meanwhile (Recognizer::open of a CNN bundle seeds it) changes that
-  // retrain's numbers, though not its correctness.
+  // 2, or a retrain under way (std::logic_error); bad options (std::invalid_argument). Its random draws
+  // (dropout, flips, a new label's head rows) come from a generator of its own, in the state the bundle keeps
+  // (the run's, then the last retrain's): nothing else the process draws meanwhile changes its numbers.
   std::future<RetrainOutcome> retrain(const RetrainOptions& options = {}, RetrainReporter progress = {});
   // Whether the bundle holds views to retrain on.
   bool has_views() const;
