@@ -129,8 +129,8 @@ struct Recognizer::State {
     }
   }
   // A view to keep for retraining, at the size the encoder resizes it to when that is smaller (a camera's 640 x
-  // 480 frame is 300 times a 32 px view): the encoder's preprocessing converts colour, then resizes, per channel,
-  // so it makes the same input of either.
+  // 480 frame is 300 times a 32 px view): resizing it again changes nothing, so the encoder makes the same input
+  // of either.
   cv::Mat as_encoded(const cv::Mat& image) const {
     const int side = descriptor_config.encoder.input_size;
     return image.total() > static_cast<std::size_t>(side) * side ? vision::resize_square(image, side) : image;
