@@ -69,11 +69,11 @@ void EncoderImpl::set_num_classes(int64_t n) {
   new_head->train(is_training());
   {
     torch::NoGradGuard no_grad;
-    // Linear's constructor initialised the new head from the default generator, and every value is set below:
-    // another generator draws as many, so that its stream stays where the default's would be.
+    // Linear's constructor initialised the new head from the default generator (in the default dtype), and every
+    // value is set below: another generator draws as many, so that its stream stays where the default's would be.
     if (!(generator_ == at::detail::getDefaultCPUGenerator())) {
-      torch::empty_like(new_head->weight).uniform_(0, 1, generator_);
-      torch::empty_like(new_head->bias).uniform_(0, 1, generator_);
+      torch::empty(new_head->weight.sizes(), torch::get_default_dtype()).uniform_(0, 1, generator_);
+      torch::empty(new_head->bias.sizes(), torch::get_default_dtype()).uniform_(0, 1, generator_);
     }
     const int64_t kept = std::min(old_head->weight.size(0), n);
     new_head->weight.narrow(0, 0, kept).copy_(old_head->weight.narrow(0, 0, kept));

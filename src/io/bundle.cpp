@@ -96,7 +96,7 @@ nlohmann::json file_entry(const fs::path& folder, const std::string& name) {
 
 // The role of the views a save added, "views-<generation>", named as its file is.
 bool is_added_views_role(const std::string& role) {
-  static const std::regex kAddedViews("views-[0-9]{1,9}");  // a generation fits an int32
+  static const std::regex kAddedViews("views-[0-9]{1,10}");  // a generation fits an int32
   return std::regex_match(role, kAddedViews);
 }
 
@@ -363,12 +363,27 @@ std::vector<std::string> leftovers(const fs::path& folder, const std::vector<std
   return found;
 }
 
+// The next save's generation: above the manifest's and above that of every generation's file in `folder`, so that a
+// save never writes over a file that the manifest on disk may name (a save whose commit, the rename of
+// manifest.json, succeeded but which failed after it, syncing the folder, leaves `manifest` a generation behind).
+std::int64_t next_generation(const fs::path& folder, const nlohmann::json& manifest) {
+  static const std::regex kGenerationFile(R"((memory|views|encoder)-([0-9]{1,10})\.h5|labels-([0-9]{1,10})\.json)");
+  std::int64_t last = manifest.value("generation", std::int64_t{0});
+  for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
+    const std::string name = entry.path().filename().string();
+    std::smatch match;
+    if (entry.is_regular_file() && std::regex_match(name, match, kGenerationFile))
+      last = std::max<std::int64_t>(last, std::stoll(match[2].matched ? match[2].str() : match[3].str()));
+  }
+  return last + 1;
+}
+
 }  // namespace
 
 void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const BundleUpdate& update) {
   // On a copy: a write that fails leaves `manifest` naming the files on disk, so that the next save starts over.
   nlohmann::json next = manifest;
-  const std::int64_t generation = next.value("generation", std::int64_t{0}) + 1;
+  const std::int64_t generation = next_generation(bundle, manifest);
   const std::string arch = update.encoder != nullptr ? next["descriptor"]["encoder"]["arch"].get<std::string>() : "";
   write_state_files(bundle, generation, update, arch, next["files"]);
   next["generation"] = generation;

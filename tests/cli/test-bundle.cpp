@@ -142,9 +142,12 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
   EXPECT_NE(classified.output.find("path,label,confidence,distance\r\n" + image.string() + ",checkerboard,1.000,"),
             std::string::npos)
       << classified.output;
-  // teach wrote the memory under a new name with the manifest's hashes, and removed the exported one
+  // teach wrote the memory under a new name with the manifest's hashes, and removed the exported one. Its
+  // generation is above every one in the folder (the leftover encoder-9.h5's): a save never writes over a file
+  // that a manifest may name.
   EXPECT_FALSE(fs::exists(bundle / "memory.h5"));
-  EXPECT_TRUE(fs::exists(bundle / "memory-1.h5"));
+  EXPECT_TRUE(fs::exists(bundle / "memory-10.h5"));
+  EXPECT_EQ(ile::testing::read_json(bundle / "manifest.json")["generation"], 10);
   ile::Recognizer reopened = ile::Recognizer::open(bundle);
   EXPECT_EQ(reopened.labels().back(), "checkerboard");
   EXPECT_EQ(reopened.classify(checker).label, "checkerboard");

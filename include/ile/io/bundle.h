@@ -33,7 +33,7 @@ train::FinetuneConfig finetune_config_from(const nlohmann::json& config);
 // Reads `bundle`/manifest.json and checks every field a reader uses (format, version, types and ranges, that
 // file entries are plain names inside the folder); throws std::runtime_error naming the file and the key.
 nlohmann::json read_bundle_manifest(const std::filesystem::path& bundle);
-// The bundle's file of `role` ("memory", "labels", "encoder", "vocabulary"), after checking that its size and
+// The bundle's file of `role` ("memory", "labels", "encoder", "vocabulary", views_roles), after checking that its size and
 // SHA-256 are those the manifest records; throws naming the file otherwise.
 std::filesystem::path verified_bundle_file(const std::filesystem::path& bundle, const nlohmann::json& manifest,
                                            const std::string& role);
@@ -51,7 +51,7 @@ struct BundleViews {
 // its new views, not all of them). Empty without views.
 std::vector<std::string> views_roles(const nlohmann::json& manifest);
 // Reads a bundle's views files (verified_bundle_file of views_roles, in that order): their views together, the
-// counter the last leaves and the generator of the first. Views that no cluster refers to any more may be among
+// highest of their view id counters and the generator of the first. Views that no cluster refers to any more may be among
 // them. Throws std::runtime_error naming the file.
 BundleViews read_bundle_views(const std::vector<std::filesystem::path>& files);
 
@@ -66,9 +66,10 @@ struct BundleUpdate {
   // A retrained encoder's tensors (by name); null keeps the bundle's encoder.
   const std::vector<std::pair<std::string, at::Tensor>>* encoder = nullptr;
 };
-// Writes the update's files under new names, then `manifest` (its other keys as given: model_version and
-// finetune.epochs_run go with a retrained encoder) naming them and their hashes (atomically: that rename is the
-// commit), then removes the files they replace and what interrupted saves left (bundle_entries's leftovers).
+// Writes the update's files under new names (of a generation no file in the folder has), then `manifest` (its
+// other keys as given: model_version and finetune.epochs_run go with a retrained encoder) naming them and their
+// hashes (atomically: that rename is the commit), then removes the files they replace and what interrupted saves
+// left (bundle_entries's leftovers).
 // `manifest` is updated to what was written.
 void write_bundle_update(const std::filesystem::path& bundle, nlohmann::json& manifest, const BundleUpdate& update);
 

@@ -102,7 +102,8 @@ class Recognizer {
   // staying. Checked at once, throwing here: a bundle without views (`ile export --with-views`) or with fewer than
   // 2, or a retrain under way (std::logic_error); bad options (std::invalid_argument). Its random draws
   // (dropout, flips, a new label's head rows) come from a generator of its own, in the state the bundle keeps
-  // (the run's, then the last retrain's): nothing else the process draws meanwhile changes its numbers.
+  // (the run's, then the last retrain's): nothing else the process draws meanwhile changes its numbers. (Building
+  // its copy of the encoder still seeds LibTorch's default generator, as Recognizer::open does.)
   std::future<RetrainOutcome> retrain(const RetrainOptions& options = {}, RetrainReporter progress = {});
   // Whether the bundle holds views to retrain on.
   bool has_views() const;
