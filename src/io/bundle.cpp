@@ -12,6 +12,7 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <optional>
 #include <regex>
 #include <set>
 #include <tuple>
@@ -348,15 +349,24 @@ BundleViews read_bundle_views(const std::vector<fs::path>& files) {
 
 namespace {
 
+// The generation in the name of a generation's file (memory-N.h5, views-N.h5, encoder-N.h5, labels-N.json), as
+// written, or nothing for another name.
+std::optional<std::string> generation_in_name(const std::string& name) {
+  static const std::regex kGenerationFile(R"((?:memory|views|encoder)-([0-9]+)\.h5|labels-([0-9]+)\.json)");
+  std::smatch match;
+  if (!std::regex_match(name, match, kGenerationFile)) return std::nullopt;
+  return match[1].matched ? match[1].str() : match[2].str();
+}
+
 // What an interrupted teach, save or write leaves in a bundle folder, other than the names `in_use`: files of
 // another generation, temporaries of atomic writes.
 std::vector<std::string> leftovers(const fs::path& folder, const std::vector<std::string>& in_use) {
-  static const std::regex kLeftover(
-      R"((memory|views|encoder)-[0-9]+\.h5|labels-[0-9]+\.json|(manifest\.json|(memory|views|encoder)(-[0-9]+)?\.h5|labels(-[0-9]+)?\.json|vocabulary\.yml)\.tmp\.[0-9]+)");
+  static const std::regex kTemporary(
+      R"((manifest\.json|(memory|views|encoder)(-[0-9]+)?\.h5|labels(-[0-9]+)?\.json|vocabulary\.yml)\.tmp\.[0-9]+)");
   std::vector<std::string> found;
   for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
     const std::string name = entry.path().filename().string();
-    if (entry.is_regular_file() && std::regex_match(name, kLeftover) &&
+    if (entry.is_regular_file() && (generation_in_name(name) || std::regex_match(name, kTemporary)) &&
         std::find(in_use.begin(), in_use.end(), name) == in_use.end())
       found.push_back(name);
   }
@@ -366,14 +376,14 @@ std::vector<std::string> leftovers(const fs::path& folder, const std::vector<std
 // The next save's generation: above the manifest's and above that of every generation's file in `folder`, so that a
 // save never writes over a file that the manifest on disk may name (a save whose commit, the rename of
 // manifest.json, succeeded but which failed after it, syncing the folder, leaves `manifest` a generation behind).
+// A file of a generation beyond read_bundle_manifest's bound is named by no manifest, and is passed over.
 std::int64_t next_generation(const fs::path& folder, const nlohmann::json& manifest) {
-  static const std::regex kGenerationFile(R"((memory|views|encoder)-([0-9]{1,10})\.h5|labels-([0-9]{1,10})\.json)");
+  constexpr std::int64_t kLastGeneration = std::numeric_limits<std::int32_t>::max();
   std::int64_t last = manifest.value("generation", std::int64_t{0});
   for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
-    const std::string name = entry.path().filename().string();
-    std::smatch match;
-    if (entry.is_regular_file() && std::regex_match(name, match, kGenerationFile))
-      last = std::max<std::int64_t>(last, std::stoll(match[2].matched ? match[2].str() : match[3].str()));
+    const std::optional<std::string> digits = generation_in_name(entry.path().filename().string());
+    if (entry.is_regular_file() && digits && digits->size() <= 10 && std::stoll(*digits) < kLastGeneration)
+      last = std::max<std::int64_t>(last, std::stoll(*digits));
   }
   return last + 1;
 }

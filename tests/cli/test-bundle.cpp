@@ -130,11 +130,13 @@ TEST_F(Bundle, AStaticDescriptorBundleHasNoEncoderAndLearnsNewLabels) {
   // the user's stays.
   std::ofstream(bundle / "encoder-9.h5") << "leftover";
   std::ofstream(bundle / "memory-3.h5.tmp.99") << "leftover";
+  std::ofstream(bundle / "labels-3000000000.json") << "leftover";  // beyond a generation's bound: passed over
   std::ofstream(bundle / "notes.txt") << "precious";
   const auto taught = run_ile("teach --bundle " + bundle.string() + " --label checkerboard" + five);
   ASSERT_EQ(taught.status, 0) << taught.output;
   EXPECT_FALSE(fs::exists(bundle / "encoder-9.h5"));
   EXPECT_FALSE(fs::exists(bundle / "memory-3.h5.tmp.99"));
+  EXPECT_FALSE(fs::exists(bundle / "labels-3000000000.json"));
   EXPECT_EQ(read_text(bundle / "notes.txt"), "precious");
   fs::remove(bundle / "notes.txt");
   const auto classified = run_ile("classify --bundle " + bundle.string() + " " + image.string());
