@@ -357,7 +357,11 @@ void adapt_threads() {
   follower.parked_team.set(brief);
 }
 
-bool openmp_waits_briefly() { return load_follower().parked_team.parked(); }
+bool openmp_waits_briefly() {
+  LoadFollower& follower = load_follower();
+  const std::lock_guard<std::mutex> lock(follower.mutex);  // adapt_threads parks and releases under it
+  return follower.parked_team.parked();
+}
 
 void adopt_process_threads() { at::set_num_threads(at::get_num_threads()); }
 
