@@ -53,7 +53,7 @@ function(ile_add_stage name)
 endfunction()
 
 ile_add_stage(runtime
-  SOURCES src/runtime/runtime.cpp
+  SOURCES src/runtime/runtime.cpp src/runtime/cores.cpp
   DEPS ${TORCH_LIBRARIES} opencv_core spdlog::spdlog)
 ile_add_stage(data
   SOURCES src/data/error.cpp src/data/stream.cpp src/data/fashion_mnist.cpp src/data/csv.cpp src/data/manifest.cpp

@@ -1,4 +1,5 @@
 #include "ile/runtime/threads.h"
+#include "ile/runtime/cores.h"
 #include "ile/runtime/process.h"
 
 #include <spdlog/spdlog.h>
@@ -11,6 +12,7 @@
 #include <opencv2/core/utils/logger.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -26,6 +28,9 @@
 #include <thread>
 #include <vector>
 
+#include <dirent.h>
+#include <pthread.h>
+#include <sched.h>
 #include <unistd.h>
 
 namespace ile::runtime {
@@ -140,8 +145,9 @@ std::string openmp_wait_summary() {
 namespace {
 
 struct CpuTimes {
-  double all_busy = 0;  // ticks every core spent outside idle and iowait
-  double own = 0;       // ticks of this process (user + system, all threads)
+  double all_busy = 0;             // ticks every core spent outside idle and iowait
+  std::vector<double> core_busy;   // the same of each core, by its number
+  double own = 0;                  // ticks of this process (user + system, all threads)
   std::chrono::steady_clock::time_point at;
 };
 
@@ -163,10 +169,21 @@ CpuTimes read_cpu_times() {
   CpuTimes times;
   times.at = std::chrono::steady_clock::now();
   std::ifstream stat("/proc/stat");
-  std::string cpu;
-  double user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
-  stat >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
-  times.all_busy = user + nice + system + irq + softirq + steal;
+  // "cpu" (all cores), then "cpu0", "cpu1", ...; the other lines follow.
+  for (std::string line; std::getline(stat, line) && line.rfind("cpu", 0) == 0;) {
+    std::istringstream fields(line);
+    std::string cpu;
+    double user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
+    fields >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
+    const double busy = user + nice + system + irq + softirq + steal;
+    if (cpu == "cpu") {
+      times.all_busy = busy;
+    } else {
+      const auto core = static_cast<std::size_t>(std::atoi(cpu.c_str() + 3));
+      if (times.core_busy.size() <= core) times.core_busy.resize(core + 1, 0.0);
+      times.core_busy[core] = busy;
+    }
+  }
   times.own = process_ticks("/proc/self/stat");
   return times;
 }
@@ -176,6 +193,23 @@ double cores_used_between(const CpuTimes& before, const CpuTimes& after) {
   const double seconds = std::chrono::duration<double>(after.at - before.at).count();
   if (seconds <= 0) return 0;
   return std::max(0.0, (after.all_busy - before.all_busy) - (after.own - before.own)) / ticks_per_second / seconds;
+}
+
+// Cores' worth of each core that other processes used between the two looks: this process's own time is taken
+// as spread evenly over `own_cores` (where its threads may run), as /proc tells no thread's time by core.
+std::vector<double> cores_used_by_others_between(const CpuTimes& before, const CpuTimes& after,
+                                                 const std::vector<int>& own_cores) {
+  const double ticks_per_second = static_cast<double>(sysconf(_SC_CLK_TCK));
+  const double seconds = std::chrono::duration<double>(after.at - before.at).count();
+  std::vector<double> others(after.core_busy.size(), 0.0);
+  if (seconds <= 0 || before.core_busy.size() != after.core_busy.size()) return others;
+  const double own_share = own_cores.empty() ? 0 : (after.own - before.own) / static_cast<double>(own_cores.size());
+  for (std::size_t core = 0; core < others.size(); ++core) {
+    const bool own = std::find(own_cores.begin(), own_cores.end(), static_cast<int>(core)) != own_cores.end();
+    others[core] =
+        std::max(0.0, after.core_busy[core] - before.core_busy[core] - (own ? own_share : 0)) / ticks_per_second / seconds;
+  }
+  return others;
 }
 
 int machine_cores() { return static_cast<int>(std::max(1u, std::thread::hardware_concurrency())); }
@@ -221,12 +255,61 @@ class ParkedOpenMPTeam {
   bool release_ = false;
 };
 
+// Every thread of this process kept to some of the cores it may use (cores_to_keep), or let run on all of them
+// again. Threads started meanwhile inherit their starter's cores, so `keep` applies to all threads each time; a
+// child process (fork) gets every allowed core back, its load not being this process's.
+class CoreConfinement {
+ public:
+  // The cores the process may use: captured while it is not confined (configure_threads).
+  void capture_allowed() {
+    if (!kept_.empty()) return;
+    static const bool reset_in_children = pthread_atfork(nullptr, nullptr, [] {
+      if (confined_.load()) sched_setaffinity(0, sizeof(allowed_mask_), &allowed_mask_);
+    }) == 0;
+    (void)reset_in_children;
+    CPU_ZERO(&allowed_mask_);
+    allowed_.clear();
+    if (sched_getaffinity(0, sizeof(allowed_mask_), &allowed_mask_) != 0) return;
+    for (int core = 0; core < CPU_SETSIZE; ++core)
+      if (CPU_ISSET(core, &allowed_mask_)) allowed_.push_back(core);
+  }
+  const std::vector<int>& allowed() const { return allowed_; }
+  const std::vector<int>& kept() const { return kept_; }  // empty: not confined
+  // `cores` empty: back to every allowed core.
+  void keep(const std::vector<int>& cores) {
+    if (cores.empty() && kept_.empty()) return;
+    cpu_set_t mask;
+    CPU_ZERO(&mask);
+    for (const int core : cores.empty() ? allowed_ : cores) CPU_SET(core, &mask);
+    confined_ = !cores.empty();
+    if (DIR* tasks = opendir("/proc/self/task")) {
+      while (const dirent* task = readdir(tasks))
+        if (task->d_name[0] != '.') sched_setaffinity(std::atoi(task->d_name), sizeof(mask), &mask);  // gone: ESRCH
+      closedir(tasks);
+    }
+    kept_ = cores;
+  }
+
+ private:
+  std::vector<int> allowed_, kept_;
+  static inline cpu_set_t allowed_mask_;  // for the fork handler, which may not allocate
+  static inline std::atomic<bool> confined_{false};
+};
+
+// The thread placement the user set for OpenMP ("" when none): ILE then leaves its threads where they are.
+bool users_openmp_placement() {
+  for (const char* name : {"OMP_PROC_BIND", "OMP_PLACES", "GOMP_CPU_AFFINITY"})
+    if (std::getenv(name) != nullptr) return true;
+  return false;
+}
+
 struct LoadFollower {
   std::mutex mutex;  // threads of several Recognizers adapt; one looks at a time
   bool on = false;
   int most = std::numeric_limits<int>::max();  // limit_auto_threads's
   CpuTimes last;
   ParkedOpenMPTeam& parked_team = *new ParkedOpenMPTeam;
+  CoreConfinement cores;
 };
 
 LoadFollower& load_follower() {
@@ -266,7 +349,9 @@ int configure_threads(int threads) {
   follower.on = threads == kAutoThreads;
   follower.most = std::numeric_limits<int>::max();
   follower.last = read_cpu_times();  // what adapt_threads measures from
-  follower.parked_team.set(false);   // spinning as usual until adapt_threads sees a load
+  follower.parked_team.set(false);   // spinning as usual, on every core, until adapt_threads sees a load
+  follower.cores.keep({});
+  follower.cores.capture_allowed();
   if (threads == kAutoThreads) {
     threads = threads_beside(cores_used_by_others(std::chrono::milliseconds(250)));
     follower.last = read_cpu_times();
@@ -347,6 +432,9 @@ void adapt_threads() {
   const CpuTimes now = read_cpu_times();
   const double others = cores_used_between(follower.last, now);
   const int free_cores = threads_beside(others);
+  CoreConfinement& cores = follower.cores;
+  const std::vector<double> others_by_core =
+      cores_used_by_others_between(follower.last, now, cores.kept().empty() ? cores.allowed() : cores.kept());
   follower.last = now;
   if (follower.on)  // also when unchanged: another thread may have set it, and OpenMP's is per thread
     at::set_num_threads(std::min(follower.most, free_cores));
@@ -355,6 +443,16 @@ void adapt_threads() {
     spdlog::debug("other processes used {:.1f} cores: OpenMP's threads now wait by {} spins", others,
                   brief ? kShortSpinCount : spinning_bounded_by_ile ? kSpinCount : kLibgompSpinCount);
   follower.parked_team.set(brief);
+  const bool confine = brief && !users_openmp_placement() && free_cores < static_cast<int>(cores.allowed().size());
+  const std::vector<int> kept =
+      confine ? cores_to_keep(others_by_core, cores.allowed(), cores.kept(), sched_getcpu(), free_cores)
+              : std::vector<int>{};
+  if (kept != cores.kept()) {
+    std::string where = kept.empty() ? "every core" : "core(s)";
+    for (const int core : kept) where += " " + std::to_string(core);
+    spdlog::debug("other processes used {:.1f} cores: this process's threads now run on {}", others, where);
+  }
+  cores.keep(kept);  // each time: threads started since then too
 }
 
 bool openmp_waits_briefly() {
