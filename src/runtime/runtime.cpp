@@ -296,7 +296,7 @@ class CoreConfinement {
   static inline std::atomic<bool> confined_{false};
 };
 
-// The thread placement the user set for OpenMP ("" when none): ILE then leaves its threads where they are.
+// Whether the user placed OpenMP's threads: ILE then leaves every thread where it may run.
 bool users_openmp_placement() {
   for (const char* name : {"OMP_PROC_BIND", "OMP_PLACES", "GOMP_CPU_AFFINITY"})
     if (std::getenv(name) != nullptr) return true;

@@ -97,9 +97,8 @@ std::string threads_summary(int threads);
 // thread of the process keeps to as many cores as the others leave (cores.h's cores_to_keep; not when the user
 // placed OpenMP's threads, by OMP_PROC_BIND, OMP_PLACES or GOMP_CPU_AFFINITY): there its threads take turns, and
 // the scheduler moves the other processes' threads to the rest, instead of each barrier waiting for a peer parked
-// behind another process (phase 2 beside two busy threads: 0.46-0.48 of its solo speed in three runs, against
-// 0.30-0.48 spread over both cores). The count, and so the numbers, stay. Call it only between parallel regions
-// (between minibatches and chunks).
+// behind another process (README, "A shared CPU", has the figures). The count, and so the numbers, stay. Call it
+// only between parallel regions (between minibatches and chunks).
 void adapt_threads();
 // Cores' worth of CPU time that processes other than this one used over the last `window`, from /proc/stat
 // less this process's own time (/proc/self/stat).
