@@ -188,26 +188,27 @@ CpuTimes read_cpu_times() {
   return times;
 }
 
-double cores_used_between(const CpuTimes& before, const CpuTimes& after) {
-  const double ticks_per_second = static_cast<double>(sysconf(_SC_CLK_TCK));
+// `ticks` of CPU time between the two looks as cores' worth (0 for a negative count, or looks not apart).
+double cores_of_ticks(double ticks, const CpuTimes& before, const CpuTimes& after) {
   const double seconds = std::chrono::duration<double>(after.at - before.at).count();
   if (seconds <= 0) return 0;
-  return std::max(0.0, (after.all_busy - before.all_busy) - (after.own - before.own)) / ticks_per_second / seconds;
+  return std::max(0.0, ticks) / static_cast<double>(sysconf(_SC_CLK_TCK)) / seconds;
+}
+
+double cores_used_between(const CpuTimes& before, const CpuTimes& after) {
+  return cores_of_ticks((after.all_busy - before.all_busy) - (after.own - before.own), before, after);
 }
 
 // Cores' worth of each core that other processes used between the two looks: this process's own time is taken
 // as spread evenly over `own_cores` (where its threads may run), as /proc tells no thread's time by core.
 std::vector<double> cores_used_by_others_between(const CpuTimes& before, const CpuTimes& after,
                                                  const std::vector<int>& own_cores) {
-  const double ticks_per_second = static_cast<double>(sysconf(_SC_CLK_TCK));
-  const double seconds = std::chrono::duration<double>(after.at - before.at).count();
   std::vector<double> others(after.core_busy.size(), 0.0);
-  if (seconds <= 0 || before.core_busy.size() != after.core_busy.size()) return others;
+  if (before.core_busy.size() != after.core_busy.size()) return others;
   const double own_share = own_cores.empty() ? 0 : (after.own - before.own) / static_cast<double>(own_cores.size());
   for (std::size_t core = 0; core < others.size(); ++core) {
     const bool own = std::find(own_cores.begin(), own_cores.end(), static_cast<int>(core)) != own_cores.end();
-    others[core] =
-        std::max(0.0, after.core_busy[core] - before.core_busy[core] - (own ? own_share : 0)) / ticks_per_second / seconds;
+    others[core] = cores_of_ticks(after.core_busy[core] - before.core_busy[core] - (own ? own_share : 0), before, after);
   }
   return others;
 }
@@ -260,9 +261,9 @@ class ParkedOpenMPTeam {
 // child process (fork) gets every allowed core back, its load not being this process's.
 class CoreConfinement {
  public:
-  // The cores the process may use: captured while it is not confined (configure_threads).
-  void capture_allowed() {
-    if (!kept_.empty()) return;
+  // Every thread back on the cores the process may use, which are captured again (configure_threads).
+  void reset() {
+    keep({});
     static const bool reset_in_children = pthread_atfork(nullptr, nullptr, [] {
       if (confined_.load()) sched_setaffinity(0, sizeof(allowed_mask_), &allowed_mask_);
     }) == 0;
@@ -350,8 +351,7 @@ int configure_threads(int threads) {
   follower.most = std::numeric_limits<int>::max();
   follower.last = read_cpu_times();  // what adapt_threads measures from
   follower.parked_team.set(false);   // spinning as usual, on every core, until adapt_threads sees a load
-  follower.cores.keep({});
-  follower.cores.capture_allowed();
+  follower.cores.reset();
   if (threads == kAutoThreads) {
     threads = threads_beside(cores_used_by_others(std::chrono::milliseconds(250)));
     follower.last = read_cpu_times();
@@ -432,10 +432,6 @@ void adapt_threads() {
   const CpuTimes now = read_cpu_times();
   const double others = cores_used_between(follower.last, now);
   const int free_cores = threads_beside(others);
-  CoreConfinement& cores = follower.cores;
-  const std::vector<double> others_by_core =
-      cores_used_by_others_between(follower.last, now, cores.kept().empty() ? cores.allowed() : cores.kept());
-  follower.last = now;
   if (follower.on)  // also when unchanged: another thread may have set it, and OpenMP's is per thread
     at::set_num_threads(std::min(follower.most, free_cores));
   const bool brief = users_openmp_wait().empty() && at::get_num_threads() > free_cores;
@@ -443,9 +439,12 @@ void adapt_threads() {
     spdlog::debug("other processes used {:.1f} cores: OpenMP's threads now wait by {} spins", others,
                   brief ? kShortSpinCount : spinning_bounded_by_ile ? kSpinCount : kLibgompSpinCount);
   follower.parked_team.set(brief);
+  CoreConfinement& cores = follower.cores;
   const bool confine = brief && !users_openmp_placement() && free_cores < static_cast<int>(cores.allowed().size());
   const std::vector<int> kept =
-      confine ? cores_to_keep(others_by_core, cores.allowed(), cores.kept(), sched_getcpu(), free_cores)
+      confine ? cores_to_keep(cores_used_by_others_between(follower.last, now,
+                                                           cores.kept().empty() ? cores.allowed() : cores.kept()),
+                              cores.allowed(), cores.kept(), sched_getcpu(), free_cores)
               : std::vector<int>{};
   if (kept != cores.kept()) {
     std::string where = kept.empty() ? "every core" : "core(s)";
@@ -453,6 +452,7 @@ void adapt_threads() {
     spdlog::debug("other processes used {:.1f} cores: this process's threads now run on {}", others, where);
   }
   cores.keep(kept);  // each time: threads started since then too
+  follower.last = now;
 }
 
 bool openmp_waits_briefly() {
