@@ -122,12 +122,12 @@ void add_export_commands(CLI::App& app) {
   retrain->add_option("--all-epochs", *all_epochs, "phase 2 epochs (default: the bundle's train.all_epochs)")
       ->check(CLI::Range(0, 100000));
   retrain->add_option("--threads", *retrain_threads, "compute threads of the retrain")->capture_default_str()
-      ->check(CLI::Range(1, 1024));
+      ->check(CLI::Range(1, runtime::kMostThreads));
   retrain->add_flag("--quiet", *quiet, "no progress line");
   retrain->callback([bundle, head_epochs, all_epochs, retrain_threads, quiet] {
     Recognizer recognizer = Recognizer::open(*bundle, {*retrain_threads});
     if (!recognizer.has_views())
-      throw CLI::ValidationError("--bundle", bundle->string() + " holds no views: export it with --with-views");
+      throw std::runtime_error(bundle->string() + " holds no views: export it with --with-views");
     ProgressLine line(*quiet);
     const RetrainOutcome outcome = recognizer.retrain(
         {*head_epochs, *all_epochs, *retrain_threads}, [&line](const RetrainProgress& p) {

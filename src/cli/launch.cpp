@@ -5,6 +5,7 @@
 #include "ile/dist/agent_store.h"
 #include "ile/dist/world.h"
 #include "ile/experiment/runner.h"
+#include "ile/runtime/threads.h"
 
 #include <spdlog/spdlog.h>
 
@@ -97,17 +98,20 @@ pid_t spawn(const std::vector<std::string>& command, const std::vector<std::stri
   argv.push_back(nullptr);
   for (const std::string& entry : environment) envp.push_back(const_cast<char*>(entry.c_str()));
   envp.push_back(nullptr);
+  const std::string cannot_execute = "launch: cannot execute " + command.front() + ": ";  // built before the fork
   const pid_t parent = ::getpid();
   const pid_t pid = ::fork();
-  if (pid == 0) {  // only async-signal-safe calls until exec
+  if (pid == 0) {  // only async-signal-safe calls until exec (strerrordesc_np reads a constant table)
     ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // a launcher that dies leaves no orphan
     if (::getppid() != parent) ::_exit(127);
     ::setpgid(0, 0);  // its own process group, so that a signal reaches what the rank starts too
     ::dup2(out, STDOUT_FILENO);
     ::dup2(err, STDERR_FILENO);
     ::execvpe(argv[0], argv.data(), envp.data());
-    const char message[] = "launch: cannot execute the command\n";
-    (void)!::write(STDERR_FILENO, message, sizeof(message) - 1);
+    const char* why = ::strerrordesc_np(errno);
+    (void)!::write(STDERR_FILENO, cannot_execute.data(), cannot_execute.size());
+    (void)!::write(STDERR_FILENO, why != nullptr ? why : "unknown error", why != nullptr ? std::strlen(why) : 13);
+    (void)!::write(STDERR_FILENO, "\n", 1);
     ::_exit(127);
   }
   if (pid < 0) throw std::runtime_error(std::string("launch: fork failed: ") + std::strerror(errno));
@@ -473,7 +477,7 @@ void add_launch_command(CLI::App& app) {
       ->capture_default_str();
   command->add_option("--threads-per-rank", o->threads_per_rank,
                       "compute threads of each rank (0: this host's cores / nproc)")
-      ->check(count_within(0, 1024))
+      ->check(count_within(0, runtime::kMostThreads))
       ->capture_default_str();
   command->add_option("--grace", o->grace_seconds,
                       "seconds the other ranks get after SIGTERM (when one failed) before SIGKILL")

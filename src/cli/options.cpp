@@ -15,7 +15,7 @@
 namespace ile::cli {
 
 CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::string& name) {
-  const CLI::Validator counts = count_within(0, 1024);
+  const CLI::Validator counts = count_within(0, runtime::kMostThreads);
   return command
       .add_option(name, threads, experiment::kThreadsHelp)
       ->capture_default_str()
@@ -25,7 +25,7 @@ CLI::Option* add_threads_option(CLI::App& command, int& threads, const std::stri
             value = std::to_string(runtime::kAutoThreads);
             return std::string();
           },
-          "auto or 0..1024"));
+          "auto or 0.." + std::to_string(runtime::kMostThreads)));
 }
 
 CLI::Option* add_inference_threads_option(CLI::App& command, int& threads) {

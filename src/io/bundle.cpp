@@ -8,6 +8,10 @@
 
 #include <torch/torch.h>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -17,6 +21,7 @@
 #include <set>
 #include <tuple>
 #include <stdexcept>
+#include <system_error>
 
 namespace ile::io {
 namespace {
@@ -217,6 +222,8 @@ void check_finetune_section(const nlohmann::json& manifest, const fs::path& file
 // are sound (check_file_entry); throws std::runtime_error naming the file and the key otherwise.
 nlohmann::json read_manifest_files(const fs::path& bundle, int oldest) {
   const fs::path file = bundle / "manifest.json";
+  if (fs::exists(bundle) && !fs::is_directory(bundle))
+    throw std::runtime_error(bundle.string() + ": is a file, not a bundle folder (the folder `ile export` wrote)");
   if (!fs::exists(file))
     throw std::runtime_error(file.string() + ": not found (is " + bundle.string() + " an ILE bundle?)");
   nlohmann::json manifest = read_json_file(file);
@@ -225,7 +232,10 @@ nlohmann::json read_manifest_files(const fs::path& bundle, int oldest) {
   const nlohmann::json version = manifest.value("version", nlohmann::json());
   if (!version.is_number_integer() || version.get<std::int64_t>() < oldest || version.get<std::int64_t>() > kBundleVersion)
     throw std::runtime_error(file.string() + ": bundle format version " + version.dump() + "; this ile reads version " +
-                             std::to_string(kBundleVersion) + " (export it again with this ile)");
+                             std::to_string(kBundleVersion) +
+                             (version.is_number_integer() && version.get<std::int64_t>() > kBundleVersion
+                                  ? " (a newer ile wrote it: use that ile, or export it again with this one)"
+                                  : " (export it again with this ile)"));
   const nlohmann::json& files = field(manifest, file, "files", "files");
   if (!files.is_object()) bad_manifest(file, "files", "must be an object");
   for (const auto& [role, entry] : files.items()) {
@@ -358,6 +368,24 @@ std::optional<std::string> generation_in_name(const std::string& name) {
   return match[1].matched ? match[1].str() : match[2].str();
 }
 
+// An exclusive flock of a folder (of its directory file), held while it lives; waits for another holder.
+class FolderLock {
+ public:
+  explicit FolderLock(const fs::path& folder) : fd_(::open(folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)) {
+    if (fd_ < 0 || ::flock(fd_, LOCK_EX) != 0) {
+      const int error = errno;
+      if (fd_ >= 0) ::close(fd_);
+      throw std::system_error(error, std::generic_category(), folder.string() + ": cannot be locked for a save");
+    }
+  }
+  ~FolderLock() { ::close(fd_); }  // releases the lock
+  FolderLock(const FolderLock&) = delete;
+  FolderLock& operator=(const FolderLock&) = delete;
+
+ private:
+  int fd_;
+};
+
 // What an interrupted teach, save or write leaves in a bundle folder, other than the names `in_use`: files of
 // another generation, temporaries of atomic writes.
 std::vector<std::string> leftovers(const fs::path& folder, const std::vector<std::string>& in_use) {
@@ -391,6 +419,16 @@ std::int64_t next_generation(const fs::path& folder, const nlohmann::json& manif
 }  // namespace
 
 void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const BundleUpdate& update) {
+  // Saves of several processes take turns, and one whose bundle another process saved (or exported) since it
+  // read it is refused: its memory lacks what that process wrote, which its commit would remove.
+  const FolderLock lock(bundle);
+  const nlohmann::json on_disk = read_json_file(bundle / "manifest.json");
+  if (on_disk.value("generation", std::int64_t{0}) != manifest.value("generation", std::int64_t{0}) ||
+      on_disk.value("files", nlohmann::json()) != manifest["files"])
+    throw std::runtime_error(bundle.string() + ": changed by another process since this one read it (generation " +
+                             std::to_string(on_disk.value("generation", std::int64_t{0})) + " on disk, " +
+                             std::to_string(manifest.value("generation", std::int64_t{0})) +
+                             " here): not saved, so as not to discard what that process wrote; open it again");
   // On a copy: a write that fails leaves `manifest` naming the files on disk, so that the next save starts over.
   nlohmann::json next = manifest;
   const std::int64_t generation = next_generation(bundle, manifest);
@@ -437,7 +475,7 @@ nlohmann::json export_bundle(const Checkpoint& checkpoint, const fs::path& out, 
   if (is_cnn(descriptor.kind) != !checkpoint.encoder_arch.empty())
     throw std::runtime_error("checkpoint: its config says descriptor " + descriptor.kind + " but its encoder disagrees");
   if (with_views && !is_cnn(descriptor.kind))
-    throw std::invalid_argument("--with-views: the views serve retraining an encoder, and descriptor " +
+    throw std::invalid_argument("the views serve retraining an encoder, and descriptor " +
                                 descriptor.kind + " has none");
 
   StagedOutput staged(out, {"a bundle folder", true, is_bundle, bundle_entries}, force);

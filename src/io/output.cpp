@@ -1,11 +1,16 @@
 #include "ile/io/output.h"
 
+#include <fcntl.h>
+#include <signal.h>
+#include <stdio.h>
 #include <unistd.h>
 
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <fstream>
+#include <regex>
 #include <stdexcept>
 #include <system_error>
 
@@ -21,10 +26,28 @@ namespace {
 
 bool is_empty_folder(const fs::path& path) { return fs::is_directory(path) && fs::is_empty(path); }
 
+// Where commit keeps what a replaced folder held that ile did not write, for messages.
+const std::string kAsideHint = "a folder beside it named <name>.old.<process id>";
+
+// The temporary siblings of `name` that processes no longer running left (killed while writing, or while
+// putting aside the folder they replaced, which such a sibling may then hold): named, not removed.
+void warn_of_interrupted_outputs(const fs::path& parent, const std::string& name) {
+  static const std::regex kStaging(R"(\.ile-tmp-([0-9]+)-(.*))");
+  std::error_code error;
+  for (const fs::directory_entry& entry : fs::directory_iterator(parent, error)) {
+    std::smatch m;
+    const std::string sibling = entry.path().filename().string();
+    if (std::regex_match(sibling, m, kStaging) && m[2] == name && m[1].length() < 10 &&
+        ::kill(std::stoi(m[1]), 0) != 0 && errno == ESRCH)
+      spdlog::warn("{}: left by an interrupted ile (process {}); remove it once nothing in it is needed",
+                   entry.path().string(), m[1].str());
+  }
+}
+
 }  // namespace
 
 StagedOutput::StagedOutput(fs::path target, OutputKind kind, bool force)
-    : target_(std::move(target)), folder_(kind.folder), force_(force) {
+    : target_(std::move(target)), folder_(kind.folder) {
   if (target_.empty()) throw std::runtime_error("--out: no path given");
   if (!target_.has_filename()) target_ = target_.parent_path();  // "bundle/" names the folder "bundle"
   const fs::file_status status = fs::symlink_status(target_);
@@ -47,8 +70,10 @@ StagedOutput::StagedOutput(fs::path target, OutputKind kind, bool force)
                           " is a " + (folder_ ? "folder" : "file") + "; remove it or choose another --out");
     const bool ours = (folder_ && is_empty_folder(target_)) || (kind.recognises && kind.recognises(target_));
     if (!ours && !force)
-      refuse(target_, "exists and is not " + kind.what + " written by ile; refusing to replace it (give --force "
-                      "to replace it, or choose another --out)");
+      refuse(target_, "exists and is not " + kind.what + " written by ile; refusing to replace it (give --force " +
+                          (folder_ ? "to put " + kind.what + " there, its present contents moved to " + kAsideHint
+                                   : std::string("to replace it")) +
+                          ", or choose another --out)");
     if (folder_ && ours && !is_empty_folder(target_)) {
       old_entries_ = kind.entries(target_);
       std::vector<std::string> foreign;
@@ -59,12 +84,14 @@ StagedOutput::StagedOutput(fs::path target, OutputKind kind, bool force)
         refuse(target_, "is " + kind.what + ", but it also holds " + std::to_string(foreign.size()) +
                             " entr" + (foreign.size() == 1 ? "y" : "ies") + " that ile did not write there (" +
                             foreign.front() + (foreign.size() > 1 ? ", ..." : "") +
-                            "); move them away, give --force to replace the whole folder, or choose another --out");
+                            "); move them away, give --force to keep them in " + kAsideHint +
+                            ", or choose another --out");
     }
   }
   const fs::path parent = target_.has_parent_path() ? target_.parent_path() : fs::path(".");
   if (!fs::is_directory(parent)) refuse(target_, "its folder " + parent.string() + " does not exist");
   if (::access(parent.c_str(), W_OK | X_OK) != 0) refuse(target_, "its folder " + parent.string() + " is not writable");
+  warn_of_interrupted_outputs(parent, target_.filename().string());
   // Hidden, and keeping the target's extension, which some writers read (OpenCV's .yml.gz).
   staging_ = parent / (".ile-tmp-" + std::to_string(::getpid()) + "-" + target_.filename().string());
   fs::remove_all(staging_);
@@ -85,21 +112,32 @@ void StagedOutput::commit() {
     out << in.rdbuf();
     if (!out.flush()) refuse(target_, "cannot be written");
   } else if (folder_ && fs::exists(target_)) {
-    const fs::path previous = target_.string() + ".old." + std::to_string(::getpid());
-    if (fs::exists(fs::symlink_status(previous)))
-      refuse(target_, previous.string() + " is in the way of replacing it; move it away");
-    fs::rename(target_, previous);
-    fs::rename(staging_, target_);
-    if (force_) {
-      fs::remove_all(previous);
-    } else {
-      for (const std::string& name : old_entries_) fs::remove_all(previous / name);
-      if (!fs::is_empty(previous))
-        spdlog::warn("{}: kept {}, which holds entries that appeared while it was being replaced", target_.string(),
-                     previous.string());
-      else
-        fs::remove(previous);
+    // One step: the target is the old folder or the new one at every moment, and the old one is then at staging_.
+    if (::renameat2(AT_FDCWD, staging_.c_str(), AT_FDCWD, target_.c_str(), RENAME_EXCHANGE) != 0) {
+      if (errno != EINVAL && errno != ENOSYS && errno != ENOTSUP)
+        throw std::system_error(errno, std::generic_category(), target_.string() + ": cannot be replaced");
+      // A file system without exchange (some network ones): two renames, the target missing between them.
+      const fs::path previous = staging_.string() + ".old";
+      fs::rename(target_, previous);
+      fs::rename(staging_, target_);
+      fs::rename(previous, staging_);
     }
+    committed_ = true;  // staging_ now holds the old folder, which the destructor must not remove
+    for (const std::string& name : old_entries_) fs::remove_all(staging_ / name);
+    if (fs::is_empty(staging_)) {
+      fs::remove(staging_);
+    } else {
+      std::vector<std::string> kept;
+      for (const fs::directory_entry& entry : fs::directory_iterator(staging_))
+        kept.push_back(entry.path().filename().string());
+      fs::path aside = target_.string() + ".old." + std::to_string(::getpid());
+      std::error_code not_moved = std::make_error_code(std::errc::file_exists);
+      if (!fs::exists(fs::symlink_status(aside))) fs::rename(staging_, aside, not_moved);
+      if (not_moved) aside = staging_;
+      spdlog::warn("{}: kept {} entr{} that ile did not write there ({}{}) in {}", target_.string(), kept.size(),
+                   kept.size() == 1 ? "y" : "ies", kept.front(), kept.size() > 1 ? ", ..." : "", aside.string());
+    }
+    return;
   } else {
     fs::rename(staging_, target_);  // atomic over an existing file
   }

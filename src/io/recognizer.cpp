@@ -183,10 +183,10 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
   config.n_updates = m.at("n_updates");
   if (m.at("unknown_distance").get<float>() > 0) config.unknown_distance = m.at("unknown_distance").get<float>();
   if (options.unknown_distance) {
-    if (!(*options.unknown_distance > 0) || !std::isfinite(*options.unknown_distance))
-      throw std::invalid_argument("the unknown distance must be a finite number > 0, not " +
+    if (!(*options.unknown_distance >= 0) || !std::isfinite(*options.unknown_distance))
+      throw std::invalid_argument("the unknown distance must be a finite number >= 0 (0: off), not " +
                                   std::to_string(*options.unknown_distance));
-    config.unknown_distance = options.unknown_distance;
+    config.unknown_distance = *options.unknown_distance > 0 ? options.unknown_distance : std::nullopt;
   }
   config.seed = m.at("seed");
   state->memory = std::make_unique<memory::ClusterMemory>(config);
@@ -259,6 +259,17 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
     }
     state->torch_generator = views.torch_generator;
     state->finetune = io::finetune_config_from({{"train", manifest.at("finetune")}});
+  }
+  // A manifest whose descriptor does not describe views to the memory's width (an edit, a mix-up of files) would
+  // make every classify fail, blaming the image: refused here, naming both.
+  if (state->memory->size() > 0) {
+    const auto width = static_cast<std::size_t>(
+        state->describe({cv::Mat(64, 64, CV_8UC3, cv::Scalar::all(128))}).cols());
+    if (width != state->memory->dimension())
+      throw std::runtime_error((bundle / "manifest.json").string() + ": descriptor " + descriptor.kind + " (size " +
+                               std::to_string(descriptor.size) + ") describes views to " + std::to_string(width) +
+                               " values, but " + memory_file.filename().string() + " holds " +
+                               std::to_string(state->memory->dimension()) + "-value descriptors");
   }
   if (runtime::threads_follow_load()) {  // auto: no more threads than make one classify faster
     cv::Mat probe(128, 128, CV_8UC3);
@@ -368,7 +379,9 @@ void Recognizer::save() const {
 
 std::future<RetrainOutcome> Recognizer::retrain(const RetrainOptions& options, RetrainReporter progress) {
   State& s = *state_;
-  if (options.threads < 1) throw std::invalid_argument("retrain: threads must be at least 1");
+  if (options.threads < 1 || options.threads > runtime::kMostThreads)
+    throw std::invalid_argument("retrain: threads must be from 1 to " + std::to_string(runtime::kMostThreads) +
+                                ", not " + std::to_string(options.threads));
   if (options.head_epochs.value_or(0) < 0 || options.all_epochs.value_or(0) < 0)
     throw std::invalid_argument("retrain: epochs must be >= 0");
   if (s.retraining.exchange(true)) throw std::logic_error(s.bundle.string() + ": a retrain is already running");

@@ -55,7 +55,7 @@ struct ContentionBench {
   std::vector<std::string> loads = {"busy-thread", "two-busy-threads", "libtorch-job"};
   // Environment settings of the OpenMP runtime, each a subject (libgomp reads them when it starts).
   std::vector<std::string> settings = {"GOMP_SPINCOUNT=0", "GOMP_SPINCOUNT=" + std::to_string(runtime::kSpinCount),
-                                       "GOMP_SPINCOUNT=300000"};
+                                       "GOMP_SPINCOUNT=" + std::to_string(runtime::kLibgompSpinCount)};
   BenchJsonOut out;
   // Internal modes: --worker measures one subject and prints its JSON; --competitor runs one competitor.
   bool worker = false;
@@ -244,7 +244,8 @@ void add_contention_benchmark(CLI::App& bench) {
       ->capture_default_str();
   command->add_option("--settings", b->settings,
                       "environment settings, each a subject of ile at 2 threads: GOMP_SPINCOUNT=N (libgomp's own "
-                      "default is 300000 when OMP_WAIT_POLICY is unset, ile's " + std::to_string(runtime::kSpinCount) +
+                      "default is " + std::to_string(runtime::kLibgompSpinCount) + " when OMP_WAIT_POLICY is unset, ile's " +
+                      std::to_string(runtime::kSpinCount) +
                       ", and a setting given holds under load too, where ile's default spins " +
                       std::to_string(runtime::kShortSpinCount) +
                       " times; 0 is the passive policy), OMP_PROC_BIND=true (threads pinned), ...")

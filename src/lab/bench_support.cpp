@@ -5,6 +5,7 @@
 #include "ile/data/clock.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/recognizer.h"
+#include "ile/runtime/threads.h"
 
 #include <opencv2/imgproc.hpp>
 
@@ -112,7 +113,7 @@ Competitors::Competitors(const std::string& load) {
   else if (load != "alone") throw std::invalid_argument("no load named " + load);
   const std::string self = std::filesystem::read_symlink("/proc/self/exe").string();
   // A job that ignores the load spins as long as libgomp does by default: not under ile's bounded spinning.
-  std::vector<std::string> environment{"GOMP_SPINCOUNT=300000"};
+  std::vector<std::string> environment{"GOMP_SPINCOUNT=" + std::to_string(runtime::kLibgompSpinCount)};
   for (char** entry = environ; *entry != nullptr; ++entry)
     if (std::string(*entry).rfind("GOMP_SPINCOUNT=", 0) != 0 && std::string(*entry).rfind("OMP_WAIT_POLICY=", 0) != 0)
       environment.emplace_back(*entry);

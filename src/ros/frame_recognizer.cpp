@@ -45,6 +45,11 @@ void FrameRecognizer::receive(Frame frame) {
   frame_arrived_.notify_one();
 }
 
+void FrameRecognizer::refuse_frame() {
+  std::lock_guard<std::mutex> lock(frames_mutex_);
+  ++counts_.refused;
+}
+
 void FrameRecognizer::recognise_frames() {
   using Clock = std::chrono::steady_clock;
   runtime::adopt_process_threads();

@@ -45,6 +45,7 @@ struct FrameCounts {
   std::uint64_t recognised = 0;
   std::uint64_t dropped = 0;  // replaced by a newer frame before they were recognised
   std::uint64_t failed = 0;   // whose recognition threw (logged)
+  std::uint64_t refused = 0;  // not taken: not an image the node converts (refuse_frame)
 };
 
 class FrameRecognizer {
@@ -58,6 +59,8 @@ class FrameRecognizer {
 
   // Takes a camera frame: it replaces a frame not yet recognised (which counts as dropped).
   void receive(Frame frame);
+  // Counts a camera frame that could not be taken (an encoding it does not convert, a size its data lacks).
+  void refuse_frame();
   // Teaches `label` from `views`, or when there are none from the last `last_frames` frames received; refuses
   // (success false, a message) a bad label, an empty view, or more frames than are kept; every view is described
   // before any is taught. With autosave, a save that fails after the teach is in the message (success stays
@@ -75,6 +78,8 @@ class FrameRecognizer {
   RetrainResult retrain(const RetrainOptions& options, const RetrainReporter& progress);
 
   FrameCounts counts() const;
+  std::size_t clusters() const { return recognizer_.clusters(); }
+  std::size_t label_count() const { return recognizer_.labels().size(); }
   std::uint32_t model_version() const { return recognizer_.model_version(); }
 
  private:

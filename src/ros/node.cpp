@@ -18,7 +18,9 @@
 #include <std_srvs/Trigger.h>
 
 #include <chrono>
+#include <cmath>
 #include <memory>
+#include <sstream>
 #include <stdexcept>
 
 namespace {
@@ -41,14 +43,52 @@ ile_msgs::Recognition message_of(const ile::Recognition& r, const std_msgs::Head
   return m;
 }
 
+// What a private parameter holds, for messages ("abc", 3000000000.0).
+std::string shown(XmlRpc::XmlRpcValue& value) {
+  std::ostringstream text;
+  value.write(text);
+  return text.str();
+}
+
+// Private parameters of one type each, or `fallback` when unset: a value of another type, or out of range, is
+// refused by name (roscpp's param() would quietly give the default for "abc").
+double number_parameter(ros::NodeHandle& node, const std::string& name, double fallback) {
+  XmlRpc::XmlRpcValue value;
+  if (!node.getParam(name, value)) return fallback;
+  if (value.getType() == XmlRpc::XmlRpcValue::TypeDouble) return static_cast<double>(value);
+  if (value.getType() == XmlRpc::XmlRpcValue::TypeInt) return static_cast<int>(value);
+  throw std::invalid_argument(node.resolveName(name) + " must be a number, not " + shown(value));
+}
+
+int integer_parameter(ros::NodeHandle& node, const std::string& name, int fallback, int least, int most) {
+  XmlRpc::XmlRpcValue value;
+  if (!node.getParam(name, value)) return fallback;
+  if (value.getType() != XmlRpc::XmlRpcValue::TypeInt || static_cast<int>(value) < least ||
+      static_cast<int>(value) > most)
+    throw std::invalid_argument(node.resolveName(name) + " must be an integer from " + std::to_string(least) +
+                                " to " + std::to_string(most) + ", not " + shown(value));
+  return static_cast<int>(value);
+}
+
+bool bool_parameter(ros::NodeHandle& node, const std::string& name, bool fallback) {
+  XmlRpc::XmlRpcValue value;
+  if (!node.getParam(name, value)) return fallback;
+  if (value.getType() != XmlRpc::XmlRpcValue::TypeBoolean)
+    throw std::invalid_argument(node.resolveName(name) + " must be true or false, not " + shown(value));
+  return static_cast<bool>(value);
+}
+
 // ~threads: an integer (0 = all cores) or "auto".
 int threads_parameter(ros::NodeHandle& node) {
   XmlRpc::XmlRpcValue value;
   if (!node.getParam("threads", value)) return ile::runtime::kAutoThreads;
-  if (value.getType() == XmlRpc::XmlRpcValue::TypeInt) return static_cast<int>(value);
   if (value.getType() == XmlRpc::XmlRpcValue::TypeString && static_cast<std::string>(value) == "auto")
     return ile::runtime::kAutoThreads;
-  throw std::invalid_argument("~threads must be an integer or auto");
+  if (value.getType() != XmlRpc::XmlRpcValue::TypeInt || static_cast<int>(value) < 0 ||
+      static_cast<int>(value) > ile::runtime::kMostThreads)
+    throw std::invalid_argument(node.resolveName("threads") + " must be auto or an integer from 0 to " +
+                                std::to_string(ile::runtime::kMostThreads) + ", not " + shown(value));
+  return static_cast<int>(value);
 }
 
 class Node {
@@ -63,16 +103,19 @@ class Node {
       throw std::invalid_argument(private_.resolveName("bundle") + " is not set: the bundle folder `ile export` wrote");
     ile::RecognizerOptions options;
     options.threads = threads_parameter(private_);
-    double unknown_distance = 0;
-    if (private_.getParam("unknown_distance", unknown_distance)) options.unknown_distance = unknown_distance;
+    if (private_.hasParam("unknown_distance")) {
+      const double distance = number_parameter(private_, "unknown_distance", 0);
+      if (!(distance >= 0) || !std::isfinite(distance))
+        throw std::invalid_argument(private_.resolveName("unknown_distance") +
+                                    " must be a finite number >= 0 (0: off), not " + std::to_string(distance));
+      options.unknown_distance = static_cast<float>(distance);
+    }
     ile::ros::FrameRecognizerOptions frames;
-    frames.max_rate = private_.param("max_rate", 0.0);
-    frames.autosave = private_.param("autosave", true);
-    const int kept = private_.param("kept_frames", static_cast<int>(frames.kept_frames));
-    if (kept < 1) throw std::invalid_argument("~kept_frames must be at least 1");
-    frames.kept_frames = static_cast<std::size_t>(kept);
-    retrain_threads_ = private_.param("retrain_threads", 1);
-    if (retrain_threads_ < 1) throw std::invalid_argument("~retrain_threads must be at least 1");
+    frames.max_rate = number_parameter(private_, "max_rate", 0.0);
+    frames.autosave = bool_parameter(private_, "autosave", true);
+    frames.kept_frames = static_cast<std::size_t>(
+        integer_parameter(private_, "kept_frames", static_cast<int>(frames.kept_frames), 1, kMostKeptFrames));
+    retrain_threads_ = integer_parameter(private_, "retrain_threads", 1, 1, ile::runtime::kMostThreads);
 
     recognitions_ = private_.advertise<ile_msgs::Recognition>("recognition", 10);
     recognizer_ = std::make_unique<ile::ros::FrameRecognizer>(
@@ -98,8 +141,9 @@ class Node {
   // By spdlog, as the Recognizer logs: ROS_INFO printed nothing here, ROS having shut down by now.
   ~Node() {
     const ile::ros::FrameCounts counts = recognizer_->counts();
-    spdlog::info("ile: {} frames received, {} recognised, {} dropped for newer ones, {} failed", counts.received,
-                 counts.recognised, counts.dropped, counts.failed);
+    spdlog::info("ile: {} frames received, {} recognised, {} dropped for newer ones, {} failed, {} refused (not an "
+                 "image it takes)",
+                 counts.received, counts.recognised, counts.dropped, counts.failed, counts.refused);
   }
 
  private:
@@ -107,6 +151,7 @@ class Node {
     std::string problem;
     const cv_bridge::CvImageConstPtr image = ile::ros::shared_image_of(message, problem);
     if (!image) {
+      recognizer_->refuse_frame();
       ROS_WARN_THROTTLE(5, "ile: frame refused: %s", problem.c_str());
       return;
     }
@@ -209,10 +254,12 @@ class Node {
     return true;
   }
 
-  template <typename Response>
-  static bool refuse(Response& response, const std::string& why) {
+  // A teach refused before the memory saw it: the answer still gives the memory's clusters and labels.
+  bool refuse(ile_msgs::Teach::Response& response, const std::string& why) const {
     response.success = false;
     response.message = why;
+    response.clusters = static_cast<std::uint32_t>(recognizer_->clusters());
+    response.labels = static_cast<std::uint32_t>(recognizer_->label_count());
     ROS_WARN("ile: refused: %s", why.c_str());
     return true;
   }
@@ -225,6 +272,7 @@ class Node {
   ros::ServiceServer teach_, classify_, save_;
   int retrain_threads_ = 1;
   static constexpr std::uint32_t kMostEpochs = 100000;  // as `ile retrain`
+  static constexpr int kMostKeptFrames = 100000;  // an hour at 30 Hz; each frame keeps its image
   actionlib::SimpleActionServer<ile_msgs::RetrainAction> retrain_;  // after recognizer_: it stops first
 };
 

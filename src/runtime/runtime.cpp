@@ -343,7 +343,9 @@ double cores_used_by_others(std::chrono::milliseconds window) {
 }
 
 int configure_threads(int threads) {
-  if (threads < kAutoThreads) throw std::invalid_argument("threads must be auto, 0 (all cores) or positive");
+  if (threads < kAutoThreads || threads > kMostThreads)
+    throw std::invalid_argument("threads must be auto, 0 (all cores) or a count up to " + std::to_string(kMostThreads) +
+                                ", not " + std::to_string(threads));
   cv::setNumThreads(1);
   LoadFollower& follower = load_follower();
   const std::lock_guard<std::mutex> lock(follower.mutex);
@@ -359,6 +361,9 @@ int configure_threads(int threads) {
     // `ile launch` (as torchrun) gives each rank its share of the cores in OMP_NUM_THREADS.
     const char* launched = std::getenv("OMP_NUM_THREADS");
     const int given = launched != nullptr ? std::atoi(launched) : 0;
+    if (given > kMostThreads)
+      throw std::invalid_argument("OMP_NUM_THREADS=" + std::string(launched) + ": more than " +
+                                  std::to_string(kMostThreads) + " threads");
     threads = given > 0 ? given : machine_cores();
   }
   at::set_num_threads(threads);  // also sets OpenMP's count, which OpenBLAS follows
@@ -464,7 +469,9 @@ bool openmp_waits_briefly() {
 void adopt_process_threads() { at::set_num_threads(at::get_num_threads()); }
 
 int set_threads_of_this_thread(int threads) {
-  if (threads < 1) throw std::invalid_argument("a thread's compute threads must be at least 1");
+  if (threads < 1 || threads > kMostThreads)
+    throw std::invalid_argument("a thread's compute threads must be from 1 to " + std::to_string(kMostThreads) +
+                                ", not " + std::to_string(threads));
   const int previous = at::get_num_threads();  // first, so that ATen's lazy per-thread set-up cannot undo the next
   omp_set_num_threads(threads);
   return previous;

@@ -389,10 +389,19 @@ TEST_F(Bundle, ExportReplacesOnlyABundle) {
   EXPECT_NE(run_ile("export --checkpoint " + checkpoint.string() + " --out " + bundle.string()).status, 0);
   EXPECT_EQ(read_text(bundle / "memory.json"), "precious");
   fs::remove(bundle / "memory.json");
+  // --force puts the bundle there, and keeps what ile did not write beside it, named.
   const auto forced = run_ile("export --force --checkpoint " + checkpoint.string() + " --out " + out.string());
   ASSERT_EQ(forced.status, 0) << forced.output;
   EXPECT_TRUE(ile::io::is_bundle(out));
   EXPECT_FALSE(fs::exists(out / "holiday.jpg"));
+  std::vector<fs::path> kept;
+  for (const auto& entry : fs::directory_iterator(dir_.path()))
+    if (entry.path().filename().string().rfind("photos.old.", 0) == 0) kept.push_back(entry.path());
+  ASSERT_EQ(kept.size(), 1u) << forced.output;
+  EXPECT_EQ(read_text(kept[0] / "holiday.jpg"), "precious");
+  EXPECT_NE(forced.output.find("kept 1 entry that ile did not write there (holiday.jpg) in " + kept[0].string()),
+            std::string::npos)
+      << forced.output;
   // A bundle of an older version is ile's too: a newer ile's export replaces it (opening it is refused).
   {
     std::ifstream in(bundle / "manifest.json");
@@ -405,10 +414,74 @@ TEST_F(Bundle, ExportReplacesOnlyABundle) {
   const auto upgraded = run_ile("export --checkpoint " + checkpoint.string() + " --out " + bundle.string());
   ASSERT_EQ(upgraded.status, 0) << upgraded.output;
   EXPECT_NO_THROW(ile::Recognizer::open(bundle));
+  // Replacing a bundle leaves nothing beside it: its old folder was exchanged with the new one, then emptied.
   std::vector<fs::path> leftovers;
-  for (const auto& entry : fs::directory_iterator(dir_.path()))
-    if (entry.path().filename().string().find("tmp") != std::string::npos) leftovers.push_back(entry.path());
+  for (const auto& entry : fs::directory_iterator(dir_.path())) {
+    const std::string name = entry.path().filename().string();
+    if (name.find("tmp") != std::string::npos || (name.find(".old.") != std::string::npos && name != kept[0].filename()))
+      leftovers.push_back(entry.path());
+  }
   EXPECT_TRUE(leftovers.empty()) << leftovers.front();
+  // What an ile killed while writing left beside a bundle is named at the next export, not removed.
+  const fs::path interrupted = dir_.path() / (".ile-tmp-999999999-" + bundle.filename().string());
+  fs::create_directories(interrupted);
+  const auto named = run_ile("export --checkpoint " + checkpoint.string() + " --out " + bundle.string());
+  ASSERT_EQ(named.status, 0) << named.output;
+  EXPECT_NE(named.output.find(interrupted.string() + ": left by an interrupted ile"), std::string::npos) << named.output;
+  EXPECT_TRUE(fs::exists(interrupted));
+}
+
+// Two writers of one bundle (a robot's node and an `ile teach`, say): the second save would drop what the first
+// wrote, so it is refused, naming the change; the bundle keeps the first one's.
+TEST_F(Bundle, ASaveIsRefusedWhenAnotherProcessSavedTheBundleSinceItWasRead) {
+  const fs::path bundle = export_bundle(run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc"));
+  const std::vector<cv::Mat> images = ile::testing::small_fashion_mnist_test_images();
+  ile::Recognizer node = ile::Recognizer::open(bundle, {1});
+  const fs::path view = dir_.path() / "view.png";
+  cv::imwrite(view.string(), images[0]);
+  const auto taught = run_ile("teach --threads 1 --bundle " + bundle.string() + " --label from-cli " + view.string());
+  ASSERT_EQ(taught.status, 0) << taught.output;
+  node.teach(images[1], "from-node");
+  try {
+    node.save();
+    ADD_FAILURE() << "a save over another process's was not refused";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("changed by another process since this one read it"), std::string::npos)
+        << e.what();
+  }
+  const std::vector<std::string> labels = ile::Recognizer::open(bundle, {1}).labels();
+  EXPECT_NE(std::find(labels.begin(), labels.end(), "from-cli"), labels.end());
+  EXPECT_EQ(std::find(labels.begin(), labels.end(), "from-node"), labels.end());
+  // Opened again, it saves.
+  ile::Recognizer again = ile::Recognizer::open(bundle, {1});
+  again.teach(images[1], "from-node");
+  EXPECT_NO_THROW(again.save());
+  EXPECT_EQ(ile::Recognizer::open(bundle, {1}).labels().size(), labels.size() + 1);
+}
+
+// A manifest whose descriptor does not fit the memory is refused at open, naming both, instead of every classify
+// failing and blaming the image; an unknown distance of 0 is off, as memory.unknown_distance's.
+TEST_F(Bundle, AManifestThatDoesNotFitItsMemoryIsRefusedAtOpen) {
+  const fs::path bundle = export_bundle(run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc"));
+  cv::Mat far(32, 32, CV_8UC3, cv::Scalar::all(255));
+  EXPECT_TRUE(ile::Recognizer::open(bundle, {1, 1e-6f}).classify(far).unknown);
+  EXPECT_FALSE(ile::Recognizer::open(bundle, {1, 0.0f}).classify(far).unknown);
+  EXPECT_THROW(ile::Recognizer::open(bundle, {1, -1.0f}), std::invalid_argument);
+  {
+    std::ifstream in(bundle / "manifest.json");
+    nlohmann::json manifest = nlohmann::json::parse(in);
+    manifest["descriptor"]["size"] = 8;
+    std::ofstream(bundle / "manifest.json") << manifest.dump();
+  }
+  try {
+    ile::Recognizer::open(bundle, {1});
+    ADD_FAILURE() << "a manifest whose descriptor does not fit the memory was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("manifest.json: descriptor raw (size 8) describes views to "),
+              std::string::npos)
+        << e.what();
+    EXPECT_NE(std::string(e.what()).find("values, but memory.h5 holds "), std::string::npos) << e.what();
+  }
 }
 
 TEST_F(Bundle, MissingFilesAndOtherVersionsFailClearly) {

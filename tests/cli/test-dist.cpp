@@ -167,6 +167,10 @@ TEST(Launch, AHostWhoseLauncherIsGoneStopsTheOthers) {
 
 TEST(Launch, RefusesAMissingCommandAndAMultiHostRunWithoutAPort) {
   EXPECT_NE(run_ile("launch --nproc 2").status, 0);
+  const auto absent = run_ile("launch --nproc 1 -- /nonexistent/trainer --epochs 1");
+  EXPECT_NE(absent.status, 0);
+  EXPECT_NE(absent.output.find("cannot execute /nonexistent/trainer: No such file or directory"), std::string::npos)
+      << absent.output;
   const auto command = run_ile("launch --nproc 1 --nnodes 2 --node_rank 0 --master_addr 10.0.0.1 -- true");
   EXPECT_NE(command.status, 0);
   EXPECT_NE(command.output.find("--master_port"), std::string::npos) << command.output;

@@ -24,6 +24,7 @@
 #include <chrono>
 #include <mutex>
 #include <set>
+#include <regex>
 #include <thread>
 
 namespace {
@@ -352,6 +353,8 @@ TEST(RosNode, RefusesBadInputAndKeepsRunning) {
     const auto refused = teach(node, request);
     EXPECT_FALSE(refused.success) << what;
     EXPECT_FALSE(refused.message.empty()) << what;
+    EXPECT_EQ(refused.labels, 10u) << what;  // the memory's, untouched
+    EXPECT_GT(refused.clusters, 0u) << what;
     camera.show(message);  // a bad frame on the topic is refused too
   }
   for (const std::string& label : {std::string(), std::string("  "), std::string("a\nb"), std::string("unknown")}) {
@@ -377,6 +380,31 @@ TEST(RosNode, RefusesBadInputAndKeepsRunning) {
   EXPECT_EQ(node.stop(SIGINT), 0) << node.log();
   EXPECT_NE(node.log().find("frame refused"), std::string::npos) << node.log();
   EXPECT_NE(node.log().find(" frames received, "), std::string::npos) << node.log();  // its summary as it ends
+  std::smatch refused_frames;
+  const std::string log = node.log();
+  ASSERT_TRUE(std::regex_search(log, refused_frames, std::regex(R"(([0-9]+) refused \(not an image it takes\))")))
+      << log;
+  EXPECT_GT(std::stoi(refused_frames[1]), 0) << log;
+}
+
+// roscpp's param() would quietly give the default for a value of the wrong type: each is refused by name at start,
+// as are counts beyond what the node can run (100000 retraining threads crashed OpenMP).
+TEST(RosNode, ParametersOfTheWrongTypeOrOutOfRangeStopTheNodeAtStartNamingThem) {
+  const fs::path bundle = own_bundle("parameters");
+  const std::vector<std::pair<std::string, std::string>> refused = {
+      {"_threads:=2000", "/ile_p0/threads must be auto or an integer from 0 to 1024, not 2000"},
+      {"_retrain_threads:=100000", "/ile_p1/retrain_threads must be an integer from 1 to 1024, not 100000"},
+      {"_max_rate:=abc", "/ile_p2/max_rate must be a number, not abc"},
+      {"_autosave:=maybe", "/ile_p3/autosave must be true or false, not maybe"},
+      {"_kept_frames:=3000000000", "/ile_p4/kept_frames must be an integer from 1 to 100000"},
+      {"_unknown_distance:=-1", "/ile_p5/unknown_distance must be a finite number >= 0 (0: off)"}};
+  for (std::size_t i = 0; i < refused.size(); ++i) {
+    NodeProcess node("ile_p" + std::to_string(i), bundle, {refused[i].first});
+    EXPECT_EQ(node.wait(), 1) << refused[i].first << "\n" << node.log();
+    EXPECT_NE(node.log().find(refused[i].second), std::string::npos) << node.log();
+  }
+  NodeProcess off("ile_p_off", bundle, {"_unknown_distance:=0"});  // 0: no threshold, as memory.unknown_distance
+  EXPECT_TRUE(off.ready()) << off.log();
 }
 
 TEST(RosNode, AMissingOrDamagedBundleStopsTheNodeAtStartNamingTheFile) {

@@ -31,6 +31,7 @@ using ile::runtime::fastest_threads;
 using ile::runtime::limit_auto_threads;
 using ile::runtime::threads_summary;
 using ile::runtime::kAutoThreads;
+using ile::runtime::kMostThreads;
 using ile::runtime::threads_follow_load;
 using ile::runtime::openmp_wait_summary;
 using ile::runtime::openmp_waits_briefly;
@@ -245,8 +246,19 @@ TEST(Threads, AnAutoLimitCapsTheLoadFollowerUntilTheNextConfiguration) {
   EXPECT_THROW(limit_auto_threads(0), std::invalid_argument);
 }
 
-TEST(Threads, BelowAutoIsRefused) {
+// Beyond kMostThreads, OpenMP crashed (100000) or took minutes to start (2000): refused, as a count below auto.
+TEST(Threads, CountsBelowAutoOrAboveTheMostAreRefused) {
   EXPECT_THROW(configure_threads(kAutoThreads - 1), std::invalid_argument);
+  EXPECT_THROW(configure_threads(kMostThreads + 1), std::invalid_argument);
+  EXPECT_THROW(ile::runtime::set_threads_of_this_thread(kMostThreads + 1), std::invalid_argument);
+  EXPECT_THROW(ile::runtime::set_threads_of_this_thread(0), std::invalid_argument);
+  const char* given = std::getenv("OMP_NUM_THREADS");
+  const std::string before = given != nullptr ? given : "";
+  setenv("OMP_NUM_THREADS", "100000", 1);
+  EXPECT_THROW(configure_threads(0), std::invalid_argument);
+  if (given != nullptr) setenv("OMP_NUM_THREADS", before.c_str(), 1);
+  else unsetenv("OMP_NUM_THREADS");
+  EXPECT_EQ(configure_threads(1), 1);
 }
 
 }  // namespace

@@ -15,7 +15,7 @@ struct OutputKind {
   // Whether an existing target is one this command wrote (and so may be replaced). An empty folder always is.
   std::function<bool(const std::filesystem::path&)> recognises;
   // Folders: the names directly inside a recognised target that this command wrote there. Replacing the folder
-  // removes only these; one that holds anything else is refused (unless --force).
+  // removes only these; one that holds anything else is refused (unless --force, which keeps the rest aside).
   std::function<std::vector<std::string>(const std::filesystem::path&)> entries;
 };
 
@@ -23,7 +23,8 @@ class StagedOutput {
  public:
   // Checks `target` before any work is done: throws std::runtime_error naming it when it exists and is not
   // `kind` (unless `force`), when it is a folder where a file is wanted or the reverse, or when its parent
-  // folder is missing or cannot be written. A device or FIFO given with `force` gets a copy of the output.
+  // folder is missing or cannot be written. A device or FIFO given with `force` gets a copy of the output. Warns
+  // of temporary siblings of the target that interrupted processes left.
   StagedOutput(std::filesystem::path target, OutputKind kind, bool force);
   ~StagedOutput();  // removes the temporary sibling unless committed
   StagedOutput(const StagedOutput&) = delete;
@@ -32,9 +33,10 @@ class StagedOutput {
   const std::filesystem::path& target() const { return target_; }
   // Where the command writes: a fresh temporary sibling of the target (a folder is created empty).
   const std::filesystem::path& path() const { return staging_; }
-  // Renames the written output over the target. An old folder is moved aside first, then the entries it was
-  // found to hold are removed from it; with --force the whole of it. Whatever else appeared there meanwhile
-  // stays, in the folder moved aside, and a warning names it.
+  // Renames the written output over the target. An old folder is exchanged with it in one step (renameat2's
+  // RENAME_EXCHANGE, where the file system has it), then the entries it was found to hold are removed from it;
+  // anything else (what --force let through, or what appeared meanwhile) is kept in <target>.old.<pid>, and a
+  // warning names it: ile deletes only what it wrote.
   void commit();
 
  private:
@@ -42,7 +44,6 @@ class StagedOutput {
   std::filesystem::path staging_;
   bool folder_ = false;
   bool device_ = false;
-  bool force_ = false;
   std::vector<std::string> old_entries_;  // of an existing target folder, which commit removes
   bool committed_ = false;
 };

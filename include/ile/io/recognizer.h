@@ -33,7 +33,8 @@ struct RecognizerOptions {
   // open() also measures how many threads make one classify faster (runtime::fastest_threads, a few ms for a
   // small network) and never uses more: a 32 px MobileNetV2 is slower on two threads than on one.
   int threads = runtime::kAutoThreads;
-  // Views whose nearest centroid is farther are unknown; by default the bundle's memory.unknown_distance.
+  // Views whose nearest centroid is farther are unknown; 0 turns it off; by default the bundle's
+  // memory.unknown_distance.
   std::optional<float> unknown_distance = std::nullopt;
 };
 

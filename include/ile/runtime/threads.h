@@ -54,6 +54,9 @@ std::string openmp_wait_summary();
 
 // The thread count that means `auto`.
 inline constexpr int kAutoThreads = -1;
+// The most compute threads any count may give: each is a thread of OpenMP's, and far more than the cores only
+// oversubscribe them (a count of 100000 made OpenMP crash; 2000 took minutes to start).
+inline constexpr int kMostThreads = 1024;
 inline constexpr const char* kThreadsHelp =
     "compute threads for LibTorch, OpenMP and BLAS (0 = $OMP_NUM_THREADS if set, else all cores; auto = the cores "
     "other processes leave idle, followed during the run)";
@@ -62,7 +65,7 @@ inline constexpr const char* kThreadsHelp =
 // OpenBLAS uses) `threads` and keep OpenCV to one so that the two pools do not fight. 0 = $OMP_NUM_THREADS
 // where set (ile launch sets each rank's share), else all cores; kAutoThreads = the cores other processes
 // leave idle, followed as they change (see adapt_threads). Returns the threads set now; throws
-// std::invalid_argument below kAutoThreads.
+// std::invalid_argument below kAutoThreads or above kMostThreads (also for such an $OMP_NUM_THREADS).
 int configure_threads(int threads);
 // OpenMP's thread count is each thread's own: a thread that computes, other than the one that called
 // configure_threads, calls this first, so that its parallel regions (ATen's, the cluster memory's) use the
@@ -70,7 +73,7 @@ int configure_threads(int threads);
 void adopt_process_threads();
 // Sets the compute threads of the calling thread alone (OpenMP's count is each thread's, and ATen's parallel
 // regions follow it), for work with a budget of its own beside the process's, such as Recognizer::retrain.
-// Returns the count the thread had, to set back.
+// Returns the count the thread had, to set back; throws std::invalid_argument outside 1 to kMostThreads.
 int set_threads_of_this_thread(int threads);
 // Whether configure_threads was given kAutoThreads.
 bool threads_follow_load();
