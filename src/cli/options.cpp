@@ -190,8 +190,9 @@ CLI::Validator count_within(double low, double high) { return bounded(low, high,
 
 CLI::Option* add_force_flag(CLI::App& command, bool& force) {
   return command.add_flag("--force", force,
-                          "replace an existing --out even if it is not what this command writes (a foreign file or "
-                          "folder); without it such a target is refused");
+                          "write --out even where it is not what this command writes: a foreign file is replaced, a "
+                          "folder's contents that ile did not write are kept in <out>.old.<process id>; without it "
+                          "such a target is refused");
 }
 
 }  // namespace ile::cli

@@ -107,7 +107,8 @@ void seal_file(const fs::path& file) {
 
 void verify_seal(const fs::path& file) {
   std::error_code error;
-  if (!fs::is_regular_file(file, error)) throw InputError(file, 0, "file not found");
+  if (!fs::is_regular_file(file, error))
+    throw InputError(file, 0, fs::is_directory(file, error) ? "is a folder, not a file" : "file not found");
   std::ifstream in(file, std::ios::binary);
   if (!in) throw InputError(file, 0, "cannot be read");
   std::string seal(kSealBytes, '\0');

@@ -5,12 +5,10 @@
 #include "ile/encoders/preprocess.h"
 #include "ile/io/atomic_file.h"
 #include "ile/io/output.h"
+#include "folder_lock.h"
 
 #include <torch/torch.h>
 
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -21,7 +19,6 @@
 #include <set>
 #include <tuple>
 #include <stdexcept>
-#include <system_error>
 
 namespace ile::io {
 namespace {
@@ -368,24 +365,6 @@ std::optional<std::string> generation_in_name(const std::string& name) {
   return match[1].matched ? match[1].str() : match[2].str();
 }
 
-// An exclusive flock of a folder (of its directory file), held while it lives; waits for another holder.
-class FolderLock {
- public:
-  explicit FolderLock(const fs::path& folder) : fd_(::open(folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)) {
-    if (fd_ < 0 || ::flock(fd_, LOCK_EX) != 0) {
-      const int error = errno;
-      if (fd_ >= 0) ::close(fd_);
-      throw std::system_error(error, std::generic_category(), folder.string() + ": cannot be locked for a save");
-    }
-  }
-  ~FolderLock() { ::close(fd_); }  // releases the lock
-  FolderLock(const FolderLock&) = delete;
-  FolderLock& operator=(const FolderLock&) = delete;
-
- private:
-  int fd_;
-};
-
 // What an interrupted teach, save or write leaves in a bundle folder, other than the names `in_use`: files of
 // another generation, temporaries of atomic writes.
 std::vector<std::string> leftovers(const fs::path& folder, const std::vector<std::string>& in_use) {
@@ -423,7 +402,8 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
   // read it is refused: its memory lacks what that process wrote, which its commit would remove.
   const FolderLock lock(bundle);
   const nlohmann::json on_disk = read_json_file(bundle / "manifest.json");
-  if (on_disk.value("generation", std::int64_t{0}) != manifest.value("generation", std::int64_t{0}) ||
+  if (!lock.still_in_place() ||
+      on_disk.value("generation", std::int64_t{0}) != manifest.value("generation", std::int64_t{0}) ||
       on_disk.value("files", nlohmann::json()) != manifest["files"])
     throw std::runtime_error(bundle.string() + ": changed by another process since this one read it (generation " +
                              std::to_string(on_disk.value("generation", std::int64_t{0})) + " on disk, " +
@@ -435,7 +415,19 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
   const std::string arch = update.encoder != nullptr ? next["descriptor"]["encoder"]["arch"].get<std::string>() : "";
   write_state_files(bundle, generation, update, arch, next["files"]);
   next["generation"] = generation;
-  write_file_atomically(bundle / "manifest.json", next.dump(2) + "\n");
+  try {
+    write_file_atomically(bundle / "manifest.json", next.dump(2) + "\n");
+  } catch (const std::exception&) {
+    // Failed after its rename (syncing the folder): the bundle is the new one, which the next save starts from.
+    std::error_code ignored;
+    if (fs::exists(bundle / "manifest.json", ignored)) {
+      try {
+        if (read_json_file(bundle / "manifest.json") == next) manifest = next;
+      } catch (const std::exception&) {  // unreadable: the next save's check refuses it
+      }
+    }
+    throw;
+  }
   // The files replaced, and what an interrupted save left (an encoder-N.h5 is as large as the network): a
   // removal that fails is harmless, since the manifest names the files in use.
   std::vector<std::string> in_use{"manifest.json"};

@@ -1,5 +1,7 @@
 #include "ile/io/output.h"
 
+#include "folder_lock.h"
+
 #include <fcntl.h>
 #include <signal.h>
 #include <stdio.h>
@@ -29,19 +31,31 @@ bool is_empty_folder(const fs::path& path) { return fs::is_directory(path) && fs
 // Where commit keeps what a replaced folder held that ile did not write, for messages.
 const std::string kAsideHint = "a folder beside it named <name>.old.<process id>";
 
-// The temporary siblings of `name` that processes no longer running left (killed while writing, or while
-// putting aside the folder they replaced, which such a sibling may then hold): named, not removed.
-void warn_of_interrupted_outputs(const fs::path& parent, const std::string& name) {
-  static const std::regex kStaging(R"(\.ile-tmp-([0-9]+)-(.*))");
+// Siblings of `name` that an ile no longer running left: a temporary one (killed while writing) or a folder it
+// replaced (killed while emptying it, or kept for what ile did not write): named, not removed. A sibling of this
+// process's id is another's too, since this one has made none yet.
+void warn_of_earlier_siblings(const fs::path& parent, const std::string& name) {
+  static const std::regex kStaging(R"(\.ile-tmp-([0-9]{1,9})(\.[0-9]+)?-(.*))"), kAside(R"((.*)\.old\.([0-9]{1,9}))");
   std::error_code error;
   for (const fs::directory_entry& entry : fs::directory_iterator(parent, error)) {
     std::smatch m;
     const std::string sibling = entry.path().filename().string();
-    if (std::regex_match(sibling, m, kStaging) && m[2] == name && m[1].length() < 10 &&
-        ::kill(std::stoi(m[1]), 0) != 0 && errno == ESRCH)
-      spdlog::warn("{}: left by an interrupted ile (process {}); remove it once nothing in it is needed",
-                   entry.path().string(), m[1].str());
+    std::string pid;
+    if (std::regex_match(sibling, m, kStaging) && m[3] == name) pid = m[1];
+    else if (std::regex_match(sibling, m, kAside) && m[1] == name) pid = m[2];
+    if (pid.empty()) continue;
+    const int id = std::stoi(pid);
+    if (id == ::getpid() || (::kill(id, 0) != 0 && errno == ESRCH))
+      spdlog::warn("{}: left by an earlier ile (process {}) beside {}; remove it once nothing in it is needed",
+                   entry.path().string(), pid, name);
   }
+}
+
+// `base`, or base.1, base.2, ... : the first name nothing has.
+fs::path unused_name(const std::string& base, const std::string& suffix = "") {
+  fs::path name = base + suffix;
+  for (int n = 1; fs::exists(fs::symlink_status(name)); ++n) name = base + "." + std::to_string(n) + suffix;
+  return name;
 }
 
 }  // namespace
@@ -91,10 +105,10 @@ StagedOutput::StagedOutput(fs::path target, OutputKind kind, bool force)
   const fs::path parent = target_.has_parent_path() ? target_.parent_path() : fs::path(".");
   if (!fs::is_directory(parent)) refuse(target_, "its folder " + parent.string() + " does not exist");
   if (::access(parent.c_str(), W_OK | X_OK) != 0) refuse(target_, "its folder " + parent.string() + " is not writable");
-  warn_of_interrupted_outputs(parent, target_.filename().string());
-  // Hidden, and keeping the target's extension, which some writers read (OpenCV's .yml.gz).
-  staging_ = parent / (".ile-tmp-" + std::to_string(::getpid()) + "-" + target_.filename().string());
-  fs::remove_all(staging_);
+  warn_of_earlier_siblings(parent, target_.filename().string());
+  // Hidden, and keeping the target's extension, which some writers read (OpenCV's .yml.gz); never one that exists.
+  staging_ = unused_name((parent / (".ile-tmp-" + std::to_string(::getpid()))).string(),
+                         "-" + target_.filename().string());
   if (folder_) fs::create_directory(staging_);
 }
 
@@ -112,36 +126,58 @@ void StagedOutput::commit() {
     out << in.rdbuf();
     if (!out.flush()) refuse(target_, "cannot be written");
   } else if (folder_ && fs::exists(target_)) {
-    // One step: the target is the old folder or the new one at every moment, and the old one is then at staging_.
-    if (::renameat2(AT_FDCWD, staging_.c_str(), AT_FDCWD, target_.c_str(), RENAME_EXCHANGE) != 0) {
-      if (errno != EINVAL && errno != ENOSYS && errno != ENOTSUP)
-        throw std::system_error(errno, std::generic_category(), target_.string() + ": cannot be replaced");
-      // A file system without exchange (some network ones): two renames, the target missing between them.
-      const fs::path previous = staging_.string() + ".old";
-      fs::rename(target_, previous);
-      fs::rename(staging_, target_);
-      fs::rename(previous, staging_);
-    }
-    committed_ = true;  // staging_ now holds the old folder, which the destructor must not remove
-    for (const std::string& name : old_entries_) fs::remove_all(staging_ / name);
-    if (fs::is_empty(staging_)) {
-      fs::remove(staging_);
-    } else {
-      std::vector<std::string> kept;
-      for (const fs::directory_entry& entry : fs::directory_iterator(staging_))
-        kept.push_back(entry.path().filename().string());
-      fs::path aside = target_.string() + ".old." + std::to_string(::getpid());
-      std::error_code not_moved = std::make_error_code(std::errc::file_exists);
-      if (!fs::exists(fs::symlink_status(aside))) fs::rename(staging_, aside, not_moved);
-      if (not_moved) aside = staging_;
-      spdlog::warn("{}: kept {} entr{} that ile did not write there ({}{}) in {}", target_.string(), kept.size(),
-                   kept.size() == 1 ? "y" : "ies", kept.front(), kept.size() > 1 ? ", ..." : "", aside.string());
-    }
+    replace_folder();
     return;
   } else {
     fs::rename(staging_, target_);  // atomic over an existing file
   }
   committed_ = true;
+}
+
+void StagedOutput::replace_folder() {
+  // A save into the old folder (write_bundle_update) finishes first, or starts after and sees it replaced.
+  const FolderLock lock(target_);
+  const fs::path aside = unused_name(target_.string() + ".old." + std::to_string(::getpid()));
+  // One step where the file system can exchange two names: the target is the old folder or the new one at every
+  // moment. Else two renames, the old one put back if the second fails.
+  if (::renameat2(AT_FDCWD, staging_.c_str(), AT_FDCWD, target_.c_str(), RENAME_EXCHANGE) == 0) {
+    committed_ = true;  // staging_ holds the old folder now: the destructor must not remove it
+    std::error_code not_moved;
+    fs::rename(staging_, aside, not_moved);
+    if (not_moved) {
+      spdlog::warn("{}: the folder it replaced stays in {} ({})", target_.string(), staging_.string(),
+                   not_moved.message());
+      return;
+    }
+  } else {
+    if (errno != EINVAL && errno != ENOSYS && errno != ENOTSUP)
+      throw std::system_error(errno, std::generic_category(), target_.string() + ": cannot be replaced");
+    fs::rename(target_, aside);
+    std::error_code failed;
+    fs::rename(staging_, target_, failed);
+    if (failed) {
+      fs::rename(aside, target_);
+      throw std::system_error(failed, target_.string() + ": cannot be replaced");
+    }
+    committed_ = true;
+  }
+  // The target is replaced: what follows only tidies, and warns when it cannot.
+  try {
+    for (const std::string& name : old_entries_) fs::remove_all(aside / name);
+    if (fs::is_empty(aside)) {
+      fs::remove(aside);
+      return;
+    }
+    std::vector<std::string> kept;
+    for (const fs::directory_entry& entry : fs::directory_iterator(aside)) kept.push_back(entry.path().filename().string());
+    spdlog::warn("{}: kept {} entr{} that ile did not write there, or that appeared while it was being replaced "
+                 "({}{}), in {}",
+                 target_.string(), kept.size(), kept.size() == 1 ? "y" : "ies", kept.front(),
+                 kept.size() > 1 ? ", ..." : "", aside.string());
+  } catch (const std::exception& e) {
+    spdlog::warn("{}: replaced, but the folder it replaced, {}, could not be emptied: {}", target_.string(),
+                 aside.string(), e.what());
+  }
 }
 
 }  // namespace ile::io

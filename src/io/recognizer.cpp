@@ -367,14 +367,24 @@ void Recognizer::save() const {
   if (all_views) update.views = &views;
   else if (!views.views.empty()) update.added_views = &views;
   if (!encoder.empty()) update.encoder = &encoder;
-  io::write_bundle_update(s.bundle, manifest, update);
-  const std::lock_guard<std::mutex> lock(s.mutex);
-  s.manifest["files"] = manifest["files"];
-  s.manifest["generation"] = manifest["generation"];
-  s.encoder_saved = encoder_changes;
-  s.generator_saved = generator_changes;
-  if (all_views) s.views_on_disk.clear();
-  for (const auto& [id, view] : views.views) s.views_on_disk[id] = pixel_bytes(view.image);
+  // What the bundle on disk now holds, once its manifest is committed (also when the save failed after that).
+  const auto record = [&] {
+    const std::lock_guard<std::mutex> lock(s.mutex);
+    s.manifest["files"] = manifest["files"];
+    s.manifest["generation"] = manifest["generation"];
+    s.encoder_saved = encoder_changes;
+    s.generator_saved = generator_changes;
+    if (all_views) s.views_on_disk.clear();
+    for (const auto& [id, view] : views.views) s.views_on_disk[id] = pixel_bytes(view.image);
+  };
+  const nlohmann::json generation_before = manifest.value("generation", nlohmann::json(0));
+  try {
+    io::write_bundle_update(s.bundle, manifest, update);
+  } catch (const std::exception&) {
+    if (manifest.value("generation", nlohmann::json(0)) != generation_before) record();
+    throw;
+  }
+  record();
 }
 
 std::future<RetrainOutcome> Recognizer::retrain(const RetrainOptions& options, RetrainReporter progress) {

@@ -346,6 +346,12 @@ int configure_threads(int threads) {
   if (threads < kAutoThreads || threads > kMostThreads)
     throw std::invalid_argument("threads must be auto, 0 (all cores) or a count up to " + std::to_string(kMostThreads) +
                                 ", not " + std::to_string(threads));
+  // `ile launch` (as torchrun) gives each rank its share of the cores in OMP_NUM_THREADS.
+  const char* launched = std::getenv("OMP_NUM_THREADS");
+  const int given = launched != nullptr ? std::atoi(launched) : 0;
+  if (threads == 0 && given > kMostThreads)
+    throw std::invalid_argument("OMP_NUM_THREADS=" + std::string(launched) + ": more than " +
+                                std::to_string(kMostThreads) + " threads");
   cv::setNumThreads(1);
   LoadFollower& follower = load_follower();
   const std::lock_guard<std::mutex> lock(follower.mutex);
@@ -358,12 +364,6 @@ int configure_threads(int threads) {
     threads = threads_beside(cores_used_by_others(std::chrono::milliseconds(250)));
     follower.last = read_cpu_times();
   } else if (threads == 0) {
-    // `ile launch` (as torchrun) gives each rank its share of the cores in OMP_NUM_THREADS.
-    const char* launched = std::getenv("OMP_NUM_THREADS");
-    const int given = launched != nullptr ? std::atoi(launched) : 0;
-    if (given > kMostThreads)
-      throw std::invalid_argument("OMP_NUM_THREADS=" + std::string(launched) + ": more than " +
-                                  std::to_string(kMostThreads) + " threads");
     threads = given > 0 ? given : machine_cores();
   }
   at::set_num_threads(threads);  // also sets OpenMP's count, which OpenBLAS follows

@@ -399,7 +399,8 @@ TEST_F(Bundle, ExportReplacesOnlyABundle) {
     if (entry.path().filename().string().rfind("photos.old.", 0) == 0) kept.push_back(entry.path());
   ASSERT_EQ(kept.size(), 1u) << forced.output;
   EXPECT_EQ(read_text(kept[0] / "holiday.jpg"), "precious");
-  EXPECT_NE(forced.output.find("kept 1 entry that ile did not write there (holiday.jpg) in " + kept[0].string()),
+  EXPECT_NE(forced.output.find("kept 1 entry that ile did not write there, or that appeared while it was being "
+                               "replaced (holiday.jpg), in " + kept[0].string()),
             std::string::npos)
       << forced.output;
   // A bundle of an older version is ile's too: a newer ile's export replaces it (opening it is refused).
@@ -427,7 +428,8 @@ TEST_F(Bundle, ExportReplacesOnlyABundle) {
   fs::create_directories(interrupted);
   const auto named = run_ile("export --checkpoint " + checkpoint.string() + " --out " + bundle.string());
   ASSERT_EQ(named.status, 0) << named.output;
-  EXPECT_NE(named.output.find(interrupted.string() + ": left by an interrupted ile"), std::string::npos) << named.output;
+  EXPECT_NE(named.output.find(interrupted.string() + ": left by an earlier ile (process 999999999)"), std::string::npos)
+      << named.output;
   EXPECT_TRUE(fs::exists(interrupted));
 }
 
@@ -457,15 +459,24 @@ TEST_F(Bundle, ASaveIsRefusedWhenAnotherProcessSavedTheBundleSinceItWasRead) {
   again.teach(images[1], "from-node");
   EXPECT_NO_THROW(again.save());
   EXPECT_EQ(ile::Recognizer::open(bundle, {1}).labels().size(), labels.size() + 1);
+  // An export of another checkpoint into its place is a change too.
+  const auto exported = run_ile("export --checkpoint " + (dir_.path() / "run" / "checkpoints" / "step-000001.h5").string() +
+                                " --out " + bundle.string());
+  ASSERT_EQ(exported.status, 0) << exported.output;
+  again.teach(images[2], "after-export");
+  EXPECT_THROW(again.save(), std::runtime_error);
+  EXPECT_TRUE(ile::io::is_bundle(bundle));
 }
 
 // A manifest whose descriptor does not fit the memory is refused at open, naming both, instead of every classify
 // failing and blaming the image; an unknown distance of 0 is off, as memory.unknown_distance's.
 TEST_F(Bundle, AManifestThatDoesNotFitItsMemoryIsRefusedAtOpen) {
-  const fs::path bundle = export_bundle(run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc"));
+  const fs::path bundle = export_bundle(
+      run(" --descriptor.kind raw --descriptor.size 16 --learner.variant inc --memory.unknown_distance 1e-6"));
   cv::Mat far(32, 32, CV_8UC3, cv::Scalar::all(255));
-  EXPECT_TRUE(ile::Recognizer::open(bundle, {1, 1e-6f}).classify(far).unknown);
+  EXPECT_TRUE(ile::Recognizer::open(bundle, {1}).classify(far).unknown);  // the bundle's threshold
   EXPECT_FALSE(ile::Recognizer::open(bundle, {1, 0.0f}).classify(far).unknown);
+  EXPECT_TRUE(ile::Recognizer::open(bundle, {1, 2e-6f}).classify(far).unknown);
   EXPECT_THROW(ile::Recognizer::open(bundle, {1, -1.0f}), std::invalid_argument);
   {
     std::ifstream in(bundle / "manifest.json");
@@ -499,6 +510,7 @@ TEST_F(Bundle, MissingFilesAndOtherVersionsFailClearly) {
   manifest["version"] = 99;
   std::ofstream(bundle / "manifest.json") << manifest.dump();
   expect_open_error("bundle format version 99");
+  expect_open_error("(a newer ile wrote it: use that ile, or export it again with this one)");
   manifest["version"] = ile::io::kBundleVersion;
   std::ofstream(bundle / "manifest.json") << manifest.dump();
   fs::remove(bundle / "memory.h5");
@@ -508,6 +520,18 @@ TEST_F(Bundle, MissingFilesAndOtherVersionsFailClearly) {
   const auto command = run_ile("classify --bundle " + bundle.string() + " x.png");
   EXPECT_NE(command.status, 0);
   EXPECT_NE(command.output.find("manifest.json: not found"), std::string::npos) << command.output;
+  // A file where the bundle folder belongs, and a folder where the checkpoint file belongs, are called so.
+  const fs::path file = dir_.path() / "bundle-file";
+  std::ofstream(file) << "not a folder";
+  const auto on_file = run_ile("classify --bundle " + file.string() + " x.png");
+  EXPECT_NE(on_file.output.find(file.string() + ": is a file, not a bundle folder"), std::string::npos)
+      << on_file.output;
+  const fs::path checkpoints = dir_.path() / "run" / "checkpoints";
+  const auto on_folder = run_ile("export --checkpoint " + checkpoints.string() + " --out " +
+                                 (dir_.path() / "from-folder").string());
+  EXPECT_NE(on_folder.status, 0);
+  EXPECT_NE(on_folder.output.find(checkpoints.string() + ": is a folder, not a file"), std::string::npos)
+      << on_folder.output;
 }
 
 }  // namespace

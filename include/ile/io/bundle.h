@@ -70,7 +70,9 @@ struct BundleUpdate {
 // other keys as given: model_version and finetune.epochs_run go with a retrained encoder) naming them and their
 // hashes (atomically: that rename is the commit), then removes the files they replace and what interrupted saves
 // left (bundle_entries's leftovers).
-// `manifest` is updated to what was written.
+// `manifest` is updated to what was written (also when the write fails after its commit). Saves of several
+// processes take turns (a lock on the folder), and one is refused with std::runtime_error when the bundle on disk
+// is no longer the one `manifest` describes (another process saved or exported it since).
 void write_bundle_update(const std::filesystem::path& bundle, nlohmann::json& manifest, const BundleUpdate& update);
 
 // The names in `folder` that its bundle consists of: manifest.json and the files it lists, after checking the

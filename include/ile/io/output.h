@@ -24,7 +24,7 @@ class StagedOutput {
   // Checks `target` before any work is done: throws std::runtime_error naming it when it exists and is not
   // `kind` (unless `force`), when it is a folder where a file is wanted or the reverse, or when its parent
   // folder is missing or cannot be written. A device or FIFO given with `force` gets a copy of the output. Warns
-  // of temporary siblings of the target that interrupted processes left.
+  // of siblings of the target that an earlier, interrupted ile left.
   StagedOutput(std::filesystem::path target, OutputKind kind, bool force);
   ~StagedOutput();  // removes the temporary sibling unless committed
   StagedOutput(const StagedOutput&) = delete;
@@ -34,12 +34,15 @@ class StagedOutput {
   // Where the command writes: a fresh temporary sibling of the target (a folder is created empty).
   const std::filesystem::path& path() const { return staging_; }
   // Renames the written output over the target. An old folder is exchanged with it in one step (renameat2's
-  // RENAME_EXCHANGE, where the file system has it), then the entries it was found to hold are removed from it;
-  // anything else (what --force let through, or what appeared meanwhile) is kept in <target>.old.<pid>, and a
-  // warning names it: ile deletes only what it wrote.
+  // RENAME_EXCHANGE, where the file system has it; else two renames), moved to <target>.old.<pid>, and the entries
+  // it was found to hold are removed from it; anything else (what --force let through, or what appeared meanwhile)
+  // stays there, and a warning names it: ile deletes only what it wrote. Once the target is replaced, a failure to
+  // tidy is a warning.
   void commit();
 
  private:
+  void replace_folder();  // commit's case of an existing folder
+
   std::filesystem::path target_;
   std::filesystem::path staging_;
   bool folder_ = false;
