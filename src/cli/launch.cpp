@@ -109,8 +109,9 @@ pid_t spawn(const std::vector<std::string>& command, const std::vector<std::stri
     ::dup2(err, STDERR_FILENO);
     ::execvpe(argv[0], argv.data(), envp.data());
     const char* why = ::strerrordesc_np(errno);
+    if (why == nullptr) why = "unknown error";
     (void)!::write(STDERR_FILENO, cannot_execute.data(), cannot_execute.size());
-    (void)!::write(STDERR_FILENO, why != nullptr ? why : "unknown error", why != nullptr ? std::strlen(why) : 13);
+    (void)!::write(STDERR_FILENO, why, std::strlen(why));
     (void)!::write(STDERR_FILENO, "\n", 1);
     ::_exit(127);
   }

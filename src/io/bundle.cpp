@@ -9,7 +9,6 @@
 
 #include <torch/torch.h>
 
-
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -402,12 +401,12 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
   // read it is refused: its memory lacks what that process wrote, which its commit would remove.
   const FolderLock lock(bundle);
   const nlohmann::json on_disk = read_json_file(bundle / "manifest.json");
-  if (!lock.still_in_place() ||
-      on_disk.value("generation", std::int64_t{0}) != manifest.value("generation", std::int64_t{0}) ||
+  const std::int64_t disk_generation = on_disk.value("generation", std::int64_t{0});
+  const std::int64_t read_generation = manifest.value("generation", std::int64_t{0});
+  if (!lock.still_in_place() || disk_generation != read_generation ||
       on_disk.value("files", nlohmann::json()) != manifest["files"])
     throw std::runtime_error(bundle.string() + ": changed by another process since this one read it (generation " +
-                             std::to_string(on_disk.value("generation", std::int64_t{0})) + " on disk, " +
-                             std::to_string(manifest.value("generation", std::int64_t{0})) +
+                             std::to_string(disk_generation) + " on disk, " + std::to_string(read_generation) +
                              " here): not saved, so as not to discard what that process wrote; open it again");
   // On a copy: a write that fails leaves `manifest` naming the files on disk, so that the next save starts over.
   nlohmann::json next = manifest;
@@ -419,12 +418,9 @@ void write_bundle_update(const fs::path& bundle, nlohmann::json& manifest, const
     write_file_atomically(bundle / "manifest.json", next.dump(2) + "\n");
   } catch (const std::exception&) {
     // Failed after its rename (syncing the folder): the bundle is the new one, which the next save starts from.
-    std::error_code ignored;
-    if (fs::exists(bundle / "manifest.json", ignored)) {
-      try {
-        if (read_json_file(bundle / "manifest.json") == next) manifest = next;
-      } catch (const std::exception&) {  // unreadable: the next save's check refuses it
-      }
+    try {
+      if (read_json_file(bundle / "manifest.json") == next) manifest = next;
+    } catch (const std::exception&) {  // missing or unreadable: the next save's check refuses it
     }
     throw;
   }

@@ -276,8 +276,7 @@ Recognizer Recognizer::open(const fs::path& bundle, const RecognizerOptions& opt
     cv::randu(probe, 0, 255);
     runtime::limit_auto_threads(runtime::fastest_threads([&] {
       const descriptors::Matrix described = state->describe({probe});
-      if (state->memory->size() > 0 && static_cast<std::size_t>(described.cols()) == state->memory->dimension())
-        state->memory->predict(described);
+      if (state->memory->size() > 0) state->memory->predict(described);  // of the memory's width, checked above
     }));
   }
   spdlog::info("bundle {}: {} labels, {} clusters{}, {}", bundle.string(), state->labels.size(),

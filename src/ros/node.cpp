@@ -60,13 +60,15 @@ double number_parameter(ros::NodeHandle& node, const std::string& name, double f
   throw std::invalid_argument(node.resolveName(name) + " must be a number, not " + shown(value));
 }
 
-int integer_parameter(ros::NodeHandle& node, const std::string& name, int fallback, int least, int most) {
+// `also` names what else the parameter may be, for the message ("auto or ").
+int integer_parameter(ros::NodeHandle& node, const std::string& name, int fallback, int least, int most,
+                      const std::string& also = "") {
   XmlRpc::XmlRpcValue value;
   if (!node.getParam(name, value)) return fallback;
   if (value.getType() != XmlRpc::XmlRpcValue::TypeInt || static_cast<int>(value) < least ||
       static_cast<int>(value) > most)
-    throw std::invalid_argument(node.resolveName(name) + " must be an integer from " + std::to_string(least) +
-                                " to " + std::to_string(most) + ", not " + shown(value));
+    throw std::invalid_argument(node.resolveName(name) + " must be " + also + "an integer from " +
+                                std::to_string(least) + " to " + std::to_string(most) + ", not " + shown(value));
   return static_cast<int>(value);
 }
 
@@ -84,11 +86,7 @@ int threads_parameter(ros::NodeHandle& node) {
   if (!node.getParam("threads", value)) return ile::runtime::kAutoThreads;
   if (value.getType() == XmlRpc::XmlRpcValue::TypeString && static_cast<std::string>(value) == "auto")
     return ile::runtime::kAutoThreads;
-  if (value.getType() != XmlRpc::XmlRpcValue::TypeInt || static_cast<int>(value) < 0 ||
-      static_cast<int>(value) > ile::runtime::kMostThreads)
-    throw std::invalid_argument(node.resolveName("threads") + " must be auto or an integer from 0 to " +
-                                std::to_string(ile::runtime::kMostThreads) + ", not " + shown(value));
-  return static_cast<int>(value);
+  return integer_parameter(node, "threads", ile::runtime::kAutoThreads, 0, ile::runtime::kMostThreads, "auto or ");
 }
 
 class Node {
